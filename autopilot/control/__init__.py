@@ -1,0 +1,22 @@
+"""The pure control core: model, FTC, SMC, allocation, profiles. No I/O, no clocks."""
+from .ftc import ControlOutput, PaperFtc, WlsFtc
+from .profiles import Profile, load_profile
+from .setpoint import AttitudeSetpoint
+from .smc import SmcBaseline
+
+CONTROLLERS = ("ftc", "smc", "ftc_wls")
+
+
+def make_controller(name: str, profile: Profile):
+    """A controller by name, reading its gains by reference from `profile`."""
+    if name == "ftc":
+        return PaperFtc(profile.airframe, profile.ftc)
+    if name == "smc":
+        return SmcBaseline(profile.airframe, profile.smc)
+    if name == "ftc_wls":
+        return WlsFtc(profile.airframe, profile.ftc, profile.allocation.weights)
+    raise ValueError(f"unknown controller '{name}' (choose from {', '.join(CONTROLLERS)})")
+
+
+__all__ = ["AttitudeSetpoint", "ControlOutput", "PaperFtc", "WlsFtc", "SmcBaseline", "Profile",
+           "load_profile", "make_controller", "CONTROLLERS"]

@@ -1,0 +1,31 @@
+"""Attitude set-points (η_d, η̇_d, η̈_d, thrust) and the schedules scenarios use."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from .model import Vec3
+
+
+@dataclass(slots=True)
+class AttitudeSetpoint:
+    eta_rad: Vec3 = (0.0, 0.0, 0.0)
+    eta_dot_rad_s: Vec3 = (0.0, 0.0, 0.0)
+    eta_ddot_rad_s2: Vec3 = (0.0, 0.0, 0.0)
+    thrust_n: float = 0.0
+
+
+def step_setpoint(t_s: float, t_step_s: float, amplitude_deg: Vec3, thrust_n: float = 0.0) -> AttitudeSetpoint:
+    """A step of `amplitude_deg` at `t_step_s` (zero derivatives: the law sees a jump in e)."""
+    on = 1.0 if t_s >= t_step_s else 0.0
+    return AttitudeSetpoint(tuple(math.radians(a) * on for a in amplitude_deg), thrust_n=thrust_n)
+
+
+def sine_setpoint(t_s: float, amplitude_deg: Vec3, freq_hz: float, thrust_n: float = 0.0) -> AttitudeSetpoint:
+    """η_d = A sin(2πft) with its exact first and second derivatives."""
+    w = 2.0 * math.pi * freq_hz
+    sn, cs = math.sin(w * t_s), math.cos(w * t_s)
+    amp = tuple(math.radians(a) for a in amplitude_deg)
+    return AttitudeSetpoint(
+        tuple(a * sn for a in amp), tuple(a * w * cs for a in amp), tuple(-a * w * w * sn for a in amp), thrust_n
+    )

@@ -1,0 +1,146 @@
+"""Plant derivatives: ideal (paper eq 15 + eq 2), stand (3-DOF gimbal) and free flight (6-DOF).
+
+Pure functions of (state, inputs, parameters) over lists of floats; `integrate.rk4`
+advances them. The attitude plants use the Euler state [φ θ ψ ωx ωy ωz]; the free
+plant uses [pn pe pd vn ve vd qw qx qy qz ωx ωy ωz] (NED, body FRD, quaternion
+body->NED) so it has no gimbal lock.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from autopilot.control.model import (
+    matvec,
+    torque_full,
+    torque_map_simplified,
+)
+from autopilot.control.profiles import Airframe
+
+GRAVITY_M_S2 = 9.80665
+PLANTS = ("ideal", "stand", "free")
+
+
+@dataclass
+class PlantParams:
+    """The real vehicle, which may differ from the controller's profile (model mismatch)."""
+
+    inertia_kg_m2: tuple[float, float, float]
+    l1_m: float
+    l2_m: float
+    l3_m: float
+    k_m: float
+    mass_kg: float
+    yaw_drag_n_m_s: float
+    friction_n_m_s: tuple[float, float, float]
+    linear_drag_n_s_m: float = 0.1
+
+    @classmethod
+    def from_airframe(cls, af: Airframe, inertia_scale=(1.0, 1.0, 1.0)) -> "PlantParams":
+        return cls(
+            tuple(j * s for j, s in zip(af.inertia_kg_m2, inertia_scale)),
+            af.l1_m, af.l2_m, af.l3_m, af.k_m, af.mass_kg, af.yaw_drag_n_m_s,
+            tuple(af.bearing_friction_n_m_s),
+        )
+
+
+def plant_wrench(plant: str, forces_n, alpha_rad, params: PlantParams):
+    """Body torque (and force) of the rotors, constant over one sub-step (zero-order hold)."""
+    if plant == "ideal":  # eq (11): the paper's HILS model, signed forces allowed
+        a = torque_map_simplified(alpha_rad, params.l1_m, params.l2_m, params.l3_m, params.k_m)
+        return matvec(a, forces_n), None
+    torque = torque_full(forces_n, alpha_rad, params.l1_m, params.l2_m, params.l3_m, params.k_m)  # eq (9)
+    return torque, (body_force_n(forces_n, alpha_rad) if plant == "free" else None)
+
+
+def _rate_dynamics(wx, wy, wz, torque, rho, params: PlantParams, friction):
+    """ω̇ = J⁻¹(τ − ω×Jω − c ω) + ρ (eq 1/7 with optional viscous friction)."""
+    jx, jy, jz = params.inertia_kg_m2
+    return (
+        ((jy - jz) * wy * wz + torque[0] - friction[0] * wx) / jx + rho[0],
+        ((jz - jx) * wx * wz + torque[1] - friction[1] * wy) / jy + rho[1],
+        ((jx - jy) * wx * wy + torque[2] - friction[2] * wz) / jz + rho[2],
+    )
+
+
+_NO_FRICTION = (0.0, 0.0, 0.0)
+
+
+def _euler_derivative(state, torque, rho, params: PlantParams, friction):
+    phi, theta, _, wx, wy, wz = state
+    sp, cp = math.sin(phi), math.cos(phi)
+    ct = math.cos(theta)
+    tt = math.sin(theta) / ct
+    a = sp * wy + cp * wz
+    return [wx + tt * a, cp * wy - sp * wz, a / ct, *_rate_dynamics(wx, wy, wz, torque, rho, params, friction)]
+
+
+def ideal_derivative(state, wrench, rho, params: PlantParams):
+    """Eq (15) + eq (2) with τ = A(α) f of eq (11): the paper's HILS model."""
+    return _euler_derivative(state, wrench[0], rho, params, _NO_FRICTION)
+
+
+def stand_derivative(state, wrench, rho, params: PlantParams):
+    """3-DOF stand, pivot at the centre of mass (gravity carried by it): full map (9), bearing friction."""
+    return _euler_derivative(state, wrench[0], rho, params, params.friction_n_m_s)
+
+
+def quat_to_rotation(q):
+    """Rotation matrix body->NED of the unit quaternion (w, x, y, z)."""
+    w, x, y, z = q
+    return (
+        (1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)),
+        (2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)),
+        (2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)),
+    )
+
+
+def quat_to_euler(q):
+    """ZYX Euler angles (φ, θ, ψ) of a unit quaternion."""
+    w, x, y, z = q
+    phi = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    theta = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+    psi = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return phi, theta, psi
+
+
+def euler_to_quat(eta):
+    cr, sr = math.cos(eta[0] / 2), math.sin(eta[0] / 2)
+    cp, sp = math.cos(eta[1] / 2), math.sin(eta[1] / 2)
+    cy, sy = math.cos(eta[2] / 2), math.sin(eta[2] / 2)
+    return (
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+    )
+
+
+def body_force_n(forces_n, alpha_rad):
+    """Rotor force in body FRD: f1, f2 and f3 cosα up (−z), f3 sinα sideways (+y), consistent with (9)."""
+    f1, f2, f3 = forces_n
+    return (0.0, f3 * math.sin(alpha_rad), -(f1 + f2 + f3 * math.cos(alpha_rad)))
+
+
+def free_derivative(state, wrench, rho, params: PlantParams):
+    """6-DOF rigid body: gravity, rotor thrust, linear and yaw drag, ω̇ as on the stand, q̇ = ½ q⊗ω."""
+    vn, ve, vd = state[3:6]
+    q = state[6:10]
+    wx, wy, wz = state[10:13]
+    torque, fb = wrench
+    fn = matvec(quat_to_rotation(q), fb)
+    m, c = params.mass_kg, params.linear_drag_n_s_m
+    w_dot = _rate_dynamics(wx, wy, wz, torque, rho, params, (0.0, 0.0, params.yaw_drag_n_m_s))
+    qw, qx, qy, qz = q
+    return [
+        vn, ve, vd,
+        (fn[0] - c * vn) / m, (fn[1] - c * ve) / m, (fn[2] - c * vd) / m + GRAVITY_M_S2,
+        0.5 * (-qx * wx - qy * wy - qz * wz),
+        0.5 * (qw * wx + qy * wz - qz * wy),
+        0.5 * (qw * wy - qx * wz + qz * wx),
+        0.5 * (qw * wz + qx * wy - qy * wx),
+        w_dot[0], w_dot[1], w_dot[2],
+    ]
+
+
+DERIVATIVES = {"ideal": ideal_derivative, "stand": stand_derivative, "free": free_derivative}

@@ -1,0 +1,85 @@
+"""Actuator faults that live in the plant: the controller never sees this state.
+
+Kinds: servo_stuck (at its position when it starts, or at a given angle), servo_drift
+and servo_oscillation (time-varying, the paper's future work), motor_loss (thrust × factor)
+and motor_off. Each has a start and an optional end in sim seconds.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+KINDS = ("servo_stuck", "servo_drift", "servo_oscillation", "motor_loss", "motor_off")
+
+
+@dataclass
+class Fault:
+    kind: str
+    instance: int = 1
+    start_s: float = 0.0
+    end_s: float | None = None
+    angle_deg: float | None = None  # servo faults: the stuck / centre angle (None = where it is)
+    rate_deg_s: float = 0.0  # servo_drift
+    amplitude_deg: float = 0.0  # servo_oscillation
+    freq_hz: float = 0.0
+    factor: float = 1.0  # motor_loss: remaining effectiveness 0..1
+    _anchor_rad: float | None = None
+
+    def __post_init__(self):
+        if self.kind not in KINDS:
+            raise ValueError(f"unknown fault kind '{self.kind}' (known: {', '.join(KINDS)})")
+        if self.kind.startswith("motor") and self.instance not in (1, 2, 3):
+            raise ValueError(f"motor instance must be 1..3, got {self.instance}")
+        if self.kind.startswith("servo") and self.instance != 1:
+            raise ValueError(f"servo instance must be 1 (the tail tilt), got {self.instance}")
+        if not 0.0 <= self.factor <= 1.0:
+            raise ValueError(f"motor_loss factor must be within 0..1, got {self.factor}")
+
+    def active(self, t_s: float) -> bool:
+        return t_s >= self.start_s and (self.end_s is None or t_s < self.end_s)
+
+
+class FaultSet:
+    """The faults of one run: scheduled ones from the scenario and ones injected live."""
+
+    def __init__(self, faults: list[Fault] | None = None):
+        self.faults: list[Fault] = list(faults or [])
+
+    def add(self, fault: Fault) -> None:
+        self.faults.append(fault)
+
+    def clear(self, t_s: float) -> None:
+        """End every fault that is active or pending now."""
+        for f in self.faults:
+            if f.end_s is None or f.end_s > t_s:
+                f.end_s = t_s
+                if f.start_s > t_s:
+                    f.start_s = t_s
+
+    def servo_angle(self, t_s: float, servo_now_rad: float) -> float | None:
+        """The angle a faulty servo is held at, or None while it follows its command."""
+        for f in self.faults:
+            if not f.kind.startswith("servo") or not f.active(t_s):
+                continue
+            if f._anchor_rad is None:
+                f._anchor_rad = servo_now_rad if f.angle_deg is None else math.radians(f.angle_deg)
+            elapsed = t_s - f.start_s
+            if f.kind == "servo_drift":
+                return f._anchor_rad + math.radians(f.rate_deg_s) * elapsed
+            if f.kind == "servo_oscillation":
+                return f._anchor_rad + math.radians(f.amplitude_deg) * math.sin(2 * math.pi * f.freq_hz * elapsed)
+            return f._anchor_rad
+        return None
+
+    def motor_factor(self, index: int, t_s: float) -> float:
+        factor = 1.0
+        for f in self.faults:
+            if f.instance == index + 1 and f.active(t_s):
+                if f.kind == "motor_off":
+                    factor = 0.0
+                elif f.kind == "motor_loss":
+                    factor *= f.factor
+        return factor
+
+    def describe(self, t_s: float) -> list[str]:
+        return [f"{f.kind} #{f.instance}" for f in self.faults if f.active(t_s)]

@@ -1,0 +1,69 @@
+"""Sim and controller in one process, no sockets: for tests, sweeps and the speed benchmark.
+
+The controller sees only (η, ω) — true or from an estimator callback — never the fault state.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from autopilot.control.model import wrap_pi
+from autopilot.control.setpoint import AttitudeSetpoint
+
+from .world import World
+
+
+@dataclass
+class Trace:
+    t_s: np.ndarray
+    eta_deg: np.ndarray  # true attitude
+    eta_d_deg: np.ndarray
+    forces_n: np.ndarray
+    tilt_cmd_deg: np.ndarray
+    servo_deg: np.ndarray
+    lambda_hat: np.ndarray
+    sliding: np.ndarray
+    diverged_at_s: float | None
+
+    def error_deg(self) -> np.ndarray:
+        err = self.eta_deg - self.eta_d_deg
+        err[:, 2] = (err[:, 2] + 180.0) % 360.0 - 180.0
+        return err
+
+    def window(self, t0: float, t1: float = np.inf) -> np.ndarray:
+        return (self.t_s >= t0) & (self.t_s < t1)
+
+
+def closed_loop(world: World, controller, setpoint: Callable[[float], AttitudeSetpoint], duration_s: float,
+                diverge_deg: float = 60.0, measure: Callable[[World], tuple] | None = None) -> Trace:
+    """Run `controller` on `world` for `duration_s`; stops early when an angle error leaves ±diverge_deg."""
+    dt = world.config.dt_s
+    n = int(round(duration_s / dt))
+    rows = np.zeros((n, 20))
+    diverged = None
+    limit = np.radians(diverge_deg)
+    k = 0
+    for k in range(n):
+        t = world.t_s
+        sp = setpoint(t)
+        eta, omega = measure(world) if measure else (world.eta(), world.omega())
+        out = controller.step(eta, omega, sp, dt)
+        world.step(out.forces_n, out.tilt_cmd_rad)
+        true_eta = world.eta()
+        rows[k, 0] = world.t_s
+        rows[k, 1:4] = true_eta
+        rows[k, 4:7] = setpoint(world.t_s).eta_rad
+        rows[k, 7:10] = out.forces_n
+        rows[k, 10] = out.tilt_cmd_rad
+        rows[k, 11] = world.servo_rad
+        rows[k, 12:14] = out.lambda_hat
+        rows[k, 14:17] = out.sliding
+        if max(abs(wrap_pi(a - b)) for a, b in zip(true_eta, rows[k, 4:7])) > limit:
+            diverged = world.t_s
+            break
+    rows = rows[: k + 1]
+    deg = np.degrees
+    return Trace(rows[:, 0], deg(rows[:, 1:4]), deg(rows[:, 4:7]), rows[:, 7:10], deg(rows[:, 10]),
+                 deg(rows[:, 11]), rows[:, 12:14], rows[:, 14:17], diverged)
