@@ -10,8 +10,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from autopilot.control.model import (
+from autopilot.control.model import (  # noqa: F401  (quaternion helpers re-exported for the sim)
+    euler_to_quat,
     matvec,
+    quat_to_euler,
+    quat_to_rotation,
     torque_full,
     torque_map_simplified,
 )
@@ -83,37 +86,6 @@ def ideal_derivative(state, wrench, rho, params: PlantParams):
 def stand_derivative(state, wrench, rho, params: PlantParams):
     """3-DOF stand, pivot at the centre of mass (gravity carried by it): full map (9), bearing friction."""
     return _euler_derivative(state, wrench[0], rho, params, params.friction_n_m_s)
-
-
-def quat_to_rotation(q):
-    """Rotation matrix body->NED of the unit quaternion (w, x, y, z)."""
-    w, x, y, z = q
-    return (
-        (1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)),
-        (2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)),
-        (2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)),
-    )
-
-
-def quat_to_euler(q):
-    """ZYX Euler angles (φ, θ, ψ) of a unit quaternion."""
-    w, x, y, z = q
-    phi = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    theta = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
-    psi = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return phi, theta, psi
-
-
-def euler_to_quat(eta):
-    cr, sr = math.cos(eta[0] / 2), math.sin(eta[0] / 2)
-    cp, sp = math.cos(eta[1] / 2), math.sin(eta[1] / 2)
-    cy, sy = math.cos(eta[2] / 2), math.sin(eta[2] / 2)
-    return (
-        cr * cp * cy + sr * sp * sy,
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-    )
 
 
 def body_force_n(forces_n, alpha_rad):

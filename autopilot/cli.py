@@ -1,0 +1,85 @@
+"""`tri-autopilot`: the 500 Hz attitude loop and MAVLink server."""
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+
+from .control import CONTROLLERS
+from .control.profiles import ProfileError, load_profile
+from .estimator import ESTIMATORS
+from .loop import Autopilot
+from .mavio import EndpointError, EndpointSpec, UdpLink, parse_endpoint, parse_hostport
+
+DEFAULT_GCS = ["udpout:127.0.0.1:14550", "udpout:127.0.0.1:14540"]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="tri-autopilot",
+                                description="Tilt tri-rotor SITL autopilot: FTC/SMC attitude loop + MAVLink server.")
+    p.add_argument("--sim", default="127.0.0.1:4560", help="HOST:PORT of tri-sim (default 127.0.0.1:4560)")
+    p.add_argument("--gcs", action="append", default=None, metavar="ENDPOINT",
+                   help="GCS endpoint, repeatable: udpout:HOST:PORT (we speak first) or udpin:HOST:PORT "
+                        "(we listen). Default: udpout:127.0.0.1:14550 and udpout:127.0.0.1:14540")
+    p.add_argument("--controller", choices=CONTROLLERS, default="ftc",
+                   help="ftc: the paper's FTC; smc: the paper's baseline; ftc_wls: physical FTC (default ftc)")
+    p.add_argument("--airframe", default="paper", help="paper, tri1 or FILE.toml (default paper)")
+    p.add_argument("--estimator", choices=ESTIMATORS, default="mahony",
+                   help="mahony: filter HIL_SENSOR (default); truth: the sim's HIL_STATE_QUATERNION")
+    mode = p.add_mutually_exclusive_group()
+    mode.add_argument("--lockstep", dest="lockstep", action="store_true", default=True,
+                      help="one control step per sensor packet (default; pair with tri-sim --lockstep)")
+    mode.add_argument("--realtime", dest="lockstep", action="store_false", help="own 500 Hz timer")
+    p.add_argument("--signing-key", default=None, metavar="HEX",
+                   help="MAVLink 2 signing key (64 hex digits): unsigned commands and parameter writes are refused")
+    p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="set a parameter at start")
+    p.add_argument("--stats-json", default=None, metavar="FILE", help="write loop timing statistics here on exit")
+    p.add_argument("--quiet", action="store_true", help="no log lines on stderr")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    log = (lambda *_: None) if args.quiet else (lambda t: print(f"tri-autopilot: {t}", file=sys.stderr, flush=True))
+    try:
+        key = None
+        if args.signing_key is not None:
+            key = bytes.fromhex(args.signing_key)
+            if len(key) != 32:
+                raise ValueError("--signing-key must be 32 bytes (64 hex digits)")
+        profile = load_profile(args.airframe)
+        host, port = parse_hostport(args.sim)
+        sim_link = UdpLink(EndpointSpec("udpout", host, port), 1, 1)
+        gcs_links = [UdpLink(parse_endpoint(e), 1, 1) for e in (args.gcs or DEFAULT_GCS)]
+        ap = Autopilot(profile, sim_link, gcs_links, controller=args.controller, lockstep=args.lockstep,
+                       estimator=args.estimator, signing_key=key, log=log)
+        for item in args.param:
+            name, _, value = item.partition("=")
+            ap.params.set(name.strip(), float(value))
+    except (ProfileError, EndpointError, ValueError, OSError) as exc:
+        print(f"tri-autopilot: error: {exc}", file=sys.stderr)
+        return 2
+
+    def stop(*_):
+        ap.running = False
+
+    signal.signal(signal.SIGINT, stop)
+    signal.signal(signal.SIGTERM, stop)
+    log(f"controller {args.controller}, airframe {profile.airframe.name}, sim {host}:{port}, "
+        f"GCS {', '.join(str(g.spec) for g in gcs_links)}, {'lockstep' if args.lockstep else 'real time'}")
+    ap.fetch_sim_parameters()
+    try:
+        ap.run()
+    finally:
+        if args.stats_json:
+            with open(args.stats_json, "w") as fh:
+                json.dump(ap.stats.summary(), fh)
+        log(f"stopped at sim t={ap.time_usec() / 1e6:.3f}s")
+        for link in [sim_link, *gcs_links]:
+            link.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

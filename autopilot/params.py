@@ -1,0 +1,171 @@
+"""The one parameter registry: profile values, gains and autopilot settings as MAVLink parameters.
+
+Each entry binds a name to a slot in a live object (a dataclass field or a list element),
+so a PARAM_SET writes where the controller reads — no copy in between. Order is fixed at
+construction, so `param_count` and `param_index` never change during a session.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Callable
+
+from .control.ftc import lambda_bounds
+from .control.profiles import Profile, ProfileError, validate_profile
+
+
+class ParamError(ValueError):
+    """A rejected parameter write; the message says why (it is sent as STATUSTEXT)."""
+
+
+@dataclass
+class Param:
+    name: str
+    owner: Any
+    key: str | int  # attribute name, or index into a list
+    lo: float
+    hi: float
+    integer: bool = False
+    doc: str = ""
+
+    def get(self) -> float:
+        value = self.owner[self.key] if isinstance(self.key, int) else getattr(self.owner, self.key)
+        return float(value)
+
+    def put(self, value: float) -> None:
+        v = int(round(value)) if self.integer else float(value)
+        if isinstance(self.key, int):
+            self.owner[self.key] = v
+        else:
+            setattr(self.owner, self.key, v)
+
+
+@dataclass
+class Settings:
+    """Autopilot settings that are not part of a profile."""
+
+    controller: int = 0  # 0 ftc, 1 smc, 2 ftc_wls
+    estimator: int = 1  # 0 truth, 1 mahony
+    failure_injection_enabled: int = 0
+    hover_thrust_n: float = 0.0
+    setpoint_deg: tuple = (0.0, 0.0, 0.0)
+    failsafe_timeout_ms: float = 100.0
+
+    def __post_init__(self):
+        self.setpoint_deg = list(self.setpoint_deg)
+
+
+CONTROLLER_NAMES = ("ftc", "smc", "ftc_wls")
+ESTIMATOR_NAMES = ("truth", "mahony")
+AXES = ("R", "P", "Y")
+
+
+class ParamRegistry:
+    def __init__(self, profile: Profile, settings: Settings):
+        self.profile = profile
+        self.settings = settings
+        self.params: dict[str, Param] = {}
+        self.guards: dict[str, Callable[[float], str | None]] = {}
+        af, ftc, smc, alloc = profile.airframe, profile.ftc, profile.smc, profile.allocation
+        big = 1e6
+        self._add("CTL_MODE", settings, "controller", 0, 2, True, "0 ftc (paper), 1 smc, 2 ftc_wls (physical)")
+        self._add("EST_MODE", settings, "estimator", 0, 1, True, "0 truth (sim state), 1 Mahony filter")
+        self._add("SYS_FAILURE_EN", settings, "failure_injection_enabled", 0, 1, True,
+                  "1 allows MAV_CMD_INJECT_FAILURE")
+        self._add("THR_HOVER_N", settings, "hover_thrust_n", 0, 3 * af.f_max_n, False,
+                  "collective thrust demand, N (smc, ftc_wls)")
+        for i, axis in enumerate(AXES):
+            lim = 180.0 if axis == "Y" else 60.0
+            self._add(f"SP_{'ROLL PITCH YAW'.split()[i]}_DEG", settings.setpoint_deg, i, -lim, lim, False,
+                      "attitude set-point, deg")
+        self._add("FS_TIMEOUT_MS", settings, "failsafe_timeout_ms", 10, 5000, False,
+                  "no sensor data for this long -> failsafe")
+        for i, axis in enumerate(AXES):
+            self._add(f"FTC_C1_{axis}", ftc.c1, i, 1e-3, 1e3, doc="c1, eq (16)")
+        for i, axis in enumerate(AXES):
+            self._add(f"FTC_C2_{axis}", ftc.c2, i, 1e-3, 1e3, doc="c2, eq (16)")
+        for i, axis in enumerate(AXES):
+            self._add(f"FTC_BETA_{axis}", ftc.beta, i, 1e-4, 1e2, doc="β, eq (19)")
+        self._add("FTC_P", ftc, "p", 1, 99, True, "p of p/q, odd (eq 20)")
+        self._add("FTC_Q", ftc, "q", 1, 99, True, "q of p/q, odd (eq 20)")
+        self._add("FTC_SIG1", ftc, "sigma1", 0, 1e3, doc="σ1, eq (24)")
+        self._add("FTC_SIG2", ftc, "sigma2", 0, 1e3, doc="σ2, eq (24)")
+        self._add("FTC_B0", ftc, "b0", 0, 1e3, doc="b0, assumption 1")
+        self._add("FTC_B1", ftc, "b1", 0, 1e3, doc="b1, assumption 1")
+        self._add("FTC_B2", ftc, "b2", 0, 1e3, doc="b2, assumption 1")
+        self._add("FTC_EPS", ftc, "eps", 1e-15, 1.0, doc="regularisation of ‖v‖² in f* (22)")
+        self._add("FTC_FSTAR_MAX", ftc, "fstar_max", 0, 1e4, doc="bound on ‖f*‖, rad/s²")
+        self._add("FTC_BL", ftc, "boundary_layer", 0, 10, doc="boundary layer of f*, 0 = paper")
+        self._add("FTC_TILT_LO", ftc, "tilt_lo_deg", -89, 89, doc="λ̂ projection box, deg")
+        self._add("FTC_TILT_HI", ftc, "tilt_hi_deg", -89, 89, doc="λ̂ projection box, deg")
+        for i, axis in enumerate(AXES):
+            self._add(f"SMC_LAM_{axis}", smc.lam, i, 0, 1e3, doc="Λ, eq (47)")
+        for i, axis in enumerate(AXES):
+            self._add(f"SMC_K1_{axis}", smc.k1, i, 0, 1e3, doc="K1, eq (48)")
+        for i, axis in enumerate(AXES):
+            self._add(f"SMC_K2_{axis}", smc.k2, i, 0, 1e3, doc="K2, eq (48)")
+        for i, name in enumerate(("R", "P", "Y", "T")):
+            self._add(f"ALLOC_W_{name}", alloc.weights, i, 1e-6, big, doc="WLS weight (ftc_wls)")
+        for i, name in enumerate(("JX", "JY", "JZ")):
+            self._add(f"AF_{name}", af.inertia_kg_m2, i, 1e-5, 10, doc="inertia the law assumes, kg m²")
+        self._add("AF_L1", af, "l1_m", 1e-3, 5, doc="arm l1, m")
+        self._add("AF_L2", af, "l2_m", 1e-3, 5, doc="arm l2, m")
+        self._add("AF_L3", af, "l3_m", 1e-3, 5, doc="arm l3, m")
+        self._add("AF_K", af, "k_m", 0, 1, doc="reaction torque / thrust, m")
+        self._add("AF_MASS", af, "mass_kg", 1e-3, 100, doc="mass, kg")
+        self._add("AF_FMAX", af, "f_max_n", 1e-3, 1e3, doc="max thrust per motor, N")
+        self._add("AF_TILT_MAX", af, "tilt_max_deg", 1, 89, doc="servo range, ± deg")
+        self.remote: dict[str, float] = {}  # SIM_ parameters relayed from the simulator
+        self.remote_types: dict[str, int] = {}
+
+    def _add(self, name, owner, key, lo, hi, integer=False, doc=""):
+        assert len(name) <= 16 and name not in self.params, name
+        self.params[name] = Param(name, owner, key, lo, hi, integer, doc)
+
+    # --- access -------------------------------------------------------------------------------
+    def names(self) -> list[str]:
+        return list(self.params) + list(self.remote)
+
+    def count(self) -> int:
+        return len(self.params) + len(self.remote)
+
+    def index(self, name: str) -> int:
+        return self.names().index(name)
+
+    def get(self, name: str) -> float:
+        if name in self.params:
+            return self.params[name].get()
+        if name in self.remote:
+            return self.remote[name]
+        raise ParamError(f"unknown parameter '{name}'")
+
+    def is_integer(self, name: str) -> bool:
+        if name in self.params:
+            return self.params[name].integer
+        return self.remote_types.get(name) == 6  # MAV_PARAM_TYPE_INT32
+
+    def set(self, name: str, value: float) -> float:
+        """Validate and apply; returns the stored value or raises ParamError (nothing changed)."""
+        if name not in self.params:
+            raise ParamError(f"unknown parameter '{name}'")
+        p = self.params[name]
+        if not math.isfinite(value):
+            raise ParamError(f"{name}: {value} is not a finite number")
+        if not p.lo <= value <= p.hi:
+            raise ParamError(f"{name}: {value:g} outside {p.lo:g}..{p.hi:g}")
+        if p.integer and value != round(value):
+            raise ParamError(f"{name}: must be an integer")
+        guard = self.guards.get(name)
+        if guard is not None:
+            reason = guard(value)
+            if reason:
+                raise ParamError(f"{name}: {reason}")
+        old = p.get()
+        p.put(value)
+        try:  # cross-checks: the profile must stay consistent (odd p/q, Â invertible, …)
+            validate_profile(self.profile, "parameters")
+            lambda_bounds(self.profile.airframe, self.profile.ftc)
+        except (ProfileError, ValueError) as exc:
+            p.put(old)
+            raise ParamError(f"{name}={value:g} rejected: {exc}") from None
+        return p.get()

@@ -1,0 +1,172 @@
+"""`tri-gcs`: fault injection, parameters, logging, reports and scenarios from the command line."""
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import time
+from pathlib import Path
+
+from .connection import RESULT_NAMES, GcsClient, GcsError, mav
+
+DEFAULT_ENDPOINT = "udpin:0.0.0.0:14550"
+
+
+def _client(args) -> GcsClient:
+    client = GcsClient(args.connect)
+    client.wait_heartbeat(args.timeout)
+    return client
+
+
+def _result(name: str, result: int) -> int:
+    text = RESULT_NAMES.get(result, str(result))
+    if result == mav.MAV_RESULT_ACCEPTED:
+        print(f"{name}: {text}")
+        return 0
+    reasons = {mav.MAV_RESULT_DENIED: "denied (is SYS_FAILURE_EN = 1? is the instance valid?)",
+               mav.MAV_RESULT_UNSUPPORTED: "not supported by the vehicle",
+               mav.MAV_RESULT_TEMPORARILY_REJECTED: "temporarily rejected (simulator not connected?)",
+               mav.MAV_RESULT_FAILED: "failed (the simulator did not answer)"}
+    print(f"{name}: {text}: {reasons.get(result, '')}", file=sys.stderr)
+    return 1
+
+
+def cmd_inject(args) -> int:
+    from . import inject
+
+    client = _client(args)
+    if args.fault == "servo-stuck":
+        return _result("servo-stuck", inject.servo_stuck(client, args.instance, args.angle))
+    if args.fault == "motor-loss":
+        return _result("motor-loss", inject.motor_loss(client, args.instance, args.factor))
+    return _result("clear", inject.clear(client))
+
+
+def cmd_params(args) -> int:
+    client = _client(args)
+    if args.action == "list":
+        for name, value in client.param_list().items():
+            print(f"{name:16s} {value:g}")
+        return 0
+    if args.action == "get":
+        print(f"{args.name} {client.param_get(args.name):g}")
+        return 0
+    echoed, reason = client.param_set(args.name, args.value)
+    if reason:
+        print(f"{args.name}: {args.value:g} rejected ({reason}); value stays {echoed:g}", file=sys.stderr)
+        return 1
+    print(f"{args.name} {echoed:g}")
+    return 0
+
+
+def cmd_log(args) -> int:
+    from .log import TelemetryLogger
+    from .scenario import prepare
+
+    client = _client(args)
+    prepare(client, args.rate_hz)
+    logger = TelemetryLogger(args.out, args.tlog)
+    client.listeners.append(logger)
+    stop = []
+    signal.signal(signal.SIGINT, lambda *_: stop.append(1))
+    signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
+    end = time.monotonic() + args.duration if args.duration else float("inf")
+    print(f"logging to {args.out}" + (f" and {args.tlog}" if args.tlog else "") + "; Ctrl-C to stop", file=sys.stderr)
+    try:
+        while not stop and time.monotonic() < end:
+            client.pump(0.1)
+    finally:
+        logger.close()
+    print(f"{logger.count} messages written to {args.out}")
+    return 0
+
+
+def cmd_report(args) -> int:
+    from .report import build_report
+
+    logs = {Path(f).stem: Path(f) for f in args.logs}
+    report = build_report(logs, Path(args.out), args.name or Path(args.logs[0]).stem, args.fault_at)
+    print((Path(args.out) / "report.md").read_text())
+    print(f"figures: {', '.join(report['figures'])}")
+    return 0
+
+
+def cmd_scenario(args) -> int:
+    from .scenario import run_scenario
+
+    report = run_scenario(args.file, args.out, args.controller or None,
+                          log=lambda t: print(t, file=sys.stderr, flush=True))
+    print((Path(args.out) / "report.md").read_text())
+    return 0 if report["runs"] else 1
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="tri-gcs", description="Ground-station tools for tri-ftc (MAVLink 2 over UDP).")
+    p.add_argument("--connect", default=DEFAULT_ENDPOINT,
+                   help=f"MAVLink endpoint, e.g. udpin:0.0.0.0:14550 (default) or udpout:127.0.0.1:14560")
+    p.add_argument("--timeout", type=float, default=10.0, help="seconds to wait for the vehicle's heartbeat")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    inj = sub.add_parser("inject", help="inject or clear a fault (MAV_CMD_INJECT_FAILURE)")
+    isub = inj.add_subparsers(dest="fault", required=True)
+    s = isub.add_parser("servo-stuck", help="stick the rear tilt servo")
+    s.add_argument("--instance", type=int, default=1, help="servo instance, 1 = tail tilt")
+    s.add_argument("--angle", type=float, default=None, metavar="DEG", help="stuck angle (default: where it is)")
+    isub.add_parser("clear", help="clear every fault")
+    m = isub.add_parser("motor-loss", help="reduce a motor's thrust")
+    m.add_argument("--instance", type=int, required=True, help="motor 1..3")
+    m.add_argument("--factor", type=float, required=True, help="remaining thrust fraction 0..1 (0 = off)")
+    inj.set_defaults(func=cmd_inject)
+
+    par = sub.add_parser("params", help="list, get or set parameters")
+    psub = par.add_subparsers(dest="action", required=True)
+    psub.add_parser("list", help="download all parameters")
+    g = psub.add_parser("get", help="read one parameter")
+    g.add_argument("name")
+    st = psub.add_parser("set", help="write one parameter (the echo is printed)")
+    st.add_argument("name")
+    st.add_argument("value", type=float)
+    par.set_defaults(func=cmd_params)
+
+    lg = sub.add_parser("log", help="record telemetry to MCAP (+ .tlog)")
+    lg.add_argument("--out", required=True, help="FILE.mcap")
+    lg.add_argument("--tlog", default=None, help="also write FILE.tlog")
+    lg.add_argument("--duration", type=float, default=None, help="wall seconds (default: until Ctrl-C)")
+    lg.add_argument("--rate-hz", type=float, default=500.0, help="stream rate to request (default 500)")
+    lg.set_defaults(func=cmd_log)
+
+    rp = sub.add_parser("report", help="Table 1 metrics and figures from MCAP logs")
+    rp.add_argument("logs", nargs="+", help="one MCAP per controller, named after it (ftc.mcap, smc.mcap)")
+    rp.add_argument("--out", required=True, help="output directory")
+    rp.add_argument("--fault-at", type=float, default=None, metavar="S",
+                    help="fault time in sim seconds (default: from the log's STATUSTEXT)")
+    rp.add_argument("--name", default=None, help="title of the report")
+    rp.set_defaults(func=cmd_report)
+
+    sc = sub.add_parser("scenario", help="run a scenario end to end")
+    ssub = sc.add_subparsers(dest="action", required=True)
+    r = ssub.add_parser("run", help="start sim + autopilot, fly, inject, log, report")
+    r.add_argument("file", help="scenario TOML")
+    r.add_argument("--out", required=True, help="output directory")
+    r.add_argument("--controller", action="append", default=None, help="only this controller (repeatable)")
+    sc.set_defaults(func=cmd_scenario)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except GcsError as exc:
+        print(f"tri-gcs: error: {exc}", file=sys.stderr)
+        return 1
+    except (ValueError, OSError) as exc:
+        print(f"tri-gcs: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("tri-gcs: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

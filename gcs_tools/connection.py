@@ -1,0 +1,160 @@
+"""A small pymavlink client: what `tri-gcs`, the scenario runner and the pytest plugin share.
+
+Every message read passes through `pump`, which hands it to listeners (the logger) before
+anything waits on it, so waiting for an ACK never loses telemetry.
+"""
+from __future__ import annotations
+
+import math
+import os
+import select
+import time
+from typing import Callable
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil  # noqa: E402
+
+mav = mavutil.mavlink
+RESULT_NAMES = {k: v.name for k, v in mav.enums["MAV_RESULT"].items()}
+
+
+class GcsError(RuntimeError):
+    """A GCS operation that failed: no vehicle, no answer, a refusal. The message says which."""
+
+
+class GcsClient:
+    def __init__(self, endpoint: str = "udpin:0.0.0.0:14550", source_system: int = 255,
+                 source_component: int = mav.MAV_COMP_ID_MISSIONPLANNER, target_system: int = 1,
+                 target_component: int = 1):
+        self.endpoint = endpoint
+        self.conn = mavutil.mavlink_connection(endpoint, source_system=source_system,
+                                               source_component=source_component, dialect="common")
+        self.conn.mav.robust_parsing = True
+        self.target_system = target_system
+        self.target_component = target_component
+        self.listeners: list[Callable] = []
+        self.latest: dict[str, object] = {}
+        self.statustexts: list[str] = []
+        self.sim_time_s = 0.0
+
+    @property
+    def mav(self):
+        return self.conn.mav
+
+    def close(self) -> None:
+        self.conn.close()
+
+    # --- reading -------------------------------------------------------------------------------
+    def pump(self, timeout_s: float = 0.0) -> list:
+        """Read what is waiting (blocking up to timeout_s for the first message)."""
+        fd = self.conn.port.fileno()
+        if timeout_s > 0:
+            select.select([fd], [], [], timeout_s)
+        out = []
+        while True:
+            msg = self.conn.recv_msg()
+            if msg is None:
+                break
+            kind = msg.get_type()
+            if kind == "BAD_DATA":
+                continue
+            if msg.get_srcSystem() != self.target_system:
+                continue
+            out.append(msg)
+            self.latest[kind] = msg
+            if kind == "ATTITUDE":
+                self.sim_time_s = msg.time_boot_ms / 1000.0
+            elif kind == "STATUSTEXT":
+                self.statustexts.append(msg.text)
+            for listener in self.listeners:
+                listener(msg)
+        return out
+
+    def wait(self, predicate: Callable, timeout_s: float):
+        deadline = time.monotonic() + timeout_s
+        while True:
+            remaining = deadline - time.monotonic()
+            for msg in self.pump(max(0.0, min(remaining, 0.05))):
+                if predicate(msg):
+                    return msg
+            if remaining <= 0:
+                return None
+
+    def wait_type(self, kind: str, timeout_s: float, where: Callable | None = None):
+        return self.wait(lambda m: m.get_type() == kind and (where is None or where(m)), timeout_s)
+
+    def wait_heartbeat(self, timeout_s: float = 10.0):
+        hb = self.wait(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == self.target_component,
+                       timeout_s)
+        if hb is None:
+            raise GcsError(f"no heartbeat from vehicle {self.target_system} on {self.endpoint} within {timeout_s:g} s")
+        return hb
+
+    def wait_sim_time(self, t_s: float, timeout_s: float) -> bool:
+        """Wait until ATTITUDE telemetry says the vehicle's clock (sim time) reached t_s."""
+        return self.sim_time_s >= t_s or self.wait(
+            lambda m: m.get_type() == "ATTITUDE" and m.time_boot_ms / 1000.0 >= t_s, timeout_s) is not None
+
+    # --- commands -------------------------------------------------------------------------------
+    def command(self, command: int, params=(0, 0, 0, 0, 0, 0, 0), timeout_s: float = 2.0, retries: int = 2) -> int:
+        """COMMAND_LONG with retransmission (confirmation counts up); returns the MAV_RESULT."""
+        p = list(params) + [0] * (7 - len(params))
+        for attempt in range(retries + 1):
+            self.mav.command_long_send(self.target_system, self.target_component, command, attempt, *p)
+            ack = self.wait_type("COMMAND_ACK", timeout_s, lambda m: m.command == command)
+            if ack is not None:
+                return ack.result
+        raise GcsError(f"no COMMAND_ACK for command {command} after {retries + 1} tries")
+
+    def set_message_rate(self, msg_id: int, hz: float) -> int:
+        interval = -1 if hz <= 0 else 1e6 / hz
+        return self.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, (msg_id, interval))
+
+    def arm(self, arm: bool = True) -> int:
+        return self.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, (1 if arm else 0,))
+
+    # --- parameters -------------------------------------------------------------------------------
+    def param_set(self, name: str, value: float, timeout_s: float = 2.0, retries: int = 2) -> tuple[float, str | None]:
+        """PARAM_SET; returns (echoed value, reason or None). A reason means the value was refused."""
+        if len(name) > 16:
+            raise GcsError(f"parameter name '{name}' is longer than 16 characters")
+        mark = len(self.statustexts)
+        for _ in range(retries + 1):
+            self.mav.param_set_send(self.target_system, self.target_component, name.encode(), float(value),
+                                    mav.MAV_PARAM_TYPE_REAL32)
+            echo = self.wait_type("PARAM_VALUE", timeout_s, lambda m: m.param_id == name)
+            if echo is not None:
+                accepted = (math.isfinite(value) and abs(echo.param_value - value) <= 1e-6 * max(1.0, abs(value)))
+                reason = None if accepted else ("; ".join(self.statustexts[mark:]) or "value refused")
+                return echo.param_value, reason
+            if any(name in t and "unknown" in t for t in self.statustexts[mark:]):
+                raise GcsError(f"unknown parameter '{name}'")
+        raise GcsError(f"no PARAM_VALUE for '{name}' (unknown parameter?)")
+
+    def param_get(self, name: str, timeout_s: float = 2.0) -> float:
+        for _ in range(3):
+            self.mav.param_request_read_send(self.target_system, self.target_component, name.encode(), -1)
+            msg = self.wait_type("PARAM_VALUE", timeout_s / 3, lambda m: m.param_id == name)
+            if msg is not None:
+                return msg.param_value
+        raise GcsError(f"unknown parameter '{name}'")
+
+    def param_list(self, timeout_s: float = 10.0) -> dict[str, float]:
+        self.mav.param_request_list_send(self.target_system, self.target_component)
+        values: dict[int, tuple[str, float]] = {}
+        count = None
+        deadline = time.monotonic() + timeout_s
+        last_ask = time.monotonic()
+        while time.monotonic() < deadline and (count is None or len(values) < count):
+            msg = self.wait_type("PARAM_VALUE", 0.3)
+            if msg is not None:
+                count = msg.param_count
+                values[msg.param_index] = (msg.param_id, msg.param_value)
+            elif count is not None and time.monotonic() - last_ask > 0.3:  # fill the gaps one by one
+                for i in range(count):
+                    if i not in values:
+                        self.mav.param_request_read_send(self.target_system, self.target_component, b"", i)
+                last_ask = time.monotonic()
+        if count is None or len(values) < count:
+            raise GcsError(f"parameter download incomplete: {len(values)} of {count}")
+        return {name: value for _, (name, value) in sorted(values.items())}

@@ -1,0 +1,107 @@
+"""Telemetry logs: MCAP (Foxglove) with one JSON topic per MAVLink message, and a .tlog.
+
+The MCAP writer flushes a chunk every `flush_s` seconds, so a logger killed with SIGKILL
+leaves a file that `read_mcap` opens with everything but the last moments.
+"""
+from __future__ import annotations
+
+import json
+import math
+import struct
+import time
+from pathlib import Path
+
+from mcap.exceptions import McapError
+from mcap.reader import NonSeekingReader
+from mcap.writer import CompressionType, Writer
+
+_JSON_TYPES = {"float": "number", "double": "number", "char": "string"}
+
+
+def _json_schema(msg) -> dict:
+    props = {}
+    for name, ftype, length in zip(msg.fieldnames, msg.fieldtypes, msg.array_lengths):
+        base = _JSON_TYPES.get(ftype, "integer")
+        if length and ftype != "char":
+            props[name] = {"type": "array", "items": {"type": base}}
+        else:
+            props[name] = {"type": base}
+    props["mavpackettype"] = {"type": "string"}
+    return {"type": "object", "title": msg.get_type(), "properties": props}
+
+
+def _clean(value):
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, (list, tuple)):
+        return [_clean(v) for v in value]
+    if isinstance(value, bytes):
+        return value.decode(errors="replace")
+    return value
+
+
+class TelemetryLogger:
+    """A GcsClient listener: every message to MCAP (and raw to .tlog)."""
+
+    def __init__(self, mcap_path: str | Path, tlog_path: str | Path | None = None, flush_s: float = 1.0):
+        self.mcap_path = Path(mcap_path)
+        self.mcap_path.parent.mkdir(parents=True, exist_ok=True)
+        self._fh = open(self.mcap_path, "wb")
+        self._writer = Writer(self._fh, compression=CompressionType.ZSTD, chunk_size=4 << 20)
+        self._writer.start(profile="", library="tri-ftc")
+        self._channels: dict[str, int] = {}
+        self._tlog = open(tlog_path, "wb") if tlog_path else None
+        self.flush_s = flush_s
+        self._last_flush = time.monotonic()
+        self.count = 0
+        self._closed = False
+
+    def _channel(self, msg) -> int:
+        kind = msg.get_type()
+        channel = self._channels.get(kind)
+        if channel is None:
+            schema = self._writer.register_schema(kind, "jsonschema", json.dumps(_json_schema(msg)).encode())
+            channel = self._writer.register_channel(f"/mavlink/{kind}", "json", schema)
+            self._channels[kind] = channel
+        return channel
+
+    def __call__(self, msg) -> None:
+        if self._closed:
+            return
+        now_ns = time.time_ns()
+        data = {k: _clean(v) for k, v in msg.to_dict().items()}
+        self._writer.add_message(self._channel(msg), log_time=now_ns, data=json.dumps(data).encode(),
+                                 publish_time=now_ns)
+        if self._tlog is not None:
+            self._tlog.write(struct.pack(">Q", now_ns // 1000) + bytes(msg.get_msgbuf()))
+        self.count += 1
+        if time.monotonic() - self._last_flush >= self.flush_s:
+            self.flush()
+
+    def flush(self) -> None:
+        self._writer.flush()
+        if self._tlog is not None:
+            self._tlog.flush()
+        self._last_flush = time.monotonic()
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._writer.finish()
+        self._fh.close()
+        if self._tlog is not None:
+            self._tlog.close()
+        self._closed = True
+
+
+def read_mcap(path: str | Path) -> dict[str, list[dict]]:
+    """All messages by MAVLink type, in file order; a truncated file yields what it holds."""
+    out: dict[str, list[dict]] = {}
+    with open(path, "rb") as fh:
+        reader = NonSeekingReader(fh)
+        try:
+            for _schema, channel, message in reader.iter_messages():
+                out.setdefault(channel.topic.rsplit("/", 1)[-1], []).append(json.loads(message.data))
+        except (McapError, EOFError, struct.error, ValueError):
+            pass  # the end of a log whose writer was killed
+    return out

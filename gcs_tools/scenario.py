@@ -1,0 +1,214 @@
+"""`tri-gcs scenario run`: start tri-sim and tri-autopilot, fly the scenario over MAVLink, report.
+
+Each controller the scenario lists is one run with its own processes on free ports; the
+faults are injected over MAVLink at their sim times, exactly as a user would from a GCS.
+Processes are always reaped: on success, on error and on Ctrl-C.
+"""
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from sim.scenario import Scenario, load_scenario
+
+from . import inject
+from .connection import GcsClient, GcsError, mav
+from .log import TelemetryLogger
+from .report import build_report
+
+LOG_RATE_HZ = 500.0
+LOG_STREAMS = (mav.MAVLINK_MSG_ID_ATTITUDE, mav.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW, mav.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT,
+               mav.MAVLINK_MSG_ID_DEBUG_VECT, mav.MAVLINK_MSG_ID_ATTITUDE_TARGET, 115)
+QUIET_STREAMS = (mav.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,)
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _console_script(name: str) -> list[str]:
+    """The installed console script, or the module run by this interpreter (works from a checkout)."""
+    found = shutil.which(name, path=os.pathsep.join([str(Path(sys.executable).parent), os.environ.get("PATH", "")]))
+    if found:
+        return [found]
+    module = {"tri-sim": "sim.cli", "tri-autopilot": "autopilot.cli"}[name]
+    return [sys.executable, "-m", module]
+
+
+@dataclass
+class SitlProcesses:
+    """A tri-sim + tri-autopilot pair in lockstep on free ports, talking to one udpin GCS port."""
+
+    airframe: str = "paper"
+    plant: str = "ideal"
+    controller: str = "ftc"
+    estimator: str = "truth"
+    scenario_path: Path | None = None
+    seed: int = 0
+    params: dict = field(default_factory=dict)
+    log_dir: Path | None = None
+    extra_gcs: list[str] = field(default_factory=list)
+
+    def start(self) -> "SitlProcesses":
+        self.sim_port = free_udp_port()
+        self.gcs_port = free_udp_port()
+        self.log_dir = Path(self.log_dir) if self.log_dir else None
+        sim_cmd = [*_console_script("tri-sim"), "--plant", self.plant, "--airframe", self.airframe,
+                   "--bind", f"127.0.0.1:{self.sim_port}", "--lockstep", "--seed", str(self.seed)]
+        if self.scenario_path:
+            sim_cmd += ["--scenario", str(self.scenario_path)]
+        ap_cmd = [*_console_script("tri-autopilot"), "--sim", f"127.0.0.1:{self.sim_port}",
+                  "--gcs", f"udpout:127.0.0.1:{self.gcs_port}", "--controller", self.controller,
+                  "--airframe", self.airframe, "--estimator", self.estimator, "--lockstep"]
+        for endpoint in self.extra_gcs:
+            ap_cmd += ["--gcs", endpoint]
+        for name, value in self.params.items():
+            ap_cmd += ["--param", f"{name}={value}"]
+        self.outputs = []
+        self.procs = []
+        for name, cmd in (("sim", sim_cmd), ("autopilot", ap_cmd)):
+            if self.log_dir:
+                self.log_dir.mkdir(parents=True, exist_ok=True)
+                out = open(self.log_dir / f"{self.controller}_{name}.log", "w")
+            else:
+                out = subprocess.DEVNULL
+            self.outputs.append(out)
+            self.procs.append(subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                               start_new_session=True))
+        return self
+
+    @property
+    def gcs_endpoint(self) -> str:
+        return f"udpin:127.0.0.1:{self.gcs_port}"
+
+    def alive(self) -> bool:
+        return all(p.poll() is None for p in self.procs)
+
+    def stop(self) -> None:
+        for p in getattr(self, "procs", []):
+            if p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+        for p in getattr(self, "procs", []):
+            try:
+                p.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                os.killpg(p.pid, signal.SIGKILL)
+                p.wait()
+        for out in getattr(self, "outputs", []):
+            if out is not subprocess.DEVNULL:
+                out.close()
+
+    def __enter__(self):
+        return self.start()
+
+    def __exit__(self, *exc):
+        self.stop()
+
+
+def prepare(client: GcsClient, rate_hz: float = LOG_RATE_HZ) -> None:
+    """Streams the report needs, at rate_hz; the ones it does not need, off."""
+    for msg_id in LOG_STREAMS:
+        if client.set_message_rate(msg_id, rate_hz) != mav.MAV_RESULT_ACCEPTED:
+            raise GcsError(f"autopilot refused to stream message {msg_id}")
+    for msg_id in QUIET_STREAMS:
+        client.set_message_rate(msg_id, 0)
+
+
+def apply_fault(client: GcsClient, fault, configured: bool = False) -> int:
+    """`configured`: the SIM_ parameters were set ahead, so only the command is sent (no latency)."""
+    if fault.kind == "servo_stuck":
+        if configured:
+            return inject.send_servo_stuck(client, fault.instance)
+        return inject.servo_stuck(client, fault.instance, fault.angle_deg)
+    if fault.kind == "motor_loss":
+        return inject.motor_loss(client, fault.instance, fault.factor)
+    if fault.kind == "motor_off":
+        return inject.motor_loss(client, fault.instance, 0.0)
+    return inject.clear(client)
+
+
+def fly(client: GcsClient, sc: Scenario, progress=None, wall_timeout_s: float | None = None) -> float:
+    """Arm, follow the set-point schedule, inject faults at their sim times; returns sim speed ×."""
+    _, reason = client.param_set("SYS_FAILURE_EN", 1)
+    if reason:
+        raise GcsError(f"SYS_FAILURE_EN refused: {reason}")
+    if client.arm(True) != mav.MAV_RESULT_ACCEPTED:
+        raise GcsError("arming refused")
+    events = [(f.t_s, "fault", f) for f in sc.faults]
+    events += [(sp["t_s"], "setpoint", sp) for sp in sc.setpoints]
+    events.sort(key=lambda e: e[0])
+    configured = None
+
+    def configure_next():  # set the next stuck angle ahead of time: injection is then one command
+        upcoming = [f for t, kind, f in events if kind == "fault" and f.kind == "servo_stuck"]
+        if upcoming:
+            inject.configure_servo_stuck(client, upcoming[0].angle_deg)
+            return upcoming[0]
+        return None
+
+    configured = configure_next()
+    start_wall, start_sim = time.monotonic(), client.sim_time_s
+    deadline = time.monotonic() + (wall_timeout_s or max(120.0, sc.duration_s * 5))
+    next_report = 0.0
+    while client.sim_time_s < sc.duration_s:
+        if time.monotonic() > deadline:
+            raise GcsError(f"scenario did not reach t={sc.duration_s:g}s (at {client.sim_time_s:.2f}s)")
+        client.pump(0.05)
+        while events and client.sim_time_s >= events[0][0]:
+            _, kind, item = events.pop(0)
+            if kind == "setpoint":
+                for name, value in zip(("SP_ROLL_DEG", "SP_PITCH_DEG", "SP_YAW_DEG"), item["eta_deg"]):
+                    client.param_set(name, value)
+            else:
+                result = apply_fault(client, item, configured=item is configured)
+                if result != mav.MAV_RESULT_ACCEPTED:
+                    raise GcsError(f"fault {item.kind} at {item.t_s:g}s refused: MAV_RESULT {result}")
+                if item is configured:
+                    configured = configure_next()
+        if progress and client.sim_time_s >= next_report:
+            progress(client.sim_time_s)
+            next_report = client.sim_time_s + 5.0
+    wall = time.monotonic() - start_wall
+    client.arm(False)
+    return (client.sim_time_s - start_sim) / wall if wall > 0 else 0.0
+
+
+def run_scenario(path: str | Path, out_dir: str | Path, controllers: list[str] | None = None, log=print) -> dict:
+    sc = load_scenario(path)
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    logs, speeds = {}, []
+    for controller in controllers or sc.controllers:
+        log(f"[{sc.name}] {controller}: starting tri-sim ({sc.plant}, {sc.airframe}) and tri-autopilot")
+        params = dict(sc.params)
+        if sc.thrust_n is not None:
+            params["THR_HOVER_N"] = sc.thrust_n
+        sitl = SitlProcesses(sc.airframe, sc.plant, controller, sc.estimator, sc.path, sc.seed, params, out_dir)
+        mcap_path = out_dir / f"{controller}.mcap"
+        with sitl:
+            client = GcsClient(sitl.gcs_endpoint)
+            logger = TelemetryLogger(mcap_path, out_dir / f"{controller}.tlog")
+            try:
+                client.wait_heartbeat(15.0)
+                prepare(client)
+                client.listeners.append(logger)
+                speed = fly(client, sc, progress=lambda t: log(f"[{sc.name}] {controller}: t={t:5.1f}s / "
+                                                                f"{sc.duration_s:g}s"))
+            finally:
+                logger.close()
+                client.close()
+        speeds.append(speed)
+        logs[controller] = mcap_path
+        log(f"[{sc.name}] {controller}: done at {speed:.1f}x real time, {logger.count} messages -> {mcap_path}")
+    report = build_report(logs, out_dir, sc.name, sc.fault_time_s, sim_speed_x=round(min(speeds), 2))
+    log(f"[{sc.name}] report: {out_dir / 'report.md'}")
+    return report
