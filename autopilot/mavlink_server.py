@@ -75,7 +75,15 @@ class GcsServer:
             g.link.send(msg)
 
     def statustext(self, text: str, severity: int = mav.MAV_SEVERITY_INFO) -> None:
-        self.send_all(mav.MAVLink_statustext_message(severity, text.encode()[:50]))
+        """Texts over 50 bytes go out in chunks sharing an id (MAVLink 2 STATUSTEXT.id/chunk_seq)."""
+        data = text.encode()
+        if len(data) <= 50:
+            self.send_all(mav.MAVLink_statustext_message(severity, data))
+            return
+        self._text_id = getattr(self, "_text_id", 0) % 65535 + 1
+        chunks = [data[i:i + 50] for i in range(0, len(data), 50)]
+        for seq, chunk in enumerate(chunks):
+            self.send_all(mav.MAVLink_statustext_message(severity, chunk, self._text_id, seq))
 
     def _ack(self, g: GcsLink, msg, command: int, result: int) -> None:
         g.link.send(mav.MAVLink_command_ack_message(command, result, 0, 0, msg.get_srcSystem(),
@@ -138,8 +146,10 @@ class GcsServer:
                 if interval is None:
                     continue
                 due = g.next_due_s.get(mid)
-                if due is None or clock_s >= due or clock_s < due - 2 * interval:
-                    g.next_due_s[mid] = clock_s + interval
+                if due is None or clock_s >= due - 1e-9 or clock_s < due - 2 * interval:
+                    # keep the phase (due + interval) so the mean rate is exact on a 2 ms clock
+                    late = due is None or clock_s - due > interval or clock_s < due - 2 * interval
+                    g.next_due_s[mid] = clock_s + interval if late else due + interval
                     for msg in self.ap.stream_messages(mid):
                         g.link.send(msg)
 
@@ -214,7 +224,7 @@ class GcsServer:
             reg.set(name, value)
             self.ap.on_param_changed(name)
         except ParamError as exc:
-            self.statustext(str(exc)[:50], mav.MAV_SEVERITY_WARNING)
+            self.statustext(str(exc), mav.MAV_SEVERITY_WARNING)
             if name not in reg.names():
                 return
         self._send_param(g, name)

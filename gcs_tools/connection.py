@@ -36,6 +36,8 @@ class GcsClient:
         self.latest: dict[str, object] = {}
         self.statustexts: list[str] = []
         self.sim_time_s = 0.0
+        self._leftover: list = []
+        self._text_id = 0
 
     @property
     def mav(self):
@@ -58,26 +60,39 @@ class GcsClient:
             kind = msg.get_type()
             if kind == "BAD_DATA":
                 continue
-            if msg.get_srcSystem() != self.target_system:
+            # pymavlink leaves the header of a message outside its dialect unset: read it from the frame
+            source = msg.get_msgbuf()[5] if kind.startswith("UNKNOWN") else msg.get_srcSystem()
+            if source != self.target_system:
                 continue
             out.append(msg)
             self.latest[kind] = msg
             if kind == "ATTITUDE":
                 self.sim_time_s = msg.time_boot_ms / 1000.0
             elif kind == "STATUSTEXT":
-                self.statustexts.append(msg.text)
+                if msg.id and msg.chunk_seq > 0 and self._text_id == msg.id:
+                    self.statustexts[-1] += msg.text  # a long text arrives in chunks sharing an id
+                else:
+                    self.statustexts.append(msg.text)
+                self._text_id = msg.id
             for listener in self.listeners:
                 listener(msg)
         return out
 
     def wait(self, predicate: Callable, timeout_s: float):
+        """The first message from now on that matches; the rest of its batch is kept for the next wait."""
         deadline = time.monotonic() + timeout_s
         while True:
-            remaining = deadline - time.monotonic()
-            for msg in self.pump(max(0.0, min(remaining, 0.05))):
+            batch, self._leftover = self._leftover, []
+            if not batch:
+                remaining = deadline - time.monotonic()
+                batch = self.pump(max(0.0, min(remaining, 0.05)))
+                if not batch and remaining <= 0:
+                    return None
+            for i, msg in enumerate(batch):
                 if predicate(msg):
+                    self._leftover = batch[i + 1:]
                     return msg
-            if remaining <= 0:
+            if time.monotonic() > deadline:
                 return None
 
     def wait_type(self, kind: str, timeout_s: float, where: Callable | None = None):

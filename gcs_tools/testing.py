@@ -1,0 +1,221 @@
+"""SITL testing for users: a pytest plugin (`tri_sitl`, `tri_sitl_factory`) and the `Sitl` handle.
+
+    def test_pitch_holds_after_stuck_servo(tri_sitl):
+        tri_sitl.arm()
+        tri_sitl.run_for(5.0)
+        tri_sitl.inject_servo_stuck(angle_deg=-5.0)
+        tri_sitl.assert_attitude_within((1.0, 1.0, 3.0), for_s=20.0)
+
+Every wait is in sim time (lockstep), so a test means the same on a slow CI machine.
+On failure the MCAP log and both processes' output are kept and their paths printed.
+"""
+from __future__ import annotations
+
+import math
+import shutil
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from . import inject
+from .connection import GcsClient, GcsError, mav
+from .log import TelemetryLogger
+from .scenario import SitlProcesses, prepare
+
+
+class Sitl:
+    """One tri-sim + tri-autopilot pair in lockstep, driven over MAVLink by pymavlink."""
+
+    def __init__(self, log_dir: Path, airframe: str = "paper", plant: str = "ideal", controller: str = "ftc",
+                 estimator: str = "truth", scenario: str | Path | None = None, seed: int = 0,
+                 params: dict | None = None, telemetry_hz: float = 100.0):
+        self.log_dir = Path(log_dir)
+        self.processes = SitlProcesses(airframe, plant, controller, estimator,
+                                       Path(scenario) if scenario else None, seed, dict(params or {}), self.log_dir)
+        self.telemetry_hz = telemetry_hz
+        self.mcap_path = self.log_dir / f"{controller}.mcap"
+        self._samples: dict[str, list] = {"truth": [], "estimate": []}
+        self.client: GcsClient | None = None
+        self.logger: TelemetryLogger | None = None
+
+    # --- lifecycle -----------------------------------------------------------------------------
+    def start(self) -> "Sitl":
+        self.processes.start()
+        self.client = GcsClient(self.processes.gcs_endpoint)
+        self.client.wait_heartbeat(20.0)
+        prepare(self.client, self.telemetry_hz)
+        self.logger = TelemetryLogger(self.mcap_path)
+        self.client.listeners += [self.logger, self._record]
+        return self
+
+    def stop(self) -> None:
+        if self.logger:
+            self.logger.close()
+        if self.client:
+            self.client.close()
+        self.processes.stop()
+
+    @property
+    def output_paths(self) -> list[Path]:
+        return [self.mcap_path, *sorted(self.log_dir.glob("*.log"))]
+
+    def _record(self, msg) -> None:
+        kind = msg.get_type()
+        if kind == "HIL_STATE_QUATERNION":
+            w, x, y, z = msg.attitude_quaternion
+            eta = (math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y)),
+                   math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x)))),
+                   math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
+            self._samples["truth"].append((msg.time_usec / 1e6, *map(math.degrees, eta)))
+        elif kind == "ATTITUDE":
+            self._samples["estimate"].append((msg.time_boot_ms / 1e3, math.degrees(msg.roll),
+                                              math.degrees(msg.pitch), math.degrees(msg.yaw)))
+
+    # --- time ----------------------------------------------------------------------------------
+    @property
+    def sim_time_s(self) -> float:
+        return self.client.sim_time_s
+
+    def run_for(self, sim_s: float) -> None:
+        """Let the simulation advance by sim_s seconds of sim time."""
+        target = self.sim_time_s + sim_s
+        if not self.client.wait_sim_time(target, timeout_s=30.0 + 5.0 * sim_s):
+            raise GcsError(f"simulation stalled at t={self.sim_time_s:.3f}s before reaching {target:.3f}s "
+                           f"(processes alive: {self.processes.alive()})")
+
+    # --- actions -------------------------------------------------------------------------------
+    def arm(self) -> None:
+        result = self.client.arm(True)
+        if result != mav.MAV_RESULT_ACCEPTED:
+            raise GcsError(f"arming refused: MAV_RESULT {result}")
+
+    def disarm(self) -> None:
+        self.client.arm(False)
+
+    def set_param(self, name: str, value: float) -> float:
+        echoed, reason = self.client.param_set(name, value)
+        if reason:
+            raise GcsError(f"{name}={value:g} refused: {reason}")
+        return echoed
+
+    def get_param(self, name: str) -> float:
+        return self.client.param_get(name)
+
+    def _failure_injection(self) -> None:
+        if self.client.param_get("SYS_FAILURE_EN") != 1:
+            self.set_param("SYS_FAILURE_EN", 1)
+
+    def inject_servo_stuck(self, angle_deg: float | None = None, instance: int = 1) -> None:
+        self._failure_injection()
+        result = inject.servo_stuck(self.client, instance, angle_deg)
+        if result != mav.MAV_RESULT_ACCEPTED:
+            raise GcsError(f"servo-stuck injection refused: MAV_RESULT {result}")
+
+    def inject_motor_loss(self, instance: int, factor: float = 0.0) -> None:
+        self._failure_injection()
+        result = inject.motor_loss(self.client, instance, factor)
+        if result != mav.MAV_RESULT_ACCEPTED:
+            raise GcsError(f"motor-loss injection refused: MAV_RESULT {result}")
+
+    def clear_faults(self) -> None:
+        self._failure_injection()
+        if inject.clear(self.client) != mav.MAV_RESULT_ACCEPTED:
+            raise GcsError("clearing faults refused")
+
+    def set_attitude_target(self, roll_deg: float = 0.0, pitch_deg: float = 0.0, yaw_deg: float = 0.0) -> None:
+        """Attitude set-point via the SP_* parameters (the same registry SET_ATTITUDE_TARGET writes)."""
+        for name, value in zip(("SP_ROLL_DEG", "SP_PITCH_DEG", "SP_YAW_DEG"), (roll_deg, pitch_deg, yaw_deg)):
+            self.set_param(name, value)
+        self._target = (roll_deg, pitch_deg, yaw_deg)
+
+    # --- telemetry and assertions ------------------------------------------------------------------
+    def telemetry(self, source: str = "truth") -> dict[str, np.ndarray]:
+        """What was received so far: t_s and roll/pitch/yaw in degrees ('truth' or 'estimate')."""
+        a = np.array(self._samples[source]) if self._samples[source] else np.zeros((0, 4))
+        return {"t_s": a[:, 0], "roll_deg": a[:, 1], "pitch_deg": a[:, 2], "yaw_deg": a[:, 3]}
+
+    def _errors_since(self, t0: float, target) -> tuple[np.ndarray, np.ndarray]:
+        tel = self.telemetry()
+        keep = tel["t_s"] >= t0
+        eta = np.stack([tel["roll_deg"], tel["pitch_deg"], tel["yaw_deg"]], axis=1)[keep]
+        err = eta - np.array(target)
+        err[:, 2] = (err[:, 2] + 180.0) % 360.0 - 180.0
+        return tel["t_s"][keep], err
+
+    def wait_attitude(self, roll_deg: float = 0.0, pitch_deg: float = 0.0, yaw_deg: float = 0.0,
+                      tol_deg: float = 1.0, within_s: float = 10.0) -> float:
+        """Wait (sim time) until every axis is within tol_deg of the target; returns that sim time."""
+        start = self.sim_time_s
+        target = (roll_deg, pitch_deg, yaw_deg)
+        while self.sim_time_s < start + within_s:
+            self.run_for(min(0.1, start + within_s - self.sim_time_s) or 0.1)
+            t, err = self._errors_since(start, target)
+            inside = np.abs(err).max(axis=1) <= tol_deg
+            if inside.any():
+                return float(t[np.argmax(inside)])
+        t, err = self._errors_since(start, target)
+        worst = np.abs(err).max(axis=0) if len(err) else [float("nan")] * 3
+        raise AssertionError(f"attitude did not reach {target} ± {tol_deg}° within {within_s:g} s of sim time; "
+                             f"closest per axis {np.round(worst, 3).tolist()}°. Logs: "
+                             + ", ".join(map(str, self.output_paths)))
+
+    def assert_attitude_within(self, bounds_deg, for_s: float, target_deg=None) -> None:
+        """Run for `for_s` sim seconds; every sample's |error| per axis must stay within bounds_deg."""
+        target = target_deg if target_deg is not None else getattr(self, "_target", (0.0, 0.0, 0.0))
+        start = self.sim_time_s
+        self.run_for(for_s)
+        t, err = self._errors_since(start, target)
+        if len(err) == 0:
+            raise AssertionError("no attitude telemetry received")
+        bounds = np.broadcast_to(np.asarray(bounds_deg, dtype=float), (3,))
+        excess = np.abs(err) / bounds
+        k, axis = np.unravel_index(np.argmax(excess), excess.shape)
+        if excess[k, axis] > 1.0:
+            name = ("roll", "pitch", "yaw")[axis]
+            raise AssertionError(
+                f"{name} error {err[k, axis]:+.3f}° at sim t={t[k]:.3f}s exceeds ±{bounds[axis]:g}° "
+                f"(worst sample of {len(err)} over {for_s:g} s). Logs: " + ", ".join(map(str, self.output_paths)))
+
+
+# --- the pytest plugin ------------------------------------------------------------------------------
+@pytest.hookimpl(hookwrapper=True, tryfirst=True)
+def pytest_runtest_makereport(item, call):
+    outcome = yield
+    report = outcome.get_result()
+    setattr(item, f"_tri_rep_{report.when}", report)
+
+
+@pytest.fixture
+def tri_sitl_factory(request):
+    """Start `Sitl`s with custom airframe, plant, controller, estimator, scenario, seed, params."""
+    handles: list[Sitl] = []
+    base = Path(tempfile.mkdtemp(prefix=f"tri_sitl_{request.node.name[:40]}_"))
+
+    def make(**kwargs) -> Sitl:
+        handle = Sitl(base / f"run{len(handles)}", **kwargs)
+        handles.append(handle)
+        try:
+            return handle.start()
+        except BaseException:
+            handle.stop()
+            raise
+
+    yield make
+    for handle in handles:
+        handle.stop()
+    failed = any(getattr(getattr(request.node, f"_tri_rep_{w}", None), "failed", False)
+                 for w in ("setup", "call"))
+    if failed:
+        paths = [str(p) for h in handles for p in h.output_paths if p.exists()]
+        print(f"\ntri_sitl: logs kept for the failed test {request.node.nodeid}:\n  " + "\n  ".join(paths))
+        request.node.add_report_section("call", "tri_sitl logs", "\n".join(paths))
+    else:
+        shutil.rmtree(base, ignore_errors=True)
+
+
+@pytest.fixture
+def tri_sitl(tri_sitl_factory) -> Sitl:
+    """The paper's airframe on the ideal plant with the FTC, truth attitude, lockstep."""
+    return tri_sitl_factory()

@@ -1,0 +1,126 @@
+"""tri-sim as a real process over real UDP: lockstep, determinism, garbage, injection, re-sync."""
+import os
+import socket
+
+import pytest
+
+from autopilot.mavio import mav
+from tests.conftest import free_udp_port, recv_until
+
+
+HELLO = mav.MAVLink_heartbeat_message(15, 0, 0, 0, 3, 3)
+
+
+def _step(link, sensor, controls=(0.05, 0.05, 0.1, 0.0)):
+    link.send(mav.MAVLink_hil_actuator_controls_message(sensor.time_usec, list(controls) + [0.0] * 12, 0, 1))
+
+
+def _fly(link, steps, controls_for=lambda k: (0.05 * (k % 7), 0.03, 0.1, 0.2)):
+    """Answer `steps` lockstep sensor packets; returns the truth states received."""
+    states = []
+    expected = None
+    while len(states) < steps:
+        msg = recv_until(link, lambda m: m.get_type() in ("HIL_SENSOR", "HIL_STATE_QUATERNION"), 5.0,
+                         hello=HELLO if expected is None else None)
+        assert msg is not None, f"no sensor packet after {len(states)} steps"
+        if msg.get_type() == "HIL_STATE_QUATERNION":
+            states.append((msg.time_usec, tuple(msg.attitude_quaternion), msg.rollspeed, msg.pitchspeed,
+                           msg.yawspeed))
+            continue
+        assert expected is None or msg.time_usec == expected, "lockstep: sim time advances one period per reply"
+        _step(link, msg, controls_for(len(states)))
+        expected = msg.time_usec + 2000
+    return states
+
+
+def test_lockstep_is_deterministic_over_udp(spawn, fake_autopilot, tmp_path):
+    scenario = tmp_path / "noisy.toml"
+    scenario.write_text('name = "noisy"\n[noise]\ngyro_rad_s = 0.01\naccel_m_s2 = 0.2\nmag_gauss = 0.01\n'
+                        '[disturbance]\nrandom_std = [0.3, 0.3, 0.3]\n')
+    runs = []
+    for _ in range(2):
+        port = free_udp_port()
+        sim = spawn("tri-sim", "--bind", f"127.0.0.1:{port}", "--scenario", scenario, "--seed", 42, "--quiet")
+        runs.append(_fly(fake_autopilot(port), 1500))
+        assert sim.stop() == 0
+    assert runs[0] == runs[1]
+    assert runs[0][-1][1] != runs[0][0][1]  # the vehicle did move: the comparison is not vacuous
+
+
+def test_sim_waits_for_the_reply_and_resends(spawn, fake_autopilot):
+    port = free_udp_port()
+    spawn("tri-sim", "--bind", f"127.0.0.1:{port}", "--quiet")
+    link = fake_autopilot(port)
+    first = recv_until(link, lambda m: m.get_type() == "HIL_SENSOR", 5.0, hello=HELLO)
+    again = recv_until(link, lambda m: m.get_type() == "HIL_SENSOR", 5.0)  # no reply sent: same step again
+    assert first.time_usec == again.time_usec == 0
+
+
+def test_garbage_does_not_stop_the_sim(spawn, fake_autopilot):
+    port = free_udp_port()
+    sim = spawn("tri-sim", "--bind", f"127.0.0.1:{port}")
+    link = fake_autopilot(port)
+    junk = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    for i in range(500):
+        junk.sendto(os.urandom(1 + i % 300), ("127.0.0.1", port))
+    junk.sendto(b"\xfd\x09\x00\x00\x00\x01\x01\x00\x00\x00" + b"\x00" * 11, ("127.0.0.1", port))  # bad CRC
+    states = _fly(link, 200)
+    assert states[-1][0] > states[0][0]
+    assert sim.stop() == 0
+    assert "bad datagrams ignored" in sim.output()
+
+
+def test_inject_failure_acks_and_unknown_commands_are_unsupported(spawn, fake_autopilot):
+    port = free_udp_port()
+    spawn("tri-sim", "--bind", f"127.0.0.1:{port}", "--quiet")
+    link = fake_autopilot(port)
+    _fly(link, 5)
+    link.send(mav.MAVLink_command_long_message(1, 160, mav.MAV_CMD_INJECT_FAILURE, 0,
+                                               mav.FAILURE_UNIT_SYSTEM_SERVO, mav.FAILURE_TYPE_STUCK, 1, 0, 0, 0, 0))
+    ack = recv_until(link, lambda m: m.get_type() == "COMMAND_ACK", 2.0)
+    assert ack.command == mav.MAV_CMD_INJECT_FAILURE and ack.result == mav.MAV_RESULT_ACCEPTED
+    link.send(mav.MAVLink_command_long_message(1, 160, mav.MAV_CMD_INJECT_FAILURE, 0,
+                                               mav.FAILURE_UNIT_SYSTEM_MOTOR, mav.FAILURE_TYPE_OFF, 7, 0, 0, 0, 0))
+    ack = recv_until(link, lambda m: m.get_type() == "COMMAND_ACK", 2.0)
+    assert ack.result == mav.MAV_RESULT_DENIED  # there is no motor 7
+    link.send(mav.MAVLink_command_long_message(1, 160, mav.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 0, 0))
+    ack = recv_until(link, lambda m: m.get_type() == "COMMAND_ACK", 2.0)
+    assert ack.command == mav.MAV_CMD_NAV_TAKEOFF and ack.result == mav.MAV_RESULT_UNSUPPORTED
+
+
+def test_sim_parameters_reject_out_of_range_and_echo(spawn, fake_autopilot):
+    port = free_udp_port()
+    spawn("tri-sim", "--bind", f"127.0.0.1:{port}", "--quiet")
+    link = fake_autopilot(port)
+    setting = mav.MAVLink_param_set_message(1, 160, b"SIM_SRV_STK_DEG", -2.5, mav.MAV_PARAM_TYPE_REAL32)
+    echo = recv_until(link, lambda m: m.get_type() == "PARAM_VALUE", 5.0, hello=setting)
+    assert echo.param_id == "SIM_SRV_STK_DEG" and echo.param_value == -2.5
+    link.send(mav.MAVLink_param_set_message(1, 160, b"SIM_SRV_STK_DEG", float("nan"), mav.MAV_PARAM_TYPE_REAL32))
+    echo = recv_until(link, lambda m: m.get_type() == "PARAM_VALUE", 2.0)
+    assert echo.param_value == -2.5  # NaN rejected, old value echoed
+
+
+def test_restarted_autopilot_resyncs_without_restarting_the_sim(spawn, fake_autopilot):
+    port = free_udp_port()
+    spawn("tri-sim", "--bind", f"127.0.0.1:{port}", "--quiet")
+    first = fake_autopilot(port)
+    before = _fly(first, 50)
+    first.close()  # the autopilot dies; a new one (new port) appears
+    second = fake_autopilot(port)
+    msg = recv_until(second, lambda m: m.get_type() == "HIL_SENSOR", 5.0, hello=HELLO)
+    assert msg.time_usec >= before[-1][0]  # continues from where it was, not from 0
+    _step(second, msg)
+    nxt = recv_until(second, lambda m: m.get_type() == "HIL_SENSOR", 5.0)
+    assert nxt.time_usec == msg.time_usec + 2000
+
+
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
+def test_sim_exits_cleanly_on_signals(spawn, sig):
+    import signal
+    import time
+
+    port = free_udp_port()
+    sim = spawn("tri-sim", "--bind", f"127.0.0.1:{port}", "--quiet")
+    time.sleep(0.5)
+    sim.p.send_signal(getattr(signal, sig))
+    assert sim.p.wait(timeout=5) == 0
