@@ -100,7 +100,7 @@ def read_mcap(path: str | Path) -> dict[str, list[dict]]:
     with open(path, "rb") as fh:
         reader = NonSeekingReader(fh)
         try:
-            for _schema, channel, message in reader.iter_messages():
+            for _schema, channel, message in reader.iter_messages(log_time_order=False):
                 out.setdefault(channel.topic.rsplit("/", 1)[-1], []).append(json.loads(message.data))
         except (McapError, EOFError, struct.error, ValueError):
             pass  # the end of a log whose writer was killed

@@ -1,0 +1,89 @@
+"""MCAP logging survives SIGKILL; the report's metrics on data with known answers."""
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gcs_tools.log import read_mcap
+from gcs_tools.report import RunData, markdown_table, metrics
+
+
+def test_killed_logger_leaves_a_readable_mcap(tmp_path, spawn):
+    from tests.conftest import free_udp_port
+
+    sim_port, gcs_port = free_udp_port(), free_udp_port()
+    spawn("tri-sim", "--bind", f"127.0.0.1:{sim_port}", "--quiet")
+    spawn("tri-autopilot", "--sim", f"127.0.0.1:{sim_port}", "--gcs", f"udpout:127.0.0.1:{gcs_port}", "--quiet")
+    out = tmp_path / "killed.mcap"
+    logger = subprocess.Popen([sys.executable, "-m", "gcs_tools.cli", "--connect", f"udpin:127.0.0.1:{gcs_port}",
+                               "log", "--out", str(out), "--tlog", str(tmp_path / "killed.tlog"), "--rate-hz", "100"],
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    time.sleep(6.0)
+    logger.send_signal(signal.SIGKILL)
+    logger.wait()
+    msgs = read_mcap(out)
+    att = msgs.get("ATTITUDE", [])
+    assert len(att) > 100, f"only {len(att)} ATTITUDE messages survived"
+    # everything but roughly the last second is there: the flush interval is 1 s
+    assert out.stat().st_size > 0 and (tmp_path / "killed.tlog").stat().st_size > 0
+    assert {"HEARTBEAT", "SERVO_OUTPUT_RAW", "NAMED_VALUE_FLOAT"} <= set(msgs)
+
+
+def test_clean_logger_writes_a_complete_file_the_mcap_reader_indexes(tmp_path, spawn):
+    from mcap.reader import make_reader
+
+    from tests.conftest import free_udp_port
+
+    sim_port, gcs_port = free_udp_port(), free_udp_port()
+    spawn("tri-sim", "--bind", f"127.0.0.1:{sim_port}", "--quiet")
+    spawn("tri-autopilot", "--sim", f"127.0.0.1:{sim_port}", "--gcs", f"udpout:127.0.0.1:{gcs_port}", "--quiet")
+    out = tmp_path / "clean.mcap"
+    done = subprocess.run([sys.executable, "-m", "gcs_tools.cli", "--connect", f"udpin:127.0.0.1:{gcs_port}", "log",
+                           "--out", str(out), "--duration", "3"], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    with open(out, "rb") as fh:
+        summary = make_reader(fh).get_summary()
+    topics = {c.topic for c in summary.channels.values()}
+    assert "/mavlink/ATTITUDE" in topics
+    assert all(s.encoding == "jsonschema" for s in summary.schemas.values())
+    assert summary.statistics.message_count > 100
+
+
+def _run(errors_deg, t_s):
+    eta = np.array(errors_deg, dtype=float)
+    return RunData("x", np.array(t_s, dtype=float), eta, np.zeros_like(eta), "test", {}, None, None)
+
+
+def test_metrics_split_pre_and_post_fault():
+    t = np.arange(0, 40, 0.01)
+    err = np.zeros((len(t), 3))
+    err[t >= 30, 1] = 2.0  # pitch offset after the fault
+    err[(t >= 10) & (t < 30), 0] = -0.5
+    m = metrics(_run(err, t), 30.0)
+    assert m["pre_fault"]["max_abs_deg"] == [0.5, 0.0, 0.0]
+    assert m["pre_fault"]["max_signed_deg"][0] == -0.5
+    assert m["post_fault"]["mean_deg"] == [0.0, 2.0, 0.0]
+    assert m["post_fault"]["rms_deg"] == [0.0, 2.0, 0.0]
+    assert not m["diverged"]
+
+
+def test_metrics_cut_at_divergence():
+    t = np.arange(0, 40, 0.01)
+    err = np.zeros((len(t), 3))
+    err[t >= 31.0, 2] = 90.0
+    err[(t >= 30) & (t < 31), 2] = 1.0
+    m = metrics(_run(err, t), 30.0)
+    assert m["diverged"] and m["diverged_at_s"] == pytest.approx(31.0)
+    assert m["post_fault"]["max_abs_deg"][2] == 1.0  # only the samples before leaving ±60°
+
+
+def test_markdown_has_paper_columns():
+    t = np.arange(0, 40, 0.01)
+    m = metrics(_run(np.zeros((len(t), 3)), t), 30.0)
+    text = markdown_table("demo", {"ftc": m, "smc": m}, 30.0, 12.0)
+    assert "ftc (paper)" in text and "-1.0050°" in text and "4.3880°" in text

@@ -1,0 +1,54 @@
+"""The paper's scenario end to end: tri-gcs starts sim + autopilot, injects over MAVLink, logs, reports."""
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture(scope="module")
+def paper_report(tmp_path_factory):
+    out = tmp_path_factory.mktemp("paper_table1")
+    done = subprocess.run([sys.executable, "-m", "gcs_tools.cli", "scenario", "run",
+                           str(ROOT / "scenarios" / "paper_table1.toml"), "--out", str(out)],
+                          capture_output=True, text=True, timeout=900)
+    assert done.returncode == 0, done.stderr[-3000:]
+    return out, json.loads((out / "report.json").read_text())
+
+
+def test_ftc_post_fault_within_the_papers_result(paper_report):
+    _, report = paper_report
+    ftc = report["runs"]["ftc"]
+    assert not ftc["diverged"]
+    assert ftc["attitude_source"].startswith("sim truth")
+    roll, pitch, yaw = ftc["post_fault"]["max_abs_deg"]
+    assert roll <= 1.0 and pitch <= 1.0 and yaw <= 2.5, ftc["post_fault"]
+    assert ftc["post_fault"]["samples"] > 10000  # 500 Hz over 30 s, minus what UDP dropped
+
+
+def test_ftc_beats_smc_on_pitch_and_yaw_rms(paper_report):
+    _, report = paper_report
+    ftc, smc = report["runs"]["ftc"], report["runs"]["smc"]
+    for axis in (1, 2):
+        assert ftc["post_fault"]["rms_deg"][axis] < smc["post_fault"]["rms_deg"][axis]
+
+
+def test_fault_was_injected_over_mavlink_at_its_time(paper_report):
+    _, report = paper_report
+    for run in report["runs"].values():
+        assert run["fault_angle_deg"] == pytest.approx(-2.5)
+        assert 30.0 <= run["fault_detected_at_s"] < 30.5
+
+
+def test_report_files(paper_report):
+    out, report = paper_report
+    md = (out / "report.md").read_text()
+    assert "ftc (paper)" in md and "smc (ours)" in md
+    for name in ("attitude", "forces_n", "tilt", "lambda", "pwm"):
+        png = out / f"{name}.png"
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert (out / "ftc.mcap").stat().st_size > 0 and (out / "smc.tlog").stat().st_size > 0
+    assert report["sim_speed_x"] > 1.0
