@@ -1,0 +1,59 @@
+"""Fly an attitude set-point sequence with SET_ATTITUDE_TARGET, stick the tail servo, watch.
+
+Start the vehicle first (two terminals):
+    tri-sim --realtime
+    tri-autopilot --realtime
+then: python examples/fly_and_inject.py  (it listens where the autopilot sends: udpin:0.0.0.0:14550)
+"""
+import math
+import os
+import sys
+import time
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil  # noqa: E402
+
+mav = mavutil.mavlink
+
+
+def quaternion(roll_deg, pitch_deg, yaw_deg):
+    r, p, y = (math.radians(a) / 2 for a in (roll_deg, pitch_deg, yaw_deg))
+    return [math.cos(r) * math.cos(p) * math.cos(y) + math.sin(r) * math.sin(p) * math.sin(y),
+            math.sin(r) * math.cos(p) * math.cos(y) - math.cos(r) * math.sin(p) * math.sin(y),
+            math.cos(r) * math.sin(p) * math.cos(y) + math.sin(r) * math.cos(p) * math.sin(y),
+            math.cos(r) * math.cos(p) * math.sin(y) - math.sin(r) * math.sin(p) * math.cos(y)]
+
+
+def wait_ack(conn, command):
+    ack = conn.recv_match(type="COMMAND_ACK", condition=f"COMMAND_ACK.command=={command}", blocking=True, timeout=3)
+    return None if ack is None else ack.result
+
+
+def main(endpoint="udpin:0.0.0.0:14550"):
+    conn = mavutil.mavlink_connection(endpoint, source_system=255)
+    conn.wait_heartbeat(timeout=10)
+    print(f"connected to system {conn.target_system}")
+    conn.mav.command_long_send(1, 1, mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+    print("arm:", wait_ack(conn, mav.MAV_CMD_COMPONENT_ARM_DISARM))
+    conn.mav.param_set_send(1, 1, b"SYS_FAILURE_EN", 1, mav.MAV_PARAM_TYPE_INT32)
+    conn.recv_match(type="PARAM_VALUE", blocking=True, timeout=3)
+    sequence = [(0, 0, 0), (10, 0, 0), (0, 5, 0), (0, 0, 20), (0, 0, 0)]
+    for i, target in enumerate(sequence):
+        conn.mav.set_attitude_target_send(0, 1, 1, mav.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE,
+                                          quaternion(*target), 0, 0, 0, 0)
+        if i == 3:  # stick the tail servo at −2.5° mid-flight
+            conn.mav.param_set_send(1, 1, b"SIM_SRV_STK_DEG", -2.5, mav.MAV_PARAM_TYPE_REAL32)
+            conn.mav.param_set_send(1, 1, b"SIM_SRV_STK_EN", 1, mav.MAV_PARAM_TYPE_INT32)
+            time.sleep(0.2)
+            conn.mav.command_long_send(1, 1, mav.MAV_CMD_INJECT_FAILURE, 0, mav.FAILURE_UNIT_SYSTEM_SERVO,
+                                       mav.FAILURE_TYPE_STUCK, 1, 0, 0, 0, 0)
+            print("inject servo stuck:", wait_ack(conn, mav.MAV_CMD_INJECT_FAILURE))
+        end = time.monotonic() + 3.0
+        while time.monotonic() < end:
+            att = conn.recv_match(type="ATTITUDE", blocking=True, timeout=1)
+        print(f"target {target} -> roll {math.degrees(att.roll):6.2f} pitch {math.degrees(att.pitch):6.2f} "
+              f"yaw {math.degrees(att.yaw):6.2f} deg at t={att.time_boot_ms / 1000:.1f}s")
+
+
+if __name__ == "__main__":
+    main(*sys.argv[1:])

@@ -1,0 +1,46 @@
+"""The pytest plugin as a user meets it: a test file outside the repository, plain `pytest`."""
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+EXAMPLE = Path(__file__).resolve().parents[2] / "examples" / "test_stuck_servo_user.py"
+
+
+def _pytest(folder: Path, *args):
+    return subprocess.run([sys.executable, "-m", "pytest", "-q", "-s", "-p", "no:cacheprovider", *args],
+                          cwd=folder, capture_output=True, text=True, timeout=600)
+
+
+@pytest.fixture
+def outside(tmp_path):
+    folder = tmp_path / "user_project"
+    folder.mkdir()
+    return folder
+
+
+def test_user_test_file_passes_outside_the_repository(outside):
+    shutil.copy(EXAMPLE, outside / "test_user.py")
+    done = _pytest(outside)
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-2000:]
+    assert "2 passed" in done.stdout
+
+
+def test_failing_assertion_reports_worst_sample_and_keeps_logs(outside):
+    (outside / "test_fails.py").write_text(
+        "def test_too_tight(tri_sitl):\n"
+        "    tri_sitl.arm()\n"
+        "    tri_sitl.set_attitude_target(roll_deg=10.0)\n"
+        "    tri_sitl.assert_attitude_within(0.01, for_s=2.0)\n")
+    done = _pytest(outside)
+    assert done.returncode == 1
+    out = done.stdout
+    assert re.search(r"roll error [+-]\d+\.\d+° at sim t=\d+\.\d+s exceeds ±0\.01°", out), out[-3000:]
+    kept = re.findall(r"^\s+(/\S+\.(?:mcap|log))$", out, re.MULTILINE)
+    assert any(p.endswith(".mcap") for p in kept) and any(p.endswith("_autopilot.log") for p in kept), out[-3000:]
+    for path in kept:
+        assert Path(path).stat().st_size > 0
+    shutil.rmtree(Path(kept[0]).parent.parent, ignore_errors=True)
