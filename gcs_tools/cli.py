@@ -97,7 +97,7 @@ def cmd_scenario(args) -> int:
     report = run_scenario(args.file, args.out, args.controller or None,
                           log=lambda t: print(t, file=sys.stderr, flush=True))
     print((Path(args.out) / "report.md").read_text())
-    return 0 if report["runs"] else 1
+    return 0 if report.get("runs") or report.get("sweep") else 1
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -153,8 +153,14 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _terminate(*_):
+    raise KeyboardInterrupt  # SIGTERM unwinds like Ctrl-C: every started process is reaped
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if args.command == "scenario":
+        signal.signal(signal.SIGTERM, _terminate)
     try:
         return args.func(args)
     except GcsError as exc:

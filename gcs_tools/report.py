@@ -128,8 +128,11 @@ def _fmt(x) -> str:
     return "—" if x is None else f"{x:.4f}°"
 
 
-def markdown_table(name: str, results: dict, fault_time_s: float | None, sim_speed_x: float | None) -> str:
+def markdown_table(name: str, results: dict, fault_time_s: float | None, sim_speed_x: float | None,
+                   description: str = "") -> str:
     lines = [f"# {name}: Table 1 reproduced", ""]
+    if description:
+        lines += [description.strip(), ""]
     if fault_time_s is not None:
         lines.append(f"Fault at t_f = {fault_time_s:g} s. Post-fault metrics cover t ≥ t_f, pre-fault 10 s ≤ t < t_f.")
     if sim_speed_x:
@@ -232,7 +235,7 @@ def figures(runs: list[RunData], out_dir: Path, fault_time_s: float | None) -> l
 
 
 def build_report(logs: dict[str, Path], out_dir: Path, name: str, fault_time_s: float | None = None,
-                 sim_speed_x: float | None = None) -> dict:
+                 sim_speed_x: float | None = None, description: str = "") -> dict:
     runs = [load_run(path, controller) for controller, path in logs.items()]
     if fault_time_s is None:
         detected = [r.fault_time_s for r in runs if r.fault_time_s is not None]
@@ -241,7 +244,7 @@ def build_report(logs: dict[str, Path], out_dir: Path, name: str, fault_time_s: 
     report = {"scenario": name, "fault_time_s": fault_time_s, "sim_speed_x": sim_speed_x, "runs": results}
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "report.json").write_text(json.dumps(report, indent=2))
-    (out_dir / "report.md").write_text(markdown_table(name, results, fault_time_s, sim_speed_x))
+    (out_dir / "report.md").write_text(markdown_table(name, results, fault_time_s, sim_speed_x, description))
     report["figures"] = [str(p) for p in figures(runs, out_dir, fault_time_s)]
     return report
 

@@ -6,6 +6,7 @@ Processes are always reaped: on success, on error and on Ctrl-C.
 """
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import signal
@@ -23,10 +24,22 @@ from .connection import GcsClient, GcsError, mav
 from .log import TelemetryLogger
 from .report import build_report
 
-LOG_RATE_HZ = 500.0
+# 100 Hz per stream: at 5x real time the logger then parses ~5000 messages per wall second, which one
+# core keeps up with while the sim and the autopilot share the other (2-core CI machine).
+LOG_RATE_HZ = 100.0
 LOG_STREAMS = (mav.MAVLINK_MSG_ID_ATTITUDE, mav.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW, mav.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT,
                mav.MAVLINK_MSG_ID_DEBUG_VECT, mav.MAVLINK_MSG_ID_ATTITUDE_TARGET, 115)
 QUIET_STREAMS = (mav.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,)
+
+
+def _die_with_parent() -> None:
+    """Children get SIGTERM when the runner dies, even by SIGKILL (Linux prctl PR_SET_PDEATHSIG)."""
+    try:
+        import ctypes
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)
+    except (OSError, AttributeError):
+        pass
 
 
 def free_udp_port() -> int:
@@ -83,7 +96,7 @@ class SitlProcesses:
                 out = subprocess.DEVNULL
             self.outputs.append(out)
             self.procs.append(subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                               start_new_session=True))
+                                               start_new_session=True, preexec_fn=_die_with_parent))
         return self
 
     @property
@@ -182,13 +195,10 @@ def fly(client: GcsClient, sc: Scenario, progress=None, wall_timeout_s: float | 
     return (client.sim_time_s - start_sim) / wall if wall > 0 else 0.0
 
 
-def run_scenario(path: str | Path, out_dir: str | Path, controllers: list[str] | None = None, log=print) -> dict:
-    sc = load_scenario(path)
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+def _run_controllers(sc: Scenario, out_dir: Path, controllers: list[str], log, tag: str = "") -> tuple[dict, list]:
     logs, speeds = {}, []
-    for controller in controllers or sc.controllers:
-        log(f"[{sc.name}] {controller}: starting tri-sim ({sc.plant}, {sc.airframe}) and tri-autopilot")
+    for controller in controllers:
+        log(f"[{sc.name}{tag}] {controller}: starting tri-sim ({sc.plant}, {sc.airframe}) and tri-autopilot")
         params = dict(sc.params)
         if sc.thrust_n is not None:
             params["THR_HOVER_N"] = sc.thrust_n
@@ -201,14 +211,59 @@ def run_scenario(path: str | Path, out_dir: str | Path, controllers: list[str] |
                 client.wait_heartbeat(15.0)
                 prepare(client)
                 client.listeners.append(logger)
-                speed = fly(client, sc, progress=lambda t: log(f"[{sc.name}] {controller}: t={t:5.1f}s / "
+                speed = fly(client, sc, progress=lambda t: log(f"[{sc.name}{tag}] {controller}: t={t:5.1f}s / "
                                                                 f"{sc.duration_s:g}s"))
             finally:
                 logger.close()
                 client.close()
         speeds.append(speed)
         logs[controller] = mcap_path
-        log(f"[{sc.name}] {controller}: done at {speed:.1f}x real time, {logger.count} messages -> {mcap_path}")
-    report = build_report(logs, out_dir, sc.name, sc.fault_time_s, sim_speed_x=round(min(speeds), 2))
+        log(f"[{sc.name}{tag}] {controller}: done at {speed:.1f}x real time, {logger.count} messages -> {mcap_path}")
+    return logs, speeds
+
+
+def run_scenario(path: str | Path, out_dir: str | Path, controllers: list[str] | None = None, log=print) -> dict:
+    sc = load_scenario(path)
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    controllers = controllers or sc.controllers
+    if sc.sweep:
+        return run_sweep(sc, out_dir, controllers, log)
+    logs, speeds = _run_controllers(sc, out_dir, controllers, log)
+    report = build_report(logs, out_dir, sc.name, sc.fault_time_s, sim_speed_x=round(min(speeds), 2),
+                          description=sc.description)
     log(f"[{sc.name}] report: {out_dir / 'report.md'}")
     return report
+
+
+def run_sweep(sc: Scenario, out_dir: Path, controllers: list[str], log) -> dict:
+    """One full report per case in DIR/case_NN/, and a summary table of all of them."""
+    rows, speeds = [], []
+    for i, case in enumerate(sc.sweep_cases()):
+        case_sc = sc.with_case(case)
+        case_dir = out_dir / f"case_{i:02d}"
+        logs, case_speeds = _run_controllers(case_sc, case_dir, controllers, log, tag=f" {case}")
+        speeds += case_speeds
+        report = build_report(logs, case_dir, f"{sc.name} {case}", case_sc.fault_time_s,
+                              sim_speed_x=round(min(case_speeds), 2))
+        for controller, result in report["runs"].items():
+            rows.append({**case, "controller": controller, "dir": case_dir.name, "diverged": result["diverged"],
+                         "diverged_at_s": result["diverged_at_s"], "post_fault": result["post_fault"]})
+    summary = {"scenario": sc.name, "sweep": rows, "sim_speed_x": round(min(speeds), 2)}
+    (out_dir / "report.json").write_text(json.dumps(summary, indent=2))
+    (out_dir / "report.md").write_text(sweep_markdown(sc, rows))
+    log(f"[{sc.name}] sweep report: {out_dir / 'report.md'}")
+    return summary
+
+
+def sweep_markdown(sc: Scenario, rows: list[dict]) -> str:
+    keys = list(sc.sweep)
+    lines = [f"# {sc.name}: sweep", "", sc.description.strip(), "",
+             "| " + " | ".join(keys) + " | controller | outcome | post-fault max abs roll / pitch / yaw (deg) |",
+             "|" + "---|" * (len(keys) + 3)]
+    for r in rows:
+        m = r["post_fault"]["max_abs_deg"]
+        outcome = f"diverged at {r['diverged_at_s']:.2f} s" if r["diverged"] else "held"
+        values = " / ".join("—" if v is None else f"{v:.3f}" for v in m)
+        lines.append("| " + " | ".join(str(r[k]) for k in keys) + f" | {r['controller']} | {outcome} | {values} |")
+    return "\n".join(lines) + "\n"

@@ -91,7 +91,29 @@ class Scenario:
     faults: list[InjectedFault] = field(default_factory=list)
     sim_faults: list[dict] = field(default_factory=list)
     params: dict = field(default_factory=dict)
+    description: str = ""
+    sweep: dict = field(default_factory=dict)  # stuck_angle_deg = [...], fault_time_s = [...]
     path: Path | None = None
+
+    def sweep_cases(self) -> list[dict]:
+        """Every combination of the [sweep] lists (one empty case when there is no sweep)."""
+        cases = [{}]
+        for key, values in self.sweep.items():
+            cases = [{**c, key: v} for c in cases for v in values]
+        return cases
+
+    def with_case(self, case: dict) -> "Scenario":
+        """This scenario with a sweep case applied to its first servo fault."""
+        import copy
+
+        sc = copy.deepcopy(self)
+        stuck = [f for f in sc.faults if f.kind == "servo_stuck"]
+        if "stuck_angle_deg" in case:
+            stuck[0].angle_deg = float(case["stuck_angle_deg"])
+        if "fault_time_s" in case:
+            stuck[0].t_s = float(case["fault_time_s"])
+            sc.fault_time_s = float(case["fault_time_s"])
+        return sc
 
     def world_config(self, seed: int | None = None) -> WorldConfig:
         w = self.world
@@ -121,7 +143,8 @@ class Scenario:
 
 
 _TOP = {"name", "description", "airframe", "plant", "controllers", "estimator", "duration_s", "fault_time_s",
-        "seed", "thrust_n", "world", "noise", "disturbance", "setpoints", "faults", "sim_faults", "params"}
+        "seed", "thrust_n", "world", "noise", "disturbance", "setpoints", "faults", "sim_faults", "params", "sweep"}
+SWEEP_KEYS = ("stuck_angle_deg", "fault_time_s")
 
 
 def scenario_from_dict(data: dict, source: str = "<scenario>") -> Scenario:
@@ -141,7 +164,13 @@ def scenario_from_dict(data: dict, source: str = "<scenario>") -> Scenario:
         seed=int(data.get("seed", 0)), thrust_n=data.get("thrust_n"), world=data.get("world", {}),
         noise=data.get("noise", {}), disturbance=data.get("disturbance", {}), setpoints=data.get("setpoints", []),
         faults=faults, sim_faults=data.get("sim_faults", []), params=data.get("params", {}),
+        description=data.get("description", ""), sweep=data.get("sweep", {}),
     )
+    for key, values in sc.sweep.items():
+        if key not in SWEEP_KEYS or not isinstance(values, list) or not values:
+            raise ScenarioError(f"{source} [sweep]: '{key}' must be one of {SWEEP_KEYS} with a non-empty list")
+    if sc.sweep and not any(f.kind == "servo_stuck" for f in faults):
+        raise ScenarioError(f"{source}: a [sweep] needs a servo_stuck entry in [[faults]] to vary")
     if sc.plant not in PLANTS:
         raise ScenarioError(f"{source}: plant must be one of {PLANTS}, got '{sc.plant}'")
     if sc.estimator not in ("truth", "mahony"):

@@ -26,7 +26,7 @@ def test_ftc_post_fault_within_the_papers_result(paper_report):
     assert ftc["attitude_source"].startswith("sim truth")
     roll, pitch, yaw = ftc["post_fault"]["max_abs_deg"]
     assert roll <= 1.0 and pitch <= 1.0 and yaw <= 2.5, ftc["post_fault"]
-    assert ftc["post_fault"]["samples"] > 10000  # 500 Hz over 30 s, minus what UDP dropped
+    assert ftc["post_fault"]["samples"] > 2500  # 100 Hz over 30 s, minus what UDP dropped
 
 
 def test_ftc_beats_smc_on_pitch_and_yaw_rms(paper_report):
