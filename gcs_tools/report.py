@@ -119,8 +119,9 @@ def metrics(run: RunData, fault_time_s: float | None) -> dict:
     t_f = fault_time_s if fault_time_s is not None else np.inf
     pre = valid & (run.t_s >= PRE_FAULT_FROM_S) & (run.t_s < t_f)
     post = valid & (run.t_s >= t_f)
+    uncut = run.t_s >= t_f  # every post-fault sample: shows roll/pitch held while yaw spins away
     return {"diverged": diverged_at is not None, "diverged_at_s": diverged_at, "attitude_source": run.source,
-            "pre_fault": _stats(err[pre]), "post_fault": _stats(err[post]),
+            "pre_fault": _stats(err[pre]), "post_fault": _stats(err[post]), "post_fault_uncut": _stats(err[uncut]),
             "fault_detected_at_s": run.fault_time_s, "fault_angle_deg": run.fault_angle_deg}
 
 
@@ -159,6 +160,10 @@ def markdown_table(name: str, results: dict, fault_time_s: float | None, sim_spe
         pre = r["pre_fault"]["max_abs_deg"]
         lines.append(f"- **{c}**: {state}; pre-fault max |error| "
                      f"{', '.join(_fmt(v) for v in pre)} (roll, pitch, yaw); attitude from {r['attitude_source']}.")
+        if r["diverged"]:
+            full = r["post_fault_uncut"]["max_abs_deg"]
+            lines.append(f"  Over the whole post-fault window (not cut at divergence) max |error| is "
+                         f"{', '.join(_fmt(v) for v in full)} (roll, pitch, yaw; yaw wrapped to ±180°).")
     lines.append("")
     return "\n".join(lines)
 

@@ -41,12 +41,14 @@ def virtual_input_matrix(af: Airframe) -> np.ndarray:
 
 
 class WlsAllocator:
-    """Box-constrained weighted least squares over [τφ, τθ, τψ, F].
+    """Box-constrained allocation over [τφ, τθ, τψ, F], priorities roll = pitch > thrust > yaw.
 
-    Unsaturated demands are met exactly (B is square). When a bound is hit, the
-    most violated input is fixed at its bound and the rest re-solved in the weighted
-    sense (weights: roll = pitch > thrust > yaw), at most four times — an active-set
-    method that is exact for one active bound and a good approximation beyond.
+    Unsaturated demands are met exactly (B is square). When a bound is hit:
+    1. yaw first gives way: with roll, pitch and thrust met exactly, v is affine in the yaw
+       torque y, v(y) = v0 + y d, and every bound is linear in y, so the feasible y form an
+       interval; the yaw demand is clipped into it (exact for the lowest priority);
+    2. if no yaw torque makes roll, pitch and thrust feasible, weighted least squares with the
+       most violated input fixed at its bound, re-solved at most four times (active set).
     Bounds: f1, f2, f3 cosα in [0, f_max]; |f3 sinα| ≤ f3 cosα · tan α_max.
     """
 
@@ -70,7 +72,37 @@ class WlsAllocator:
         v = [sum(self._b_inv[i][j] * demand[j] for j in range(4)) for i in range(4)]
         if not self._violations(v):
             return self._to_forces(v)
+        yaw = self._feasible_yaw(demand)
+        if yaw is not None:
+            return self._to_forces(self._solve((demand[0], demand[1], yaw, demand[3])))
         return self._to_forces(self._active_set(np.array(demand)))
+
+    def _solve(self, demand) -> list[float]:
+        return [sum(self._b_inv[i][j] * demand[j] for j in range(4)) for i in range(4)]
+
+    def _feasible_yaw(self, demand) -> float | None:
+        """The yaw torque closest to the demand that keeps roll, pitch and thrust exact; None if none does."""
+        v0 = self._solve((demand[0], demand[1], 0.0, demand[3]))
+        d = [self._b_inv[i][2] for i in range(4)]
+        tan_max = math.tan(math.radians(self.af.tilt_max_deg))
+        f_max = self.af.f_max_n
+        # each constraint c·v ≤ h, written as c·v0 + y c·d ≤ h
+        rows = [((-1, 0, 0, 0), 0.0), ((1, 0, 0, 0), f_max), ((0, -1, 0, 0), 0.0), ((0, 1, 0, 0), f_max),
+                ((0, 0, -1, 0), 0.0), ((0, 0, 1, 0), f_max), ((0, 0, -tan_max, 1), 0.0), ((0, 0, -tan_max, -1), 0.0)]
+        lo, hi = -math.inf, math.inf
+        for c, h in rows:
+            base = sum(ci * vi for ci, vi in zip(c, v0))
+            slope = sum(ci * di for ci, di in zip(c, d))
+            if abs(slope) < 1e-15:
+                if base > h + 1e-12:
+                    return None
+            elif slope > 0:
+                hi = min(hi, (h - base) / slope)
+            else:
+                lo = max(lo, (h - base) / slope)
+        if lo > hi:
+            return None
+        return min(max(demand[2], lo), hi)
 
     def _bounds(self, v) -> list[tuple[float, float]]:
         f_max = self.af.f_max_n
