@@ -66,8 +66,10 @@ class GcsClient:
                 continue
             out.append(msg)
             self.latest[kind] = msg
-            if kind == "ATTITUDE":
-                self.sim_time_s = msg.time_boot_ms / 1000.0
+            if kind in ("ATTITUDE", "NAMED_VALUE_FLOAT", "ATTITUDE_TARGET"):
+                self.sim_time_s = max(self.sim_time_s, msg.time_boot_ms / 1000.0)
+            elif kind in ("SERVO_OUTPUT_RAW", "HIL_STATE_QUATERNION", "DEBUG_VECT"):
+                self.sim_time_s = max(self.sim_time_s, msg.time_usec / 1e6)
             elif kind == "STATUSTEXT":
                 if msg.id and msg.chunk_seq > 0 and self._text_id == msg.id:
                     self.statustexts[-1] += msg.text  # a long text arrives in chunks sharing an id
@@ -106,9 +108,8 @@ class GcsClient:
         return hb
 
     def wait_sim_time(self, t_s: float, timeout_s: float) -> bool:
-        """Wait until ATTITUDE telemetry says the vehicle's clock (sim time) reached t_s."""
-        return self.sim_time_s >= t_s or self.wait(
-            lambda m: m.get_type() == "ATTITUDE" and m.time_boot_ms / 1000.0 >= t_s, timeout_s) is not None
+        """Wait until timestamped telemetry says the vehicle's clock (sim time) reached t_s."""
+        return self.sim_time_s >= t_s or self.wait(lambda m: self.sim_time_s >= t_s, timeout_s) is not None
 
     # --- commands -------------------------------------------------------------------------------
     def command(self, command: int, params=(0, 0, 0, 0, 0, 0, 0), timeout_s: float = 2.0, retries: int = 2) -> int:

@@ -1,0 +1,29 @@
+"""Run every benchmark; each prints JSON lines, and the last line here summarises them all."""
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+SCRIPTS = ["bench_controller.py", "bench_sim.py", "bench_sitl.py", "bench_realtime.py"]
+
+
+def main() -> int:
+    summary = {}
+    for script in SCRIPTS:
+        done = subprocess.run([sys.executable, str(HERE / script)], capture_output=True, text=True)
+        for line in done.stdout.splitlines():
+            print(line, flush=True)
+            try:
+                row = json.loads(line)
+                summary[row["metric"]] = row["value"]
+            except (ValueError, KeyError):
+                pass
+        if done.returncode != 0:
+            print(done.stderr, file=sys.stderr)
+    print(json.dumps({"metric": "summary", "value": len(summary), "metrics": summary}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
