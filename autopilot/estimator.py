@@ -24,13 +24,15 @@ class MahonyEstimator:
 
     name = "mahony"
 
-    def __init__(self, kp_acc: float = 2.0, kp_mag: float = 1.0, ki: float = 0.05):
+    def __init__(self, kp_acc: float = 2.0, kp_mag: float = 1.0, ki: float = 0.05, align_s: float = 1.0):
         self.kp_acc, self.kp_mag, self.ki = kp_acc, kp_mag, ki
+        self.align_s = align_s  # initial alignment: 10× gains, as a real AHRS converges on power-up
         self.reset()
 
     def reset(self) -> None:
         self.q = None
         self.bias = [0.0, 0.0, 0.0]
+        self.elapsed_s = 0.0
 
     def _initialise(self, accel, mag) -> None:
         up = _normalise(accel)
@@ -47,12 +49,14 @@ class MahonyEstimator:
         if self.q is None:
             self._initialise(accel, mag)
         rot = quat_to_rotation(self.q)
+        boost = 10.0 if self.elapsed_s < self.align_s else 1.0
+        self.elapsed_s += dt_s
         error = [0.0, 0.0, 0.0]
         up_meas = _normalise(accel)  # the specific force at rest points up (−z in NED)
         if up_meas is not None:
             up_est = matTvec(rot, (0.0, 0.0, -1.0))
             e = _cross(up_meas, up_est)
-            error = [error[i] + self.kp_acc * e[i] for i in range(3)]
+            error = [error[i] + boost * self.kp_acc * e[i] for i in range(3)]
         m_meas = _normalise(mag)
         if m_meas is not None:
             h = matvec(rot, m_meas)  # measured field in NED, reference keeps its inclination only
@@ -61,9 +65,10 @@ class MahonyEstimator:
             e = _cross(m_meas, m_est)
             down = matTvec(rot, (0.0, 0.0, 1.0))  # heading only: keep the component about earth z
             along = e[0] * down[0] + e[1] * down[1] + e[2] * down[2]
-            error = [error[i] + self.kp_mag * along * down[i] for i in range(3)]
-        for i in range(3):
-            self.bias[i] += self.ki * error[i] * dt_s
+            error = [error[i] + boost * self.kp_mag * along * down[i] for i in range(3)]
+        if boost == 1.0:  # the bias is learned once aligned, not from the alignment transient
+            for i in range(3):
+                self.bias[i] += self.ki * error[i] * dt_s
         w = [gyro[i] + self.bias[i] + error[i] for i in range(3)]
         qw, qx, qy, qz = self.q
         h = 0.5 * dt_s

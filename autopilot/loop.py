@@ -187,6 +187,7 @@ class Autopilot:
             self.controller.reset()
         self.armed = arm
         self.server.statustext("armed" if arm else "disarmed", mav.MAV_SEVERITY_INFO)
+        self.server.send_all(self.server.heartbeat())  # ground stations see the new state at once
         return mav.MAV_RESULT_ACCEPTED
 
     def on_param_changed(self, name: str) -> None:

@@ -89,7 +89,7 @@ class GcsServer:
         g.link.send(mav.MAVLink_command_ack_message(command, result, 0, 0, msg.get_srcSystem(),
                                                     msg.get_srcComponent()))
 
-    def _heartbeat(self):
+    def heartbeat(self):
         ap = self.ap
         base = mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mav.MAV_MODE_FLAG_STABILIZE_ENABLED
         if ap.armed:
@@ -114,7 +114,7 @@ class GcsServer:
         if msg_id == mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
             return self._autopilot_version()
         if msg_id == mav.MAVLINK_MSG_ID_HEARTBEAT:
-            return self._heartbeat()
+            return self.heartbeat()
         if msg_id == mav.MAVLINK_MSG_ID_SYS_STATUS:
             return self._sys_status()
         if msg_id == mav.MAVLINK_MSG_ID_HOME_POSITION:
@@ -131,7 +131,7 @@ class GcsServer:
             for mid, period in WALL_STREAMS_S.items():
                 if now_s >= g.next_wall_s.get(mid, 0.0):
                     g.next_wall_s[mid] = now_s + period
-                    g.link.send(self._heartbeat() if mid == mav.MAVLINK_MSG_ID_HEARTBEAT else self._sys_status())
+                    g.link.send(self.heartbeat() if mid == mav.MAVLINK_MSG_ID_HEARTBEAT else self._sys_status())
             self._mission_upload_tick(g, now_s)
         for command, (g, msg, sent_s) in list(self.pending_relay.items()):
             if now_s - sent_s > 1.0:

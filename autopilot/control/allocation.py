@@ -139,7 +139,9 @@ class WlsAllocator:
         lo_hi = self._bounds(v)
         return [min(max(v[i], lo_hi[i][0]), lo_hi[i][1]) for i in range(4)]
 
-    @staticmethod
-    def _to_forces(v) -> tuple[Vec3, float]:
+    def _to_forces(self, v) -> tuple[Vec3, float]:
         f1, f2, a, b = (float(x) for x in v)
-        return (f1, f2, math.hypot(a, b)), math.atan2(b, a) if a > 0.0 or b != 0.0 else 0.0
+        f3 = math.hypot(a, b)
+        if f3 > self.af.f_max_n:  # the tail's thrust limit is on |f3|, not on its vertical part
+            f3 = self.af.f_max_n
+        return (f1, f2, f3), math.atan2(b, a) if a > 0.0 or b != 0.0 else 0.0

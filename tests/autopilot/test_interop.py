@@ -27,7 +27,9 @@ time.sleep(2.0)
 out["attitude_samples"] = len(samples)
 out["last_attitude"] = samples[-1] if samples else None
 out["arm_result"] = Action(system).arm().name
-time.sleep(1.0)
+deadline = time.time() + 5.0
+while not tel.armed() and time.time() < deadline:
+    time.sleep(0.05)
 out["armed"] = tel.armed()
 print("RESULT " + json.dumps(out), flush=True)
 m.destroy()
