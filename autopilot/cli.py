@@ -3,10 +3,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import signal
 import sys
 
 from .control import CONTROLLERS
+from .daemon import add_daemon_arguments, stderr_log, stop_on_signals
 from .control.profiles import ProfileError, load_profile
 from .estimator import ESTIMATORS
 from .loop import Autopilot
@@ -35,13 +35,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="MAVLink 2 signing key (64 hex digits): unsigned commands and parameter writes are refused")
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="set a parameter at start")
     p.add_argument("--stats-json", default=None, metavar="FILE", help="write loop timing statistics here on exit")
-    p.add_argument("--quiet", action="store_true", help="no log lines on stderr")
+    add_daemon_arguments(p)
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    log = (lambda *_: None) if args.quiet else (lambda t: print(f"tri-autopilot: {t}", file=sys.stderr, flush=True))
+    log = stderr_log("tri-autopilot", args.quiet)
     try:
         key = None
         if args.signing_key is not None:
@@ -53,7 +53,7 @@ def main(argv: list[str] | None = None) -> int:
         sim_link = UdpLink(EndpointSpec("udpout", host, port), 1, 1)
         gcs_links = [UdpLink(parse_endpoint(e), 1, 1) for e in (args.gcs or DEFAULT_GCS)]
         ap = Autopilot(profile, sim_link, gcs_links, controller=args.controller, lockstep=args.lockstep,
-                       estimator=args.estimator, signing_key=key, log=log)
+                       estimator=args.estimator, signing_key=key, log=log, spin_s=args.spin_us * 1e-6)
         for item in args.param:
             name, _, value = item.partition("=")
             ap.params.set(name.strip(), float(value))
@@ -61,11 +61,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"tri-autopilot: error: {exc}", file=sys.stderr)
         return 2
 
-    def stop(*_):
-        ap.running = False
-
-    signal.signal(signal.SIGINT, stop)
-    signal.signal(signal.SIGTERM, stop)
+    stop_on_signals(lambda: setattr(ap, "running", False))
     log(f"controller {args.controller}, airframe {profile.airframe.name}, sim {host}:{port}, "
         f"GCS {', '.join(str(g.spec) for g in gcs_links)}, {'lockstep' if args.lockstep else 'real time'}")
     ap.fetch_sim_parameters()

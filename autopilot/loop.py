@@ -14,7 +14,7 @@ from .control import CONTROLLERS, AttitudeSetpoint, make_controller
 from .control.model import euler_to_quat, quat_to_euler
 from .control.profiles import Profile
 from .estimator import MahonyEstimator, TruthEstimator
-from .mavio import UdpLink, mav
+from .mavio import UdpLink, mav, wait_readable
 from .mavlink_server import MSG_HIL_STATE_QUATERNION, GcsServer
 from .params import CONTROLLER_NAMES, ParamRegistry, Settings
 
@@ -47,7 +47,8 @@ class Autopilot:
     sysid, compid = 1, mav.MAV_COMP_ID_AUTOPILOT1
 
     def __init__(self, profile: Profile, sim_link: UdpLink, gcs_links: list[UdpLink], controller: str = "ftc",
-                 lockstep: bool = True, estimator: str = "mahony", signing_key: bytes | None = None, log=print):
+                 lockstep: bool = True, estimator: str = "mahony", signing_key: bytes | None = None, log=print,
+                 spin_s: float = 0.0):
         self.profile = profile
         self.settings = Settings(controller=CONTROLLER_NAMES.index(controller),
                                  estimator=("truth", "mahony").index(estimator),
@@ -56,6 +57,7 @@ class Autopilot:
         self.params.guards["CTL_MODE"] = lambda v: "disarm first to switch controllers" if self.armed else None
         self.sim = sim_link
         self.lockstep = lockstep
+        self.spin_s = spin_s  # lockstep: poll this long for the next sensor packet before blocking
         self.log = log
         self.server = GcsServer(self, gcs_links, signing_key)
         self.armed = False
@@ -294,9 +296,9 @@ class Autopilot:
             if not self.lockstep:
                 self.sim.send(mav.MAVLink_hil_actuator_controls_message(self.time_usec(), [0.0] * 16, 0, 0))
 
-    def _service_sockets(self, timeout_s: float) -> None:
+    def _service_sockets(self, timeout_s: float, spin_s: float = 0.0) -> None:
         socks = [self.sim.sock] + [g.link.sock for g in self.server.links]
-        readable, _, _ = select.select(socks, [], [], max(0.0, timeout_s))
+        readable = wait_readable(socks, max(0.0, timeout_s), spin_s)
         if self.sim.sock in readable or not readable:
             for msg in self.sim.recv(64):
                 self._on_sim_message(msg)
@@ -317,7 +319,7 @@ class Autopilot:
             self.server.wall_tick(now)
             self._check_failsafe(now)
             if self.lockstep:
-                self._service_sockets(0.02)
+                self._service_sockets(0.02, self.spin_s)
                 continue
             if now >= next_tick:
                 self._realtime_tick(now)

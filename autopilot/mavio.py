@@ -6,6 +6,7 @@ control: it moves bytes, counts garbage, and never lets a bad datagram raise.
 from __future__ import annotations
 
 import errno
+import select
 import socket
 import struct
 import time
@@ -160,6 +161,21 @@ class UdpLink:
 
     def close(self) -> None:
         self.sock.close()
+
+
+def wait_readable(socks: list, timeout_s: float, spin_s: float = 0.0) -> list:
+    """select() that first polls for up to spin_s: in lockstep the answer usually comes within
+    a few hundred µs, and waking a blocked process costs about as much again."""
+    if spin_s > 0.0:
+        end = time.perf_counter() + min(spin_s, timeout_s)
+        while True:
+            readable = select.select(socks, [], [], 0)[0]
+            if readable or time.perf_counter() >= end:
+                break
+        if readable:
+            return readable
+        timeout_s -= spin_s
+    return select.select(socks, [], [], max(0.0, timeout_s))[0]
 
 
 def protocol_version_bytes(link: UdpLink, version: int = 200, min_version: int = 100,

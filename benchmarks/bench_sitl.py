@@ -1,8 +1,8 @@
 """Lockstep SITL speed: tri-sim and tri-autopilot as two processes over UDP, simulated s per wall s.
 
-The GCS side is a pymavlink client that asks for ATTITUDE at 1 Hz of sim time only (so that it
-costs nothing) and reads the sim clock from it; a second run streams what `tri-gcs log` records
-at 500 Hz, to show the price of full-rate logging.
+The GCS side is a pymavlink client that asks for ATTITUDE at 10 Hz of sim time only (so that it
+costs little) and reads the sim clock from it; further runs stream what `tri-gcs log` records at
+100 and 500 Hz, to show the price of logging. Each with and without `--spin-us 1000`.
 """
 import time
 
@@ -15,15 +15,15 @@ from gcs_tools.scenario import LOG_STREAMS, SitlProcesses, prepare
 WALL_S = 10.0
 
 
-def measure(controller: str, estimator: str, logging: bool, tmp: str) -> float:
-    with SitlProcesses(controller=controller, estimator=estimator) as sitl:
+def measure(controller: str, estimator: str, log_hz: float, tmp: str, spin_us: float = 0.0) -> float:
+    with SitlProcesses(controller=controller, estimator=estimator, spin_us=spin_us) as sitl:
         client = GcsClient(sitl.gcs_endpoint)
         try:
             client.wait_heartbeat(20)
             for msg_id in (mav.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, *LOG_STREAMS):
                 client.set_message_rate(msg_id, 0)
-            if logging:
-                prepare(client, 500.0)
+            if log_hz:
+                prepare(client, log_hz)
                 logger = TelemetryLogger(f"{tmp}/bench.mcap")
                 client.listeners.append(logger)
             else:
@@ -33,7 +33,7 @@ def measure(controller: str, estimator: str, logging: bool, tmp: str) -> float:
             while time.monotonic() - t0 < WALL_S:
                 client.pump(0.05)
             speed = (client.sim_time_s - t0_sim) / (time.monotonic() - t0)
-            if logging:
+            if log_hz:
                 logger.close()
             return speed
         finally:
@@ -44,11 +44,14 @@ def main() -> None:
     import tempfile
 
     with tempfile.TemporaryDirectory() as tmp:
-        for controller, estimator in (("ftc", "mahony"), ("smc", "mahony"), ("ftc", "truth")):
-            emit(f"sitl_lockstep_speed_x_{controller}_{estimator}", measure(controller, estimator, False, tmp),
-                 "x real time", wall_s=WALL_S)
-        emit("sitl_lockstep_speed_x_ftc_logging_500hz", measure("ftc", "truth", True, tmp), "x real time",
-             wall_s=WALL_S)
+        for spin_us in (0.0, 1000.0):
+            tag = "_spin" if spin_us else ""
+            for controller, estimator in (("ftc", "mahony"), ("smc", "mahony"), ("ftc", "truth")):
+                emit(f"sitl_lockstep_speed_x_{controller}_{estimator}{tag}",
+                     measure(controller, estimator, 0.0, tmp, spin_us), "x real time", wall_s=WALL_S)
+            for log_hz in (100.0, 500.0):
+                emit(f"sitl_lockstep_speed_x_ftc_logging_{log_hz:.0f}hz{tag}",
+                     measure("ftc", "truth", log_hz, tmp, spin_us), "x real time", wall_s=WALL_S)
 
 
 if __name__ == "__main__":

@@ -70,18 +70,21 @@ class SitlProcesses:
     params: dict = field(default_factory=dict)
     log_dir: Path | None = None
     extra_gcs: list[str] = field(default_factory=list)
+    spin_us: float = 0.0
 
     def start(self) -> "SitlProcesses":
         self.sim_port = free_udp_port()
         self.gcs_port = free_udp_port()
         self.log_dir = Path(self.log_dir) if self.log_dir else None
         sim_cmd = [*_console_script("tri-sim"), "--plant", self.plant, "--airframe", self.airframe,
-                   "--bind", f"127.0.0.1:{self.sim_port}", "--lockstep", "--seed", str(self.seed)]
+                   "--bind", f"127.0.0.1:{self.sim_port}", "--lockstep", "--seed", str(self.seed),
+                   "--spin-us", str(self.spin_us)]
         if self.scenario_path:
             sim_cmd += ["--scenario", str(self.scenario_path)]
         ap_cmd = [*_console_script("tri-autopilot"), "--sim", f"127.0.0.1:{self.sim_port}",
                   "--gcs", f"udpout:127.0.0.1:{self.gcs_port}", "--controller", self.controller,
-                  "--airframe", self.airframe, "--estimator", self.estimator, "--lockstep"]
+                  "--airframe", self.airframe, "--estimator", self.estimator, "--lockstep",
+                  "--spin-us", str(self.spin_us)]
         for endpoint in self.extra_gcs:
             ap_cmd += ["--gcs", endpoint]
         for name, value in self.params.items():

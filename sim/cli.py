@@ -2,10 +2,10 @@
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
 
 from autopilot.control.profiles import ProfileError, load_profile
+from autopilot.daemon import add_daemon_arguments, stderr_log, stop_on_signals
 from autopilot.mavio import EndpointError, EndpointSpec, UdpLink, parse_hostport
 
 from .dynamics import PLANTS
@@ -32,13 +32,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=None, help="seed of noise and random disturbance (default: scenario's, else 0)")
     p.add_argument("--stuck-angle", type=float, default=None, metavar="DEG",
                    help="initial SIM_SRV_STK_DEG: a stuck servo holds this angle (default: where it is)")
-    p.add_argument("--quiet", action="store_true", help="no log lines on stderr")
+    add_daemon_arguments(p)
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    log = (lambda *_: None) if args.quiet else (lambda text: print(f"tri-sim: {text}", file=sys.stderr, flush=True))
+    log = stderr_log("tri-sim", args.quiet)
     try:
         scenario = load_scenario(args.scenario) if args.scenario else None
         profile = load_profile(args.airframe or (scenario.airframe if scenario else "paper"))
@@ -58,13 +58,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"tri-sim: error: {exc}", file=sys.stderr)
         return 2
     world = World(profile.airframe, config, disturbance, faults)
-    server = SimServer(world, link, lockstep=args.lockstep, log=log)
+    server = SimServer(world, link, lockstep=args.lockstep, log=log, spin_s=args.spin_us * 1e-6)
 
-    def stop(*_):
-        server.running = False
-
-    signal.signal(signal.SIGINT, stop)
-    signal.signal(signal.SIGTERM, stop)
+    stop_on_signals(lambda: setattr(server, "running", False))
     log(f"{config.plant} plant, airframe {profile.airframe.name}, {'lockstep' if args.lockstep else 'real time'}, "
         f"listening on {host}:{port}")
     try:

@@ -9,11 +9,10 @@ and the parameter protocol for the SIM_ parameters.
 from __future__ import annotations
 
 import math
-import select
 import time
 from dataclasses import dataclass
 
-from autopilot.mavio import UdpLink, mav
+from autopilot.mavio import UdpLink, mav, wait_readable
 
 from .dynamics import quat_to_euler
 from .faults import Fault
@@ -48,12 +47,13 @@ def sim_parameters(world: World) -> dict[str, SimParam]:
 
 class SimServer:
     def __init__(self, world: World, link: UdpLink, lockstep: bool = True, log=print,
-                 resend_s: float = 0.1):
+                 resend_s: float = 0.1, spin_s: float = 0.0):
         self.world = world
         self.link = link
         self.lockstep = lockstep
         self.log = log
         self.resend_s = resend_s
+        self.spin_s = spin_s  # lockstep: poll this long for the reply before blocking
         self.params = sim_parameters(world)
         self.controls = [0.0, 0.0, 0.0, 0.0]
         self.reply_time_usec: int | None = None
@@ -168,9 +168,9 @@ class SimServer:
         forces = (c[0] * af.f_max_n, c[1] * af.f_max_n, c[2] * af.f_max_n)
         self.world.step(forces, max(-1.0, min(1.0, c[3])) * math.radians(af.tilt_max_deg))
 
-    def _poll(self, timeout_s: float) -> None:
+    def _poll(self, timeout_s: float, spin_s: float = 0.0) -> None:
         if timeout_s > 0:
-            select.select([self.link.sock], [], [], timeout_s)
+            wait_readable([self.link.sock], timeout_s, spin_s)
         for msg in self.link.recv():
             self.handle(msg)
 
@@ -191,7 +191,7 @@ class SimServer:
                     self.link.send_bytes(datagram)
                     deadline = time.monotonic() + self.resend_s
                     continue
-                self._poll(remaining)
+                self._poll(remaining, self.spin_s)
             if not self.running:
                 break
             self._apply_controls_and_step()

@@ -8,7 +8,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from autopilot.control.model import euler_rate_matrix
 from autopilot.control.profiles import Airframe
 
 from .disturbances import Disturbance
@@ -83,9 +82,6 @@ class World:
     def velocity_ned(self):
         return tuple(self.state[3:6]) if self.config.plant == "free" else (0.0, 0.0, 0.0)
 
-    def euler_rates(self):
-        return tuple(sum(r * w for r, w in zip(row, self.omega())) for row in euler_rate_matrix(self.eta()))
-
     # --- stepping ---------------------------------------------------------------------
     def _actuate(self, forces_cmd_n, tilt_cmd_rad, dt_s: float, t_s: float) -> None:
         af, ideal = self.airframe, self.config.plant == "ideal"
@@ -113,10 +109,13 @@ class World:
         cfg = self.config
         h = cfg.dt_s / cfg.substeps
         self.rho = self.disturbance.advance(self.t_s, cfg.dt_s)
+        wrench, actuators = None, None
         for k in range(cfg.substeps):
             t = self.t_s + k * h
             self._actuate(forces_cmd_n, tilt_cmd_rad, h, t)
-            wrench = plant_wrench(cfg.plant, self.motor_force_n, self.servo_rad, self.params)
+            now = (self.motor_force_n[0], self.motor_force_n[1], self.motor_force_n[2], self.servo_rad)
+            if now != actuators:  # ideal actuators hold still within a period: one wrench serves all
+                wrench, actuators = plant_wrench(cfg.plant, self.motor_force_n, self.servo_rad, self.params), now
             self.state = rk4_step(self._deriv, self.state, h, wrench, self.rho, self.params)
             if cfg.plant == "free":
                 self._ground_and_normalise()

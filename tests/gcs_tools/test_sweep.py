@@ -40,15 +40,14 @@ stuck_angle_deg = [-5.0, 5.0]
     assert "| -5.0 | ftc | held |" in (out / "report.md").read_text()
 
 
-def test_scenario_runner_leaves_no_orphans_when_interrupted(tmp_path):
-    import os
-    import signal
+def _start_long_run(tmp_path, **popen):
+    """A 600 s scenario under tri-gcs; returns the runner and the pids of its sim and autopilot."""
     import time
 
     scenario = tmp_path / "long.toml"
     scenario.write_text('name = "long"\nduration_s = 600.0\nestimator = "truth"\n')
     runner = subprocess.Popen([sys.executable, "-m", "gcs_tools.cli", "scenario", "run", str(scenario), "--out",
-                               str(tmp_path / "out")], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                               str(tmp_path / "out")], **popen)
     deadline = time.monotonic() + 30
     children = []
     while time.monotonic() < deadline and len(children) < 2:
@@ -56,35 +55,43 @@ def test_scenario_runner_leaves_no_orphans_when_interrupted(tmp_path):
         children = [int(p) for p in subprocess.run(["pgrep", "-P", str(runner.pid)], capture_output=True,
                                                     text=True).stdout.split()]
     assert len(children) == 2, "tri-sim and tri-autopilot should be running"
-    time.sleep(2.0)
-    for sig in (signal.SIGINT,):
-        runner.send_signal(sig)
-    runner.wait(timeout=20)
-    time.sleep(0.5)
-    alive = [pid for pid in children if os.path.exists(f"/proc/{pid}") and
-             "Z" not in open(f"/proc/{pid}/stat").read().split()[2]]
-    assert alive == [], f"orphans left: {alive}"
+    return runner, children
 
 
-def test_killed_runner_takes_its_processes_along(tmp_path):
-    import os
+def _alive(pids):
+    """Running processes among pids (a zombie waiting to be reaped has already exited)."""
+    alive = []
+    for pid in pids:
+        try:
+            with open(f"/proc/{pid}/stat") as fh:
+                state = fh.read().rsplit(")", 1)[1].split()[0]
+        except FileNotFoundError:
+            continue
+        if state != "Z":
+            alive.append(pid)
+    return alive
+
+
+def test_scenario_runner_leaves_no_orphans_when_interrupted(tmp_path):
     import signal
     import time
 
-    scenario = tmp_path / "long.toml"
-    scenario.write_text('name = "long"\nduration_s = 600.0\nestimator = "truth"\n')
-    runner = subprocess.Popen([sys.executable, "-m", "gcs_tools.cli", "scenario", "run", str(scenario), "--out",
-                               str(tmp_path / "out")], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.monotonic() + 30
-    children = []
-    while time.monotonic() < deadline and len(children) < 2:
-        time.sleep(0.5)
-        children = [int(p) for p in subprocess.run(["pgrep", "-P", str(runner.pid)], capture_output=True,
-                                                    text=True).stdout.split()]
-    assert len(children) == 2
+    runner, children = _start_long_run(tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(2.0)
+    runner.send_signal(signal.SIGINT)
+    runner.wait(timeout=20)
+    time.sleep(0.5)
+    assert _alive(children) == [], "orphans left after Ctrl-C"
+
+
+def test_killed_runner_takes_its_processes_along(tmp_path):
+    import signal
+    import time
+
+    runner, children = _start_long_run(tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     runner.send_signal(signal.SIGKILL)
     runner.wait()
     deadline = time.monotonic() + 10
-    while time.monotonic() < deadline and any(os.path.exists(f"/proc/{pid}") for pid in children):
+    while time.monotonic() < deadline and _alive(children):
         time.sleep(0.2)
-    assert not any(os.path.exists(f"/proc/{pid}") for pid in children)
+    assert _alive(children) == [], "orphans left after SIGKILL of the runner"
