@@ -6,7 +6,9 @@ Failsafe: no sensor packet for FS_TIMEOUT_MS -> motors idle, STATUSTEXT, SYS_STA
 """
 from __future__ import annotations
 
+import gc
 import math
+import os
 import select
 import time
 
@@ -20,6 +22,7 @@ from .params import CONTROLLER_NAMES, ParamRegistry, Settings
 
 DT_S = 0.002  # 500 Hz
 LOCKSTEP_FLAG = 1  # HIL_ACTUATOR_CONTROLS.flags: lockstep
+REALTIME_SPIN_S = 0.0004  # real time: busy-wait this long before each 2 ms deadline
 
 
 class LoopStats:
@@ -38,7 +41,9 @@ class LoopStats:
     def summary(self) -> dict:
         p = sorted(self.periods_us) or [0.0]
         pick = lambda q: p[min(len(p) - 1, int(q * len(p)))]  # noqa: E731
-        return {"ticks": len(self.periods_us), "period_us_p50": pick(0.5), "period_us_p99": pick(0.99),
+        worst = max(range(len(self.periods_us)), key=self.periods_us.__getitem__) if self.periods_us else 0
+        return {"ticks": len(self.periods_us), "worst_at_tick": worst,
+                "period_us_p50": pick(0.5), "period_us_p99": pick(0.99),
                 "period_us_max": p[-1], "jitter_us_p99": max(abs(pick(0.99) - DT_S * 1e6), abs(pick(0.01) - DT_S * 1e6)),
                 "missed_deadlines": self.missed}
 
@@ -306,7 +311,19 @@ class Autopilot:
             if g.link.sock in readable:
                 self.server.poll(i)
 
+    def _realtime_priority(self) -> None:
+        """Real-time scheduling where the OS allows it (as PX4 on Linux); a 2 ms loop must not wait
+        behind a busy core. Start-up objects are frozen out of the garbage collector's scans."""
+        gc.freeze()
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
+            self.log("real-time scheduling: SCHED_FIFO priority 10")
+        except (PermissionError, AttributeError, OSError):
+            self.log("real-time scheduling not permitted; running at normal priority")
+
     def run(self) -> None:
+        if not self.lockstep:
+            self._realtime_priority()
         next_tick = time.monotonic()
         next_hello = 0.0
         while self.running:
@@ -327,7 +344,13 @@ class Autopilot:
                 if now - next_tick > DT_S:  # more than a whole period late: count it and re-phase
                     self.stats.missed += int((now - next_tick) / DT_S)
                     next_tick = now + DT_S
-            self._service_sockets(min(0.02, next_tick - time.monotonic()))
+            remaining = next_tick - time.monotonic()
+            if remaining > REALTIME_SPIN_S:  # sleep in select, but wake a little early …
+                self._service_sockets(min(0.02, remaining - REALTIME_SPIN_S))
+            else:  # … and spin the last stretch: select() alone overshoots by up to ~0.5 ms
+                self._service_sockets(0.0)
+                while time.monotonic() < next_tick:
+                    pass
 
     def _realtime_tick(self, now_s: float) -> None:
         self.stats.tick(now_s)

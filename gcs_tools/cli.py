@@ -103,7 +103,7 @@ def cmd_scenario(args) -> int:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="tri-gcs", description="Ground-station tools for tri-ftc (MAVLink 2 over UDP).")
     p.add_argument("--connect", default=DEFAULT_ENDPOINT,
-                   help=f"MAVLink endpoint, e.g. udpin:0.0.0.0:14550 (default) or udpout:127.0.0.1:14560")
+                   help="MAVLink endpoint, e.g. udpin:0.0.0.0:14550 (default) or udpout:127.0.0.1:14560")
     p.add_argument("--timeout", type=float, default=10.0, help="seconds to wait for the vehicle's heartbeat")
     sub = p.add_subparsers(dest="command", required=True)
 

@@ -156,9 +156,9 @@ class Sitl:
             if inside.any():
                 return float(t[np.argmax(inside)])
         t, err = self._errors_since(start, target)
-        worst = np.abs(err).max(axis=0) if len(err) else [float("nan")] * 3
+        closest = np.abs(err).min(axis=0) if len(err) else [float("nan")] * 3
         raise AssertionError(f"attitude did not reach {target} ± {tol_deg}° within {within_s:g} s of sim time; "
-                             f"closest per axis {np.round(worst, 3).tolist()}°. Logs: "
+                             f"closest |error| per axis {np.round(closest, 3).tolist()}°. Logs: "
                              + ", ".join(map(str, self.output_paths)))
 
     def assert_attitude_within(self, bounds_deg, for_s: float, target_deg=None) -> None:

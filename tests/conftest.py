@@ -1,7 +1,5 @@
-import os
 import select
 import subprocess
-import sys
 import time
 
 import pytest

@@ -1,5 +1,6 @@
 """The pure control core: model, FTC, SMC, allocation, profiles. No I/O, no clocks."""
-from .ftc import ControlOutput, PaperFtc, WlsFtc
+from .ftc import PaperFtc, WlsFtc
+from .output import ControlOutput
 from .profiles import Profile, load_profile
 from .setpoint import AttitudeSetpoint
 from .smc import SmcBaseline

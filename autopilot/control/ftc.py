@@ -31,6 +31,7 @@ from .model import (
     torque_map_lambda,
     wrap_pi,
 )
+from .output import ControlOutput, all_finite, safe_output
 from .profiles import Airframe, FtcGains
 from .setpoint import AttitudeSetpoint
 
@@ -40,19 +41,6 @@ PITCH_LIMIT_RAD = math.radians(85.0)  # R(η) is singular at θ = ±90°; the la
 def sgnpow(x: float, r: float) -> float:
     """x^{p/q} for odd p, q: sign(x)|x|^r (a plain ** of a negative float is complex)."""
     return math.copysign(abs(x) ** r, x)
-
-
-@dataclass(slots=True)
-class ControlOutput:
-    """What a controller step produces; every field finite (the guard below enforces it)."""
-
-    forces_n: Vec3
-    tilt_cmd_rad: float
-    torque_n_m: Vec3
-    sliding: Vec3
-    lambda_hat: tuple[float, float]
-    fstar: Vec3 = (0.0, 0.0, 0.0)
-    finite: bool = True
 
 
 @dataclass(slots=True)
@@ -160,6 +148,7 @@ class PaperFtc:
         self.airframe = airframe
         self.gains = gains
         self.initial_tilt_rad = initial_tilt_rad
+        self._bounds_key = None
         self.reset()
 
     def reset(self) -> None:
@@ -187,9 +176,12 @@ class PaperFtc:
         )
         out = ControlOutput(forces, self.tilt_from_lambda(), terms.torque_n_m, terms.sliding,
                             (self.lambda_hat[0], self.lambda_hat[1]), terms.fstar)
-        if not _all_finite(out):
-            return _safe_output(self.lambda_hat)
-        bounds = lambda_bounds(af, g)
+        if not all_finite(out):
+            return safe_output(self.lambda_hat)
+        key = (af.l2_m, af.l3_m, af.k_m, g.tilt_lo_deg, g.tilt_hi_deg)
+        if key != self._bounds_key:  # recomputed only when a parameter it depends on changed
+            self._bounds, self._bounds_key = lambda_bounds(af, g), key
+        bounds = self._bounds
         for i in range(2):  # projection, eqs (26)–(27): clipping the Euler step is its discrete form
             lo, hi = bounds[i]
             self.lambda_hat[i] = max(lo, min(hi, self.lambda_hat[i] + dt_s * rates[i]))
@@ -215,8 +207,8 @@ class WlsFtc:
         terms = attitude_law(eta, omega, sp, self.integral_e, self.airframe, self.gains)
         forces, tilt = self.allocator.allocate(terms.torque_n_m, sp.thrust_n)
         out = ControlOutput(forces, tilt, terms.torque_n_m, terms.sliding, (0.0, 0.0), terms.fstar)
-        if not _all_finite(out):
-            return _safe_output((0.0, 0.0))
+        if not all_finite(out):
+            return safe_output((0.0, 0.0))
         _integrate_error(self.integral_e, terms.error, dt_s)
         return out
 
@@ -224,13 +216,3 @@ class WlsFtc:
 def _integrate_error(integral_e: list[float], error: Vec3, dt_s: float) -> None:
     for i in range(3):
         integral_e[i] += error[i] * dt_s  # ∫e dt of eq (16)
-
-
-def _all_finite(out: ControlOutput) -> bool:
-    return all(math.isfinite(x) for x in (*out.forces_n, out.tilt_cmd_rad, *out.torque_n_m, *out.sliding))
-
-
-def _safe_output(lambda_hat) -> ControlOutput:
-    """Zero forces and level tilt: what a guard emits instead of a NaN (and state is not advanced)."""
-    zero = (0.0, 0.0, 0.0)
-    return ControlOutput(zero, 0.0, zero, zero, (lambda_hat[0], lambda_hat[1]), zero, finite=False)

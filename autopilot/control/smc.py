@@ -4,7 +4,7 @@ from __future__ import annotations
 import math
 
 from .allocation import smc_allocation
-from .ftc import PITCH_LIMIT_RAD, ControlOutput, _all_finite, _safe_output
+from .ftc import PITCH_LIMIT_RAD
 from .model import (
     Vec3,
     euler_rate_matrix,
@@ -14,6 +14,7 @@ from .model import (
     matvec,
     wrap_pi,
 )
+from .output import ControlOutput, all_finite, safe_output
 from .profiles import Airframe, SmcGains
 from .setpoint import AttitudeSetpoint
 
@@ -50,4 +51,4 @@ class SmcBaseline:
         tau = (J[0] * w_dot[0], J[1] * w_dot[1], J[2] * w_dot[2])  # eq (48)
         forces, tilt = smc_allocation(tau, sp.thrust_n, af)  # eq (49)
         out = ControlOutput(forces, tilt, tau, s0, (0.0, 0.0))
-        return out if _all_finite(out) else _safe_output((0.0, 0.0))
+        return out if all_finite(out) else safe_output((0.0, 0.0))

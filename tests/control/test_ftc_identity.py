@@ -14,7 +14,6 @@ from autopilot.control.model import (
     matvec,
     torque_map_lambda,
 )
-from sim.dynamics import PlantParams
 from sim.world import World, WorldConfig
 from sim.disturbances import Disturbance
 from sim.faults import Fault, FaultSet

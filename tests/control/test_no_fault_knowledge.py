@@ -21,7 +21,7 @@ def _imports(path: Path):
 def test_autopilot_never_imports_the_simulator_or_gcs():
     for path in PACKAGE.rglob("*.py"):
         for module in _imports(path):
-            assert not module.split(".")[0] in ("sim", "gcs_tools"), f"{path} imports {module}"
+            assert module.split(".")[0] not in ("sim", "gcs_tools"), f"{path} imports {module}"
 
 
 def test_controller_step_sees_only_attitude_rates_and_setpoint():

@@ -1,10 +1,8 @@
 """MCAP logging survives SIGKILL; the report's metrics on data with known answers."""
-import os
 import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest

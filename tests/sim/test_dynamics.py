@@ -184,3 +184,21 @@ def test_body_force_matches_torque_map_sign():
     """The tail's lateral force f3 sinα at x = −l3 gives τψ = −l3 f3 sinα, as in eq (9c)."""
     fb = body_force_n((0.0, 0.0, 2.0), math.radians(10.0))
     assert fb[1] == pytest.approx(2.0 * math.sin(math.radians(10.0)))
+
+
+def test_sensor_delay_shifts_readings_by_whole_periods():
+    from sim.sensors import SensorNoise
+
+    af = load_profile("paper").airframe
+    delayed = World(af, WorldConfig(plant="ideal", noise=SensorNoise(delay_steps=3)))
+    prompt = World(af, WorldConfig(plant="ideal"))
+    for world in (delayed, prompt):
+        world.state[3:6] = [0.5, 0.0, 0.0]
+    late, now = [], []
+    for _ in range(20):
+        late.append(delayed.read_sensors())
+        now.append(prompt.read_sensors())
+        delayed.step((0.1, 0.0, 0.0), 0.0)
+        prompt.step((0.1, 0.0, 0.0), 0.0)
+    assert [r.time_usec for r in late[3:]] == [r.time_usec for r in now[:-3]]
+    assert [r.gyro for r in late[3:]] == [r.gyro for r in now[:-3]]
