@@ -16,7 +16,7 @@ from .control import CONTROLLERS, AttitudeSetpoint, make_controller
 from .control.model import euler_to_quat, quat_to_euler
 from .control.profiles import Profile
 from .estimator import MahonyEstimator, TruthEstimator
-from .mavio import UdpLink, mav, wait_readable
+from .mavio import SIM_COMPONENT_ID, UdpLink, mav, wait_readable
 from .mavlink_server import MSG_HIL_STATE_QUATERNION, GcsServer
 from .params import CONTROLLER_NAMES, ParamRegistry, Settings
 
@@ -42,9 +42,10 @@ class LoopStats:
         p = sorted(self.periods_us) or [0.0]
         pick = lambda q: p[min(len(p) - 1, int(q * len(p)))]  # noqa: E731
         worst = max(range(len(self.periods_us)), key=self.periods_us.__getitem__) if self.periods_us else 0
+        period_us = DT_S * 1e6
         return {"ticks": len(self.periods_us), "worst_at_tick": worst,
-                "period_us_p50": pick(0.5), "period_us_p99": pick(0.99),
-                "period_us_max": p[-1], "jitter_us_p99": max(abs(pick(0.99) - DT_S * 1e6), abs(pick(0.01) - DT_S * 1e6)),
+                "period_us_p50": pick(0.5), "period_us_p99": pick(0.99), "period_us_max": p[-1],
+                "jitter_us_p99": max(abs(pick(0.99) - period_us), abs(pick(0.01) - period_us)),
                 "missed_deadlines": self.missed}
 
 
@@ -179,11 +180,11 @@ class Autopilot:
     def relay_command(self, msg, command: int, p: tuple) -> bool:
         if self.sim.peer is None:
             return False
-        self.sim.send(mav.MAVLink_command_long_message(1, 160, command, 0, *p))
+        self.sim.send(mav.MAVLink_command_long_message(1, SIM_COMPONENT_ID, command, 0, *p))
         return True
 
     def relay_param_set(self, name: str, value: float, ptype: int) -> None:
-        self.sim.send(mav.MAVLink_param_set_message(1, 160, name.encode(), value, ptype))
+        self.sim.send(mav.MAVLink_param_set_message(1, SIM_COMPONENT_ID, name.encode(), value, ptype))
 
     # --- GCS-facing state -----------------------------------------------------------------------
     def arm(self, arm: bool) -> int:
@@ -280,7 +281,7 @@ class Autopilot:
             if time.monotonic() >= next_ask:
                 self.sim.send(mav.MAVLink_heartbeat_message(mav.MAV_TYPE_TRICOPTER, mav.MAV_AUTOPILOT_GENERIC,
                                                             0, 0, mav.MAV_STATE_BOOT, 3))
-                self.sim.send(mav.MAVLink_param_request_list_message(1, 160))
+                self.sim.send(mav.MAVLink_param_request_list_message(1, SIM_COMPONENT_ID))
                 next_ask = time.monotonic() + 0.3
             select.select([self.sim.sock], [], [], 0.05)
             for msg in self.sim.recv():

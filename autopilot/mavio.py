@@ -17,6 +17,7 @@ from pymavlink.generator.mavcrc import x25crc
 
 mav = mavlink2  # the `common` dialect, MAVLink 2
 
+SIM_COMPONENT_ID = 160  # tri-sim speaks as a peripheral of vehicle 1 on the sim link
 PROTOCOL_VERSION_ID = 300  # not in pymavlink 2.4.50's dialects (#300); crc_extra 217
 PROTOCOL_VERSION_CRC_EXTRA = 217
 

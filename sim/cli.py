@@ -6,7 +6,7 @@ import sys
 
 from autopilot.control.profiles import ProfileError, load_profile
 from autopilot.daemon import add_daemon_arguments, stderr_log, stop_on_signals
-from autopilot.mavio import EndpointError, EndpointSpec, UdpLink, parse_hostport
+from autopilot.mavio import SIM_COMPONENT_ID, EndpointError, EndpointSpec, UdpLink, parse_hostport
 
 from .dynamics import PLANTS
 from .faults import FaultSet
@@ -14,7 +14,6 @@ from .link import SimServer
 from .scenario import ScenarioError, load_scenario
 from .world import World, WorldConfig
 
-SIM_SYSID, SIM_COMPID = 1, 160  # the simulator speaks as a peripheral of vehicle 1
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -29,7 +28,8 @@ def build_parser() -> argparse.ArgumentParser:
                       help="step only on the autopilot's reply: deterministic, as fast as both allow (default)")
     mode.add_argument("--realtime", dest="lockstep", action="store_false", help="pace to the wall clock")
     p.add_argument("--scenario", default=None, help="scenario TOML: world, noise, disturbance, scheduled faults")
-    p.add_argument("--seed", type=int, default=None, help="seed of noise and random disturbance (default: scenario's, else 0)")
+    p.add_argument("--seed", type=int, default=None,
+                   help="seed of noise and random disturbance (default: the scenario's, else 0)")
     p.add_argument("--stuck-angle", type=float, default=None, metavar="DEG",
                    help="initial SIM_SRV_STK_DEG: a stuck servo holds this angle (default: where it is)")
     add_daemon_arguments(p)
@@ -53,7 +53,7 @@ def main(argv: list[str] | None = None) -> int:
             disturbance, faults = None, None
         config.stuck_angle_deg = args.stuck_angle
         host, port = parse_hostport(args.bind)
-        link = UdpLink(EndpointSpec("udpin", host, port), SIM_SYSID, SIM_COMPID)
+        link = UdpLink(EndpointSpec("udpin", host, port), 1, SIM_COMPONENT_ID)
     except (ProfileError, ScenarioError, EndpointError, ValueError, OSError) as exc:
         print(f"tri-sim: error: {exc}", file=sys.stderr)
         return 2
