@@ -124,3 +124,28 @@ def test_sim_exits_cleanly_on_signals(spawn, sig):
     time.sleep(0.5)
     sim.p.send_signal(getattr(signal, sig))
     assert sim.p.wait(timeout=5) == 0
+
+
+def test_scenario_sim_faults_act_inside_the_sim(spawn, fake_autopilot, tmp_path):
+    """A [[sim_faults]] oscillation moves the servo while the autopilot commands 0°."""
+    scenario = tmp_path / "osc.toml"
+    scenario.write_text('name = "osc"\n[[sim_faults]]\nkind = "servo_oscillation"\nstart_s = 0.2\n'
+                        'angle_deg = 0.0\namplitude_deg = 3.0\nfreq_hz = 2.0\n')
+    port = free_udp_port()
+    spawn("tri-sim", "--bind", f"127.0.0.1:{port}", "--scenario", scenario, "--quiet")
+    link = fake_autopilot(port)
+    tilts = []
+    expected = None
+    while len(tilts) < 60:
+        msg = recv_until(link, lambda m: m.get_type() in ("HIL_SENSOR", "NAMED_VALUE_FLOAT"), 5.0,
+                         hello=HELLO if expected is None else None)
+        assert msg is not None
+        if msg.get_type() == "NAMED_VALUE_FLOAT":
+            tilts.append((msg.time_boot_ms, msg.value))
+            continue
+        _step(link, msg, (0.0, 0.0, 0.0, 0.0))
+        expected = msg.time_usec + 2000
+    before = [v for t, v in tilts if t < 200]
+    after = [v for t, v in tilts if t > 250]
+    assert before and all(v == 0.0 for v in before)
+    assert max(after) == pytest.approx(3.0, abs=0.2) and min(after) == pytest.approx(-3.0, abs=0.2)
