@@ -421,7 +421,8 @@ class GcsServer:
         g.link.send(mav.MAVLink_mission_current_message(msg.seq))
 
     def _on_file_transfer_protocol(self, g: GcsLink, msg) -> None:
-        """MAVLink FTP is not offered: NAK every request so a client falls back at once."""
+        """MAVLink FTP is not offered: NAK every request so a client (MAVProxy asks for
+        @PARAM/param.pck first) falls back to PARAM_REQUEST_LIST at once instead of after ~12 s."""
         payload = bytearray(msg.payload)
         if len(payload) < 12:
             return
@@ -429,9 +430,9 @@ class GcsServer:
         reply = bytearray(251)
         reply[0:2] = ((seq + 1) & 0xFFFF).to_bytes(2, "little")
         reply[2] = payload[2]  # session
-        reply[3] = 129  # NAK
+        reply[3] = 129  # kRspNak
         reply[4] = 1  # size: one error byte
         reply[5] = payload[3]  # req_opcode
-        reply[12] = 10  # kErrUnknownCommand... (UnknownCommand per the FTP spec)
+        reply[12] = 10 if payload[3] == 4 else 7  # OpenFileRO -> FileNotFound, else UnknownCommand
         g.link.send(mav.MAVLink_file_transfer_protocol_message(0, msg.get_srcSystem(), msg.get_srcComponent(),
                                                               list(reply)))

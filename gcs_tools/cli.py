@@ -95,7 +95,7 @@ def cmd_scenario(args) -> int:
     from .scenario import run_scenario
 
     report = run_scenario(args.file, args.out, args.controller or None,
-                          log=lambda t: print(t, file=sys.stderr, flush=True))
+                          log=lambda t: print(t, file=sys.stderr, flush=True), inprocess=args.inprocess)
     print((Path(args.out) / "report.md").read_text())
     return 0 if report.get("runs") or report.get("sweep") else 1
 
@@ -149,6 +149,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("file", help="scenario TOML")
     r.add_argument("--out", required=True, help="output directory")
     r.add_argument("--controller", action="append", default=None, help="only this controller (repeatable)")
+    r.add_argument("--inprocess", action="store_true",
+                   help="no processes or sockets: plant and law in one loop, several times faster (for sweeps)")
     sc.set_defaults(func=cmd_scenario)
     return p
 

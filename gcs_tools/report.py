@@ -39,9 +39,8 @@ class RunData:
     fault_angle_deg: float | None
 
     def error_deg(self) -> np.ndarray:
-        err = self.eta_deg - self.eta_d_deg
-        err[:, 2] = (err[:, 2] + 180.0) % 360.0 - 180.0
-        return err
+        """η − η_d with every axis wrapped to ±180° (an Euler-state plant may tumble past it)."""
+        return (self.eta_deg - self.eta_d_deg + 180.0) % 360.0 - 180.0
 
 
 def _quat_to_euler_deg(q: np.ndarray) -> np.ndarray:
@@ -137,7 +136,9 @@ def markdown_table(name: str, results: dict, fault_time_s: float | None, sim_spe
     if fault_time_s is not None:
         lines.append(f"Fault at t_f = {fault_time_s:g} s. Post-fault metrics cover t ≥ t_f, pre-fault 10 s ≤ t < t_f.")
     if sim_speed_x:
-        lines.append(f"Lockstep SITL ran at {sim_speed_x:.1f}× real time.")
+        how = "In-process simulation" if all(r["attitude_source"].startswith("in-process") for r in results.values()) \
+            else "Lockstep SITL (separate processes over UDP)"
+        lines.append(f"{how} ran at {sim_speed_x:.1f}× real time.")
     lines.append("")
     controllers = list(results)
     head = "| post-fault | " + " | ".join(
@@ -163,7 +164,7 @@ def markdown_table(name: str, results: dict, fault_time_s: float | None, sim_spe
         if r["diverged"]:
             full = r["post_fault_uncut"]["max_abs_deg"]
             lines.append(f"  Over the whole post-fault window (not cut at divergence) max |error| is "
-                         f"{', '.join(_fmt(v) for v in full)} (roll, pitch, yaw; yaw wrapped to ±180°).")
+                         f"{', '.join(_fmt(v) for v in full)} (roll, pitch, yaw; wrapped to ±180°).")
     lines.append("")
     return "\n".join(lines)
 
@@ -242,6 +243,12 @@ def figures(runs: list[RunData], out_dir: Path, fault_time_s: float | None) -> l
 def build_report(logs: dict[str, Path], out_dir: Path, name: str, fault_time_s: float | None = None,
                  sim_speed_x: float | None = None, description: str = "") -> dict:
     runs = [load_run(path, controller) for controller, path in logs.items()]
+    return report_runs(runs, out_dir, name, fault_time_s, sim_speed_x, description)
+
+
+def report_runs(runs: list[RunData], out_dir: Path, name: str, fault_time_s: float | None = None,
+                sim_speed_x: float | None = None, description: str = "") -> dict:
+    """report.json, report.md and figures for runs from logs or from the in-process simulator."""
     if fault_time_s is None:
         detected = [r.fault_time_s for r in runs if r.fault_time_s is not None]
         fault_time_s = min(detected) if detected else None

@@ -7,6 +7,7 @@ Processes are always reaped: on success, on error and on Ctrl-C.
 from __future__ import annotations
 
 import json
+import math
 import os
 import shutil
 import signal
@@ -22,7 +23,7 @@ from sim.scenario import Scenario, load_scenario
 from . import inject
 from .connection import GcsClient, GcsError, mav
 from .log import TelemetryLogger
-from .report import build_report
+from .report import RunData, build_report, report_runs
 
 # 100 Hz per stream: at 5x real time the logger then parses ~5000 messages per wall second, which one
 # core keeps up with while the sim and the autopilot share the other (2-core CI machine).
@@ -225,32 +226,96 @@ def _run_controllers(sc: Scenario, out_dir: Path, controllers: list[str], log, t
     return logs, speeds
 
 
-def run_scenario(path: str | Path, out_dir: str | Path, controllers: list[str] | None = None, log=print) -> dict:
+def run_scenario(path: str | Path, out_dir: str | Path, controllers: list[str] | None = None, log=print,
+                 inprocess: bool = False) -> dict:
+    """`inprocess`: no processes, no sockets — the same plant, law and faults in one Python loop,
+    several times faster, for sweeps; the default flies everything over MAVLink/UDP."""
     sc = load_scenario(path)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     controllers = controllers or sc.controllers
     if sc.sweep:
-        return run_sweep(sc, out_dir, controllers, log)
-    logs, speeds = _run_controllers(sc, out_dir, controllers, log)
-    report = build_report(logs, out_dir, sc.name, sc.fault_time_s, sim_speed_x=round(min(speeds), 2),
-                          description=sc.description)
+        return run_sweep(sc, out_dir, controllers, log, inprocess)
+    report = _report_case(sc, out_dir, controllers, log, sc.name, inprocess)
     log(f"[{sc.name}] report: {out_dir / 'report.md'}")
     return report
 
 
-def run_sweep(sc: Scenario, out_dir: Path, controllers: list[str], log) -> dict:
+def _report_case(sc: Scenario, out_dir: Path, controllers: list[str], log, title: str, inprocess: bool,
+                 tag: str = "") -> dict:
+    if inprocess:
+        runs, speeds = [], []
+        for controller in controllers:
+            run, speed = fly_inprocess(sc, controller)
+            log(f"[{sc.name}{tag}] {controller}: in-process at {speed:.1f}x real time")
+            runs.append(run)
+            speeds.append(speed)
+        return report_runs(runs, out_dir, title, sc.fault_time_s, round(min(speeds), 2), sc.description)
+    logs, speeds = _run_controllers(sc, out_dir, controllers, log, tag)
+    return build_report(logs, out_dir, title, sc.fault_time_s, sim_speed_x=round(min(speeds), 2),
+                        description=sc.description)
+
+
+def fly_inprocess(sc: Scenario, controller: str) -> tuple[RunData, float]:
+    """The scenario without processes: faults enter the plant at their times, the law never sees them."""
+    from autopilot.control import AttitudeSetpoint, load_profile, make_controller
+    from autopilot.estimator import MahonyEstimator
+    from autopilot.params import ParamRegistry, Settings
+    from sim.faults import Fault, FaultSet
+    from sim.inprocess import closed_loop
+    from sim.world import World
+
+    profile = load_profile(sc.airframe)  # the controller's (parameters apply here) …
+    plant = load_profile(sc.airframe).airframe  # … and the vehicle's own, as in SITL
+    thrust = sc.thrust_n if sc.thrust_n is not None else round(plant.mass_kg * 9.80665, 3)
+    registry = ParamRegistry(profile, Settings(hover_thrust_n=thrust))
+    for name, value in sc.params.items():
+        registry.set(name, float(value))
+    faults = FaultSet(sc.make_sim_faults())
+    for f in sc.faults:
+        if f.kind == "clear":
+            for earlier in faults.faults:
+                if earlier.start_s <= f.t_s and (earlier.end_s is None or earlier.end_s > f.t_s):
+                    earlier.end_s = f.t_s
+        else:
+            faults.add(Fault(f.kind, f.instance, f.t_s, angle_deg=f.angle_deg, factor=f.factor))
+    world = World(plant, sc.world_config(), sc.make_disturbance(), faults)
+    measure = None
+    if sc.estimator == "mahony":
+        estimator = MahonyEstimator()
+
+        def measure(w):
+            r = w.read_sensors()
+            return estimator.update(r.gyro, r.accel, r.mag, w.config.dt_s)
+
+    def setpoint(t):
+        return AttitudeSetpoint(tuple(math.radians(a) for a in sc.setpoint_deg_at(t)),
+                                thrust_n=registry.settings.hover_thrust_n)
+
+    started = time.perf_counter()
+    trace = closed_loop(world, make_controller(controller, profile), setpoint, sc.duration_s,
+                        diverge_deg=float("inf"), measure=measure)
+    speed = trace.t_s[-1] / (time.perf_counter() - started)
+    series = {"forces_n": (trace.t_s, trace.forces_n), "tilt_cmd": (trace.t_s, trace.tilt_cmd_deg),
+              "sim_tilt": (trace.t_s, trace.servo_deg), "lambda1": (trace.t_s, trace.lambda_hat[:, 0]),
+              "lambda2": (trace.t_s, trace.lambda_hat[:, 1])}
+    first = next((f for f in sc.faults if f.kind == "servo_stuck"), None)
+    run = RunData(controller, trace.t_s, trace.eta_deg, trace.eta_d_deg, "in-process sim truth", series,
+                  first.t_s if first else None, first.angle_deg if first else None)
+    return run, speed
+
+
+def run_sweep(sc: Scenario, out_dir: Path, controllers: list[str], log, inprocess: bool = False) -> dict:
     """One full report per case in DIR/case_NN/, and a summary table of all of them."""
     rows, speeds = [], []
     for i, case in enumerate(sc.sweep_cases()):
         case_sc = sc.with_case(case)
-        case_dir = out_dir / f"case_{i:02d}"
-        logs, case_speeds = _run_controllers(case_sc, case_dir, controllers, log, tag=f" {case}")
-        speeds += case_speeds
-        report = build_report(logs, case_dir, f"{sc.name} {case}", case_sc.fault_time_s,
-                              sim_speed_x=round(min(case_speeds), 2))
+        case_sc.description = ""
+        report = _report_case(case_sc, out_dir / f"case_{i:02d}", controllers, log, f"{sc.name} {case}", inprocess,
+                              tag=f" {case}")
+        speeds.append(report["sim_speed_x"])
         for controller, result in report["runs"].items():
-            rows.append({**case, "controller": controller, "dir": case_dir.name, "diverged": result["diverged"],
+            rows.append({**case, "controller": controller, "dir": f"case_{i:02d}", "diverged": result["diverged"],
                          "diverged_at_s": result["diverged_at_s"], "post_fault": result["post_fault"]})
     summary = {"scenario": sc.name, "sweep": rows, "sim_speed_x": round(min(speeds), 2)}
     (out_dir / "report.json").write_text(json.dumps(summary, indent=2))

@@ -28,9 +28,8 @@ class Trace:
     diverged_at_s: float | None
 
     def error_deg(self) -> np.ndarray:
-        err = self.eta_deg - self.eta_d_deg
-        err[:, 2] = (err[:, 2] + 180.0) % 360.0 - 180.0
-        return err
+        """η − η_d with every axis wrapped to ±180°."""
+        return (self.eta_deg - self.eta_d_deg + 180.0) % 360.0 - 180.0
 
     def window(self, t0: float, t1: float = np.inf) -> np.ndarray:
         return (self.t_s >= t0) & (self.t_s < t1)

@@ -52,3 +52,19 @@ def test_report_files(paper_report):
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert (out / "ftc.mcap").stat().st_size > 0 and (out / "smc.tlog").stat().st_size > 0
     assert report["sim_speed_x"] > 1.0
+
+
+def test_inprocess_run_agrees_with_the_sitl_run(paper_report, tmp_path):
+    """The same scenario without processes or sockets: the SITL pipeline (MAVLink, UDP, lockstep,
+    relayed injection) must not change the result beyond the injection's few-ms latency."""
+    _, sitl = paper_report
+    out = tmp_path / "inprocess"
+    done = subprocess.run([sys.executable, "-m", "gcs_tools.cli", "scenario", "run",
+                           str(ROOT / "scenarios" / "paper_table1.toml"), "--out", str(out), "--inprocess"],
+                          capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    local = json.loads((out / "report.json").read_text())
+    for key in ("max_abs_deg", "rms_deg"):
+        assert local["runs"]["ftc"]["post_fault"][key] == pytest.approx(sitl["runs"]["ftc"]["post_fault"][key],
+                                                                        abs=0.02)
+    assert local["runs"]["smc"]["diverged_at_s"] == pytest.approx(sitl["runs"]["smc"]["diverged_at_s"], abs=0.05)

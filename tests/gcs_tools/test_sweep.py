@@ -3,8 +3,11 @@ import json
 import subprocess
 import sys
 
+import pytest
 
-def test_sweep_over_stuck_angles(tmp_path):
+
+@pytest.mark.parametrize("mode", [[], ["--inprocess"]], ids=["sitl", "inprocess"])
+def test_sweep_over_stuck_angles(tmp_path, mode):
     scenario = tmp_path / "mini_sweep.toml"
     scenario.write_text('''
 name = "mini_sweep"
@@ -24,8 +27,8 @@ angle_deg = -2.5
 stuck_angle_deg = [-5.0, 5.0]
 ''')
     out = tmp_path / "out"
-    done = subprocess.run([sys.executable, "-m", "gcs_tools.cli", "scenario", "run", str(scenario), "--out", str(out)],
-                          capture_output=True, text=True, timeout=600)
+    done = subprocess.run([sys.executable, "-m", "gcs_tools.cli", "scenario", "run", str(scenario), "--out", str(out),
+                           *mode], capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr[-3000:]
     summary = json.loads((out / "report.json").read_text())
     rows = summary["sweep"]
