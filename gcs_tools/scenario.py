@@ -15,6 +15,7 @@ import socket
 import subprocess
 import sys
 import time
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -242,15 +243,15 @@ def run_scenario(path: str | Path, out_dir: str | Path, controllers: list[str] |
 
 
 def _report_case(sc: Scenario, out_dir: Path, controllers: list[str], log, title: str, inprocess: bool,
-                 tag: str = "") -> dict:
+                 tag: str = "", flown: dict | None = None) -> dict:
+    """`flown`: in-process results already computed (controller -> (RunData, speed)), e.g. by a pool."""
     if inprocess:
-        runs, speeds = [], []
-        for controller in controllers:
-            run, speed = fly_inprocess(sc, controller)
+        flown = flown or {c: fly_inprocess(sc, c) for c in controllers}
+        for controller, (_, speed) in flown.items():
             log(f"[{sc.name}{tag}] {controller}: in-process at {speed:.1f}x real time")
-            runs.append(run)
-            speeds.append(speed)
-        return report_runs(runs, out_dir, title, sc.fault_time_s, round(min(speeds), 2), sc.description)
+        runs = [flown[c][0] for c in controllers]
+        speed = round(min(flown[c][1] for c in controllers), 2)
+        return report_runs(runs, out_dir, title, sc.fault_time_s, speed, sc.description)
     logs, speeds = _run_controllers(sc, out_dir, controllers, log, tag)
     return build_report(logs, out_dir, title, sc.fault_time_s, sim_speed_x=round(min(speeds), 2),
                         description=sc.description)
@@ -308,11 +309,19 @@ def fly_inprocess(sc: Scenario, controller: str) -> tuple[RunData, float]:
 def run_sweep(sc: Scenario, out_dir: Path, controllers: list[str], log, inprocess: bool = False) -> dict:
     """One full report per case in DIR/case_NN/, and a summary table of all of them."""
     rows, speeds = [], []
-    for i, case in enumerate(sc.sweep_cases()):
+    cases = []
+    for case in sc.sweep_cases():
         case_sc = sc.with_case(case)
         case_sc.description = ""
+        cases.append((case, case_sc))
+    flown = [None] * len(cases)
+    if inprocess:  # independent runs: one per core
+        with ProcessPoolExecutor(max_workers=os.cpu_count() or 1) as pool:
+            jobs = [{c: pool.submit(fly_inprocess, case_sc, c) for c in controllers} for _, case_sc in cases]
+            flown = [{c: job.result() for c, job in case_jobs.items()} for case_jobs in jobs]
+    for i, (case, case_sc) in enumerate(cases):
         report = _report_case(case_sc, out_dir / f"case_{i:02d}", controllers, log, f"{sc.name} {case}", inprocess,
-                              tag=f" {case}")
+                              tag=f" {case}", flown=flown[i])
         speeds.append(report["sim_speed_x"])
         for controller, result in report["runs"].items():
             rows.append({**case, "controller": controller, "dir": f"case_{i:02d}", "diverged": result["diverged"],
