@@ -164,7 +164,6 @@ def fly(client: GcsClient, sc: Scenario, progress=None, wall_timeout_s: float | 
     events = [(f.t_s, "fault", f) for f in sc.faults]
     events += [(sp["t_s"], "setpoint", sp) for sp in sc.setpoints]
     events.sort(key=lambda e: e[0])
-    configured = None
 
     def configure_next():  # set the next stuck angle ahead of time: injection is then one command
         upcoming = [f for t, kind, f in events if kind == "fault" and f.kind == "servo_stuck"]
