@@ -7,10 +7,14 @@ import sys
 from typing import Callable
 
 
+DEFAULT_SPIN_US = 200.0  # measured best on 2 cores, with and without a logger (benchmarks/bench_sitl.py)
+
+
 def add_daemon_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--spin-us", type=float, default=0.0, metavar="US",
-                   help="lockstep: busy-poll this many µs for the peer's packet before blocking (faster when "
-                        "the machine has a core to spare for each process; default 0)")
+    p.add_argument("--spin-us", type=float, default=DEFAULT_SPIN_US, metavar="US",
+                   help="lockstep: busy-poll this many µs for the peer's packet before blocking; the peer "
+                        f"usually answers within ~150 µs, and a wake-up costs as much (default {DEFAULT_SPIN_US:g}; "
+                        "0 = always block)")
     p.add_argument("--quiet", action="store_true", help="no log lines on stderr")
 
 

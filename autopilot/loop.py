@@ -15,6 +15,7 @@ import time
 from .control import CONTROLLERS, AttitudeSetpoint, make_controller
 from .control.model import euler_to_quat, quat_to_euler
 from .control.profiles import Profile
+from .daemon import DEFAULT_SPIN_US
 from .estimator import MahonyEstimator, TruthEstimator
 from .mavio import SIM_COMPONENT_ID, UdpLink, mav, wait_readable
 from .mavlink_server import MSG_HIL_STATE_QUATERNION, GcsServer
@@ -54,7 +55,7 @@ class Autopilot:
 
     def __init__(self, profile: Profile, sim_link: UdpLink, gcs_links: list[UdpLink], controller: str = "ftc",
                  lockstep: bool = True, estimator: str = "mahony", signing_key: bytes | None = None, log=print,
-                 spin_s: float = 0.0):
+                 spin_s: float = DEFAULT_SPIN_US * 1e-6):
         self.profile = profile
         self.settings = Settings(controller=CONTROLLER_NAMES.index(controller),
                                  estimator=("truth", "mahony").index(estimator),

@@ -2,12 +2,14 @@
 
 The GCS side is a pymavlink client that asks for ATTITUDE at 10 Hz of sim time only (so that it
 costs little) and reads the sim clock from it; further runs stream what `tri-gcs log` records at
-100 and 500 Hz, to show the price of logging. Each with and without `--spin-us 1000`.
+100 and 500 Hz, to show the price of logging. Each with the default `--spin-us`, with 0 (always
+block) and with 1000.
 """
 import time
 
 from _common import emit
 
+from autopilot.daemon import DEFAULT_SPIN_US
 from gcs_tools.connection import GcsClient, mav
 from gcs_tools.log import TelemetryLogger
 from gcs_tools.scenario import LOG_STREAMS, SitlProcesses, prepare
@@ -44,8 +46,8 @@ def main() -> None:
     import tempfile
 
     with tempfile.TemporaryDirectory() as tmp:
-        for spin_us in (0.0, 1000.0):
-            tag = "_spin" if spin_us else ""
+        for spin_us in (DEFAULT_SPIN_US, 0.0, 1000.0):
+            tag = "" if spin_us == DEFAULT_SPIN_US else f"_spin{spin_us:.0f}us"
             for controller, estimator in (("ftc", "mahony"), ("smc", "mahony"), ("ftc", "truth")):
                 emit(f"sitl_lockstep_speed_x_{controller}_{estimator}{tag}",
                      measure(controller, estimator, 0.0, tmp, spin_us), "x real time", wall_s=WALL_S)

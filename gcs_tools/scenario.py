@@ -19,6 +19,7 @@ from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from autopilot.daemon import DEFAULT_SPIN_US
 from sim.scenario import Scenario, load_scenario
 
 from . import inject
@@ -72,7 +73,7 @@ class SitlProcesses:
     params: dict = field(default_factory=dict)
     log_dir: Path | None = None
     extra_gcs: list[str] = field(default_factory=list)
-    spin_us: float = 0.0
+    spin_us: float = DEFAULT_SPIN_US
 
     def start(self) -> "SitlProcesses":
         self.sim_port = free_udp_port()

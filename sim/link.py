@@ -12,6 +12,7 @@ import math
 import time
 from dataclasses import dataclass
 
+from autopilot.daemon import DEFAULT_SPIN_US
 from autopilot.mavio import UdpLink, mav, wait_readable
 
 from .dynamics import quat_to_euler
@@ -47,7 +48,7 @@ def sim_parameters(world: World) -> dict[str, SimParam]:
 
 class SimServer:
     def __init__(self, world: World, link: UdpLink, lockstep: bool = True, log=print,
-                 resend_s: float = 0.1, spin_s: float = 0.0):
+                 resend_s: float = 0.1, spin_s: float = DEFAULT_SPIN_US * 1e-6):
         self.world = world
         self.link = link
         self.lockstep = lockstep
