@@ -16,10 +16,10 @@ from .control import CONTROLLERS, AttitudeSetpoint, make_controller
 from .control.model import euler_to_quat, quat_to_euler
 from .control.profiles import Profile
 from .daemon import DEFAULT_SPIN_US
-from .estimator import MahonyEstimator, TruthEstimator
+from .estimator import ESTIMATORS, MahonyEstimator, TruthEstimator
 from .mavio import SIM_COMPONENT_ID, UdpLink, mav, wait_readable
 from .mavlink_server import MSG_HIL_STATE_QUATERNION, GcsServer
-from .params import CONTROLLER_NAMES, ParamRegistry, Settings
+from .params import ParamRegistry, Settings
 
 DT_S = 0.002  # 500 Hz
 LOCKSTEP_FLAG = 1  # HIL_ACTUATOR_CONTROLS.flags: lockstep
@@ -57,8 +57,8 @@ class Autopilot:
                  lockstep: bool = True, estimator: str = "mahony", signing_key: bytes | None = None, log=print,
                  spin_s: float = DEFAULT_SPIN_US * 1e-6):
         self.profile = profile
-        self.settings = Settings(controller=CONTROLLER_NAMES.index(controller),
-                                 estimator=("truth", "mahony").index(estimator),
+        self.settings = Settings(controller=CONTROLLERS.index(controller),
+                                 estimator=ESTIMATORS.index(estimator),
                                  hover_thrust_n=round(profile.airframe.mass_kg * 9.80665, 3))
         self.params = ParamRegistry(profile, self.settings)
         self.params.guards["CTL_MODE"] = lambda v: "disarm first to switch controllers" if self.armed else None
@@ -223,10 +223,6 @@ class Autopilot:
     def time_usec(self) -> int:
         return self.sensor_time_usec or 0
 
-    def stream_message(self, msg_id: int):
-        msgs = self.stream_messages(msg_id)
-        return msgs or None
-
     def stream_messages(self, msg_id: int) -> list:
         t_ms = (self.sensor_time_usec or 0) // 1000
         eta, omega = self.eta, self.omega
@@ -274,14 +270,17 @@ class Autopilot:
                                                     0, 0, 0, 0)
 
     # --- main loop --------------------------------------------------------------------------------
+    def _hello_sim(self, state: int) -> None:
+        """A heartbeat on the sim link, so the sim learns (or re-learns) where we are."""
+        self.sim.send(mav.MAVLink_heartbeat_message(mav.MAV_TYPE_TRICOPTER, mav.MAV_AUTOPILOT_GENERIC, 0, 0, state, 3))
+
     def fetch_sim_parameters(self, timeout_s: float = 2.0) -> None:
         """Ask the sim for its SIM_ parameters before serving GCSs, so param_count stays fixed."""
         deadline = time.monotonic() + timeout_s
         next_ask = 0.0
         while time.monotonic() < deadline:
             if time.monotonic() >= next_ask:
-                self.sim.send(mav.MAVLink_heartbeat_message(mav.MAV_TYPE_TRICOPTER, mav.MAV_AUTOPILOT_GENERIC,
-                                                            0, 0, mav.MAV_STATE_BOOT, 3))
+                self._hello_sim(mav.MAV_STATE_BOOT)
                 self.sim.send(mav.MAVLink_param_request_list_message(1, SIM_COMPONENT_ID))
                 next_ask = time.monotonic() + 0.3
             select.select([self.sim.sock], [], [], 0.05)
@@ -332,8 +331,7 @@ class Autopilot:
             now = time.monotonic()
             if now >= next_hello:  # let the sim learn our address (and re-learn it after a restart)
                 if self.sensor_time_usec is None or self.failsafe:
-                    self.sim.send(mav.MAVLink_heartbeat_message(mav.MAV_TYPE_TRICOPTER, mav.MAV_AUTOPILOT_GENERIC,
-                                                                0, 0, mav.MAV_STATE_STANDBY, 3))
+                    self._hello_sim(mav.MAV_STATE_STANDBY)
                 next_hello = now + 0.5
             self.server.wall_tick(now)
             self._check_failsafe(now)

@@ -123,7 +123,7 @@ class GcsServer:
         if msg_id == mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
             landed = mav.MAV_LANDED_STATE_IN_AIR if ap.armed else mav.MAV_LANDED_STATE_ON_GROUND
             return mav.MAVLink_extended_sys_state_message(mav.MAV_VTOL_STATE_UNDEFINED, landed)
-        return ap.stream_message(msg_id)
+        return ap.stream_messages(msg_id) or None
 
     # --- periodic work ----------------------------------------------------------------------
     def wall_tick(self, now_s: float) -> None:

@@ -55,8 +55,6 @@ class Settings:
         self.setpoint_deg = list(self.setpoint_deg)
 
 
-CONTROLLER_NAMES = ("ftc", "smc", "ftc_wls")
-ESTIMATOR_NAMES = ("truth", "mahony")
 AXES = ("R", "P", "Y")
 
 

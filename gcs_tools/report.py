@@ -12,6 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
+from autopilot.control.model import quat_to_euler
+
 from .log import read_mcap
 
 DIVERGE_DEG = 60.0
@@ -43,12 +45,8 @@ class RunData:
         return (self.eta_deg - self.eta_d_deg + 180.0) % 360.0 - 180.0
 
 
-def _quat_to_euler_deg(q: np.ndarray) -> np.ndarray:
-    w, x, y, z = q.T
-    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1, 1))
-    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return np.degrees(np.stack([roll, pitch, yaw], axis=1))
+def _quat_to_euler_deg(quaternions) -> np.ndarray:
+    return np.degrees(np.array([quat_to_euler(q) for q in quaternions]).reshape(-1, 3))
 
 
 def _hold(t_query: np.ndarray, t: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -63,7 +61,7 @@ def load_run(path: str | Path, name: str | None = None) -> RunData:
     att = msgs.get("ATTITUDE", [])
     if len(truth) > 1:
         t = np.array([m["time_usec"] for m in truth]) / 1e6
-        eta = _quat_to_euler_deg(np.array([m["attitude_quaternion"] for m in truth]))
+        eta = _quat_to_euler_deg(m["attitude_quaternion"] for m in truth)
         source = "sim truth (HIL_STATE_QUATERNION)"
     elif att:
         t = np.array([m["time_boot_ms"] for m in att]) / 1e3
@@ -78,7 +76,7 @@ def load_run(path: str | Path, name: str | None = None) -> RunData:
     targets = msgs.get("ATTITUDE_TARGET", [])
     if targets:
         tt = np.array([m["time_boot_ms"] for m in targets]) / 1e3
-        eta_d = _hold(t, tt, _quat_to_euler_deg(np.array([m["q"] for m in targets])))
+        eta_d = _hold(t, tt, _quat_to_euler_deg(m["q"] for m in targets))
     else:
         eta_d = np.zeros_like(eta)
     series = {}

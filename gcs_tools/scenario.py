@@ -19,8 +19,14 @@ from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from autopilot.control import AttitudeSetpoint, load_profile, make_controller
 from autopilot.daemon import DEFAULT_SPIN_US
+from autopilot.estimator import MahonyEstimator
+from autopilot.params import ParamRegistry, Settings
+from sim.faults import Fault, FaultSet
+from sim.inprocess import closed_loop
 from sim.scenario import Scenario, load_scenario
+from sim.world import World
 
 from . import inject
 from .connection import GcsClient, GcsError, mav
@@ -259,13 +265,6 @@ def _report_case(sc: Scenario, out_dir: Path, controllers: list[str], log, title
 
 def fly_inprocess(sc: Scenario, controller: str) -> tuple[RunData, float]:
     """The scenario without processes: faults enter the plant at their times, the law never sees them."""
-    from autopilot.control import AttitudeSetpoint, load_profile, make_controller
-    from autopilot.estimator import MahonyEstimator
-    from autopilot.params import ParamRegistry, Settings
-    from sim.faults import Fault, FaultSet
-    from sim.inprocess import closed_loop
-    from sim.world import World
-
     profile = load_profile(sc.airframe)  # the controller's (parameters apply here) …
     plant = load_profile(sc.airframe).airframe  # … and the vehicle's own, as in SITL
     thrust = sc.thrust_n if sc.thrust_n is not None else round(plant.mass_kg * 9.80665, 3)

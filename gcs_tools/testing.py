@@ -19,6 +19,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from autopilot.control.model import quat_to_euler
+
 from . import inject
 from .connection import GcsClient, GcsError, mav
 from .log import TelemetryLogger
@@ -64,10 +66,7 @@ class Sitl:
     def _record(self, msg) -> None:
         kind = msg.get_type()
         if kind == "HIL_STATE_QUATERNION":
-            w, x, y, z = msg.attitude_quaternion
-            eta = (math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y)),
-                   math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x)))),
-                   math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
+            eta = quat_to_euler(msg.attitude_quaternion)
             self._samples["truth"].append((msg.time_usec / 1e6, *map(math.degrees, eta)))
         elif kind == "ATTITUDE":
             self._samples["estimate"].append((msg.time_boot_ms / 1e3, math.degrees(msg.roll),

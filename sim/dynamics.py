@@ -10,10 +10,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from autopilot.control.model import (  # noqa: F401  (quaternion helpers re-exported for the sim)
-    euler_to_quat,
+from autopilot.control.model import (
     matvec,
-    quat_to_euler,
     quat_to_rotation,
     torque_full,
     torque_map_simplified,

@@ -15,7 +15,6 @@ from dataclasses import dataclass
 from autopilot.daemon import DEFAULT_SPIN_US
 from autopilot.mavio import UdpLink, mav, wait_readable
 
-from .dynamics import quat_to_euler
 from .faults import Fault
 from .world import World
 
@@ -212,6 +211,3 @@ class SimServer:
             delay = start + steps * dt - time.monotonic()
             if delay > 0:
                 self._poll(delay)
-
-    def attitude_deg(self) -> tuple[float, float, float]:
-        return tuple(math.degrees(a) for a in quat_to_euler(self.world.quaternion()))

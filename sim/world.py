@@ -8,12 +8,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from autopilot.control.model import euler_to_quat, quat_to_euler, quat_to_rotation
 from autopilot.control.profiles import Airframe
 
 from .disturbances import Disturbance
-from .dynamics import (
-    DERIVATIVES, GRAVITY_M_S2, PLANTS, PlantParams, euler_to_quat, plant_wrench, quat_to_euler, quat_to_rotation,
-)
+from .dynamics import DERIVATIVES, GRAVITY_M_S2, PLANTS, PlantParams, plant_wrench
 from .faults import FaultSet
 from .integrate import rk4_step
 from .sensors import Imu, SensorNoise, SensorReading

@@ -69,7 +69,7 @@ class WlsAllocator:
     def allocate(self, torque_n_m: Vec3, thrust_n: float) -> tuple[Vec3, float]:
         self._refresh()
         demand = (torque_n_m[0], torque_n_m[1], torque_n_m[2], thrust_n)
-        v = [sum(self._b_inv[i][j] * demand[j] for j in range(4)) for i in range(4)]
+        v = self._solve(demand)
         if not self._violations(v):
             return self._to_forces(v)
         yaw = self._feasible_yaw(demand)
@@ -78,6 +78,7 @@ class WlsAllocator:
         return self._to_forces(self._active_set(np.array(demand)))
 
     def _solve(self, demand) -> list[float]:
+        """B⁻¹ [τφ, τθ, τψ, F]: the exact virtual inputs of an unsaturated demand."""
         return [sum(self._b_inv[i][j] * demand[j] for j in range(4)) for i in range(4)]
 
     def _feasible_yaw(self, demand) -> float | None:
