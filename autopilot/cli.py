@@ -6,10 +6,11 @@ import json
 import sys
 
 from .control import CONTROLLERS
-from .daemon import add_daemon_arguments, stderr_log, stop_on_signals
+from .daemon import add_daemon_arguments, check_spin, parse_assignment, stderr_log, stop_on_signals
 from .control.profiles import ProfileError, load_profile
 from .estimator import ESTIMATORS
 from .loop import Autopilot
+from .storage import Storage, default_storage_dir
 from .mavio import EndpointError, EndpointSpec, UdpLink, parse_endpoint, parse_hostport
 
 DEFAULT_GCS = ["udpout:127.0.0.1:14550", "udpout:127.0.0.1:14540"]
@@ -22,11 +23,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--gcs", action="append", default=None, metavar="ENDPOINT",
                    help="GCS endpoint, repeatable: udpout:HOST:PORT (we speak first) or udpin:HOST:PORT "
                         "(we listen). Default: udpout:127.0.0.1:14550 and udpout:127.0.0.1:14540")
-    p.add_argument("--controller", choices=CONTROLLERS, default="ftc",
-                   help="ftc: the paper's FTC; smc: the paper's baseline; ftc_wls: physical FTC (default ftc)")
-    p.add_argument("--airframe", default="paper", help="paper, tri1 or FILE.toml (default paper)")
-    p.add_argument("--estimator", choices=ESTIMATORS, default="mahony",
-                   help="mahony: filter HIL_SENSOR (default); truth: the sim's HIL_STATE_QUATERNION")
+    p.add_argument("--controller", choices=CONTROLLERS, default=None,
+                   help="ftc: the paper's FTC; smc: the paper's baseline; ftc_wls: physical FTC "
+                        "(default: the airframe's, [defaults] in its TOML: tri1 ftc_wls, paper ftc)")
+    p.add_argument("--airframe", default="tri1", help="tri1, paper or FILE.toml (default tri1, as tri-sim)")
+    p.add_argument("--estimator", choices=ESTIMATORS, default=None,
+                   help="mahony: filter HIL_SENSOR; truth: the sim's HIL_STATE_QUATERNION (default: the airframe's)")
     mode = p.add_mutually_exclusive_group()
     mode.add_argument("--lockstep", dest="lockstep", action="store_true", default=True,
                       help="one control step per sensor packet (default; pair with tri-sim --lockstep)")
@@ -34,6 +36,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--signing-key", default=None, metavar="HEX",
                    help="MAVLink 2 signing key (64 hex digits): unsigned commands and parameter writes are refused")
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="set a parameter at start")
+    p.add_argument("--storage", default=None, metavar="DIR",
+                   help="where parameters and missions persist across restarts (default: $TRI_FTC_STORAGE, else "
+                        "$XDG_STATE_HOME/tri-ftc, else ~/.local/state/tri-ftc)")
     p.add_argument("--stats-json", default=None, metavar="FILE", help="write loop timing statistics here on exit")
     add_daemon_arguments(p)
     return p
@@ -45,24 +50,33 @@ def main(argv: list[str] | None = None) -> int:
     try:
         key = None
         if args.signing_key is not None:
-            key = bytes.fromhex(args.signing_key)
+            try:
+                key = bytes.fromhex(args.signing_key)
+            except ValueError:
+                raise ValueError("--signing-key must be 64 hex digits") from None
             if len(key) != 32:
                 raise ValueError("--signing-key must be 32 bytes (64 hex digits)")
+        check_spin(args.spin_us)
+        settings = [parse_assignment(item) for item in args.param]
         profile = load_profile(args.airframe)
+        controller = args.controller or profile.defaults.controller
+        estimator = args.estimator or profile.defaults.estimator
         host, port = parse_hostport(args.sim)
         sim_link = UdpLink(EndpointSpec("udpout", host, port), 1, 1)
         gcs_links = [UdpLink(parse_endpoint(e), 1, 1) for e in (args.gcs or DEFAULT_GCS)]
-        ap = Autopilot(profile, sim_link, gcs_links, controller=args.controller, lockstep=args.lockstep,
-                       estimator=args.estimator, signing_key=key, log=log, spin_s=args.spin_us * 1e-6)
-        for item in args.param:
-            name, _, value = item.partition("=")
-            ap.params.set(name.strip(), float(value))
+        storage = Storage(args.storage or default_storage_dir())
+        ap = Autopilot(profile, sim_link, gcs_links, controller=controller, lockstep=args.lockstep,
+                       estimator=estimator, signing_key=key, log=log, spin_s=args.spin_us * 1e-6, storage=storage)
+        for name, value in settings:
+            ap.params.set(name, value)
     except (ProfileError, EndpointError, ValueError, OSError) as exc:
         print(f"tri-autopilot: error: {exc}", file=sys.stderr)
         return 2
 
     stop_on_signals(lambda: setattr(ap, "running", False))
-    log(f"controller {args.controller}, airframe {profile.airframe.name}, sim {host}:{port}, "
+    for text in ap.storage_warnings:
+        log(f"storage: {text}")
+    log(f"storage {storage.directory}, controller {controller}, estimator {estimator}, airframe {profile.airframe.name}, sim {host}:{port}, "
         f"GCS {', '.join(str(g.spec) for g in gcs_links)}, {'lockstep' if args.lockstep else 'real time'}")
     ap.fetch_sim_parameters()
     try:

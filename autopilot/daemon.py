@@ -18,6 +18,22 @@ def add_daemon_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", action="store_true", help="no log lines on stderr")
 
 
+def parse_assignment(text: str) -> tuple[str, float]:
+    """`--param NAME=VALUE`: a clear error for a missing '=' or a value that is not a number."""
+    name, sep, value = text.partition("=")
+    if not sep or not name.strip():
+        raise ValueError(f"--param '{text}': expected NAME=VALUE")
+    try:
+        return name.strip(), float(value)
+    except ValueError:
+        raise ValueError(f"--param {name.strip()}: '{value}' is not a number") from None
+
+
+def check_spin(spin_us: float) -> None:
+    if not (spin_us >= 0.0 and spin_us < 1e6):
+        raise ValueError(f"--spin-us must be within 0..1e6 µs, got {spin_us:g}")
+
+
 def stderr_log(prog: str, quiet: bool) -> Callable[[str], None]:
     if quiet:
         return lambda _text: None

@@ -45,18 +45,25 @@ class MahonyEstimator:
         m_earth = matvec(quat_to_rotation(q), mag)
         self.q = euler_to_quat((roll, pitch, -math.atan2(m_earth[1], m_earth[0])))
 
-    def update(self, gyro, accel, mag, dt_s: float):
+    def update(self, gyro, accel, mag, dt_s: float, accel_ned=(0.0, 0.0, 0.0), accel_weight: float = 1.0):
+        """`accel_ned`: the vehicle's own acceleration (e.g. from GPS velocity), taken out of the specific
+        force before it is used as 'up' — a multirotor's accelerometer sees its manoeuvres, not only
+        gravity (PX4's attitude_estimator_q does the same with ATT_ACC_COMP). `accel_weight` scales the trust
+        in that 'up' while the vehicle manoeuvres (PX4's ATT_W_ACC is 0.2)."""
         if self.q is None:
             self._initialise(accel, mag)
         rot = quat_to_rotation(self.q)
         boost = 10.0 if self.elapsed_s < self.align_s else 1.0
         self.elapsed_s += dt_s
         error = [0.0, 0.0, 0.0]
+        if any(accel_ned):
+            a_body = matTvec(rot, accel_ned)
+            accel = (accel[0] - a_body[0], accel[1] - a_body[1], accel[2] - a_body[2])
         up_meas = _normalise(accel)  # the specific force at rest points up (−z in NED)
         if up_meas is not None:
             up_est = matTvec(rot, (0.0, 0.0, -1.0))
             e = _cross(up_meas, up_est)
-            error = [error[i] + boost * self.kp_acc * e[i] for i in range(3)]
+            error = [error[i] + boost * self.kp_acc * accel_weight * e[i] for i in range(3)]
         m_meas = _normalise(mag)
         if m_meas is not None:
             h = matvec(rot, m_meas)  # measured field in NED, reference keeps its inclination only

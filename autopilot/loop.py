@@ -12,17 +12,22 @@ import os
 import select
 import time
 
-from .control import CONTROLLERS, AttitudeSetpoint, make_controller
-from .control.model import euler_to_quat, quat_to_euler
+from .control import CONTROLLERS, AttitudeSetpoint
+from .control.model import GRAVITY_M_S2, quat_to_euler
 from .control.profiles import Profile
 from .daemon import DEFAULT_SPIN_US
-from .estimator import ESTIMATORS, MahonyEstimator, TruthEstimator
+from .estimator import ESTIMATORS
+from .flight.modes import FlightMode
+from .flight_stack import BatteryReading, FlightStack, GpsFix
+from .geo import GeoPoint
 from .mavio import SIM_COMPONENT_ID, UdpLink, mav, wait_readable
-from .mavlink_server import MSG_HIL_STATE_QUATERNION, GcsServer
+from .mavlink import GcsServer
 from .params import ParamRegistry, Settings
+from .storage import Storage, apply_params, changed_params, param_values, preflight_storage, restore_missions
 
 DT_S = 0.002  # 500 Hz
 LOCKSTEP_FLAG = 1  # HIL_ACTUATOR_CONTROLS.flags: lockstep
+BARO_ALT_FRESH = 1 << 11  # HIL_SENSOR.fields_updated: pressure_alt is a new sample (PX4 HIL convention)
 REALTIME_SPIN_S = 0.0004  # real time: busy-wait this long before each 2 ms deadline
 
 
@@ -55,76 +60,60 @@ class Autopilot:
 
     def __init__(self, profile: Profile, sim_link: UdpLink, gcs_links: list[UdpLink], controller: str = "ftc",
                  lockstep: bool = True, estimator: str = "mahony", signing_key: bytes | None = None, log=print,
-                 spin_s: float = DEFAULT_SPIN_US * 1e-6):
+                 spin_s: float = DEFAULT_SPIN_US * 1e-6, storage: Storage | None = None):
         self.profile = profile
         self.settings = Settings(controller=CONTROLLERS.index(controller),
                                  estimator=ESTIMATORS.index(estimator),
-                                 hover_thrust_n=round(profile.airframe.mass_kg * 9.80665, 3))
+                                 hover_thrust_n=round(profile.airframe.mass_kg * GRAVITY_M_S2, 3))
+        self.stack = FlightStack(profile, self.settings)
         self.params = ParamRegistry(profile, self.settings)
+        self.params.bind_flight(self.stack.flight_params, self.stack.position_gains, self.stack.limits)
         self.params.guards["CTL_MODE"] = lambda v: "disarm first to switch controllers" if self.armed else None
         self.sim = sim_link
         self.lockstep = lockstep
         self.spin_s = spin_s  # lockstep: poll this long for the next sensor packet before blocking
         self.log = log
         self.server = GcsServer(self, gcs_links, signing_key)
-        self.armed = False
+        self.storage = storage
+        self.param_defaults = param_values(self.params)
+        self.storage_warnings: list[str] = []
+        if storage is not None:  # what a previous run stored, through the same checks as a PARAM_SET
+            self.storage_warnings += apply_params(self.params, storage.load_params())
+            self.storage_warnings += restore_missions(self.stack.commander.store, storage.load_missions())
+            self.storage_warnings += storage.take_warnings()
         self.failsafe = False
         self.failsafe_count = 0
         self.load_permille = 0.0
         self.running = True
-        self.home_lat_e7, self.home_lon_e7 = 473977420, 85455940
         self.stats = LoopStats()
-        self._controller_index = None
-        self.controller = None
-        self._select_controller()
-        self.truth = TruthEstimator()
-        self.mahony = MahonyEstimator()
         self.sensor_time_usec: int | None = None
         self.last_sensor_wall_s = None
-        self.last_sensor = None
         self.last_actuators = None
-        self.output = None
-        self.eta = (0.0, 0.0, 0.0)
-        self.omega = (0.0, 0.0, 0.0)
         self.truth_msg = None
         self.sim_tilt_deg = None
         self._realtime_clock_s = 0.0
         self._sim_params_total = None
 
     # --- control ------------------------------------------------------------------------------
-    def _select_controller(self) -> None:
-        if self._controller_index != self.settings.controller:
-            self._controller_index = self.settings.controller
-            self.controller = make_controller(CONTROLLERS[self.settings.controller], self.profile)
+    @property
+    def armed(self) -> bool:
+        return self.stack.armed
 
-    def setpoint(self) -> AttitudeSetpoint:
-        sp = self.settings.setpoint_deg
-        return AttitudeSetpoint((math.radians(sp[0]), math.radians(sp[1]), math.radians(sp[2])),
-                                thrust_n=self.settings.hover_thrust_n)
-
-    def _estimate(self, reading, dt_s: float):
-        if self.settings.estimator == 0:
-            return self.truth.update(*reading, dt_s)
-        return self.mahony.update(*reading, dt_s)
+    @property
+    def output(self):
+        return self.stack.output
 
     def control_step(self, dt_s: float) -> list[float]:
-        """Estimator + controller on the latest sample; the HIL_ACTUATOR_CONTROLS.controls it implies."""
-        self._select_controller()
-        self.eta, self.omega = self._estimate(self.last_sensor, dt_s)
-        out = self.controller.step(self.eta, self.omega, self.setpoint(), dt_s)
-        self.output = out
+        """The flight stack on the latest sample; the HIL_ACTUATOR_CONTROLS.controls it implies."""
+        out = self.stack.step(dt_s)
+        self.server.flush_flight_events()
         controls = [0.0] * 16
-        if self.armed and not self.failsafe and out.finite:
+        if out is not None and not self.failsafe and out.finite:
             af = self.profile.airframe
             for i in range(3):
                 controls[i] = max(-1.0, min(1.0, out.forces_n[i] / af.f_max_n))
             controls[3] = max(-1.0, min(1.0, out.tilt_cmd_rad / math.radians(af.tilt_max_deg)))
         return controls
-
-    def _reset_state(self) -> None:
-        self.controller.reset()
-        self.mahony.reset()
-        self.truth.reset()
 
     # --- sim link ---------------------------------------------------------------------------------
     def _on_sim_message(self, msg) -> None:
@@ -132,8 +121,18 @@ class Autopilot:
         if kind == "HIL_SENSOR":
             self._on_sensor(msg)
         elif kind == "HIL_STATE_QUATERNION":
-            self.truth.set_truth(msg.attitude_quaternion, (msg.rollspeed, msg.pitchspeed, msg.yawspeed))
+            self.stack.on_truth(msg.attitude_quaternion, (msg.rollspeed, msg.pitchspeed, msg.yawspeed),
+                                GeoPoint(msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3),
+                                (msg.vx * 0.01, msg.vy * 0.01, msg.vz * 0.01))
             self.truth_msg = msg
+        elif kind == "HIL_GPS":
+            self.stack.on_gps(GpsFix(msg.time_usec * 1e-6, GeoPoint(msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3),
+                                     (msg.vn * 0.01, msg.ve * 0.01, msg.vd * 0.01), msg.eph * 0.01, msg.epv * 0.01,
+                                     msg.fix_type, msg.satellites_visible))
+        elif kind == "BATTERY_STATUS":
+            self.stack.on_battery(BatteryReading(sum(v for v in msg.voltages[:10] if v != 65535) * 1e-3,
+                                                 msg.current_battery * 0.01, msg.battery_remaining,
+                                                 msg.current_consumed))
         elif kind == "NAMED_VALUE_FLOAT" and msg.name == "sim_tilt":
             self.sim_tilt_deg = msg.value
         elif kind == "COMMAND_ACK":
@@ -163,11 +162,12 @@ class Autopilot:
                 self.sim.send(self.last_actuators)  # the sim re-sent this step: same answer, no second step
             return
         if previous is not None and (t < previous or t - previous > 10 * DT_S * 1e6):
-            self._reset_state()
+            self.stack.reset()
             self.server.statustext("sim time jumped: estimator and controller reset", mav.MAV_SEVERITY_NOTICE)
         self.sensor_time_usec = t
-        self.last_sensor = ((msg.xgyro, msg.ygyro, msg.zgyro), (msg.xacc, msg.yacc, msg.zacc),
-                            (msg.xmag, msg.ymag, msg.zmag))
+        baro = msg.pressure_alt if msg.fields_updated & BARO_ALT_FRESH else math.nan
+        self.stack.on_sensors(t * 1e-6, (msg.xgyro, msg.ygyro, msg.zgyro), (msg.xacc, msg.yacc, msg.zacc),
+                              (msg.xmag, msg.ymag, msg.zmag), baro)
         if not self.lockstep:
             return
         dt = DT_S if previous is None or t <= previous else min((t - previous) * 1e-6, 10 * DT_S)
@@ -188,86 +188,71 @@ class Autopilot:
         self.sim.send(mav.MAVLink_param_set_message(1, SIM_COMPONENT_ID, name.encode(), value, ptype))
 
     # --- GCS-facing state -----------------------------------------------------------------------
-    def arm(self, arm: bool) -> int:
-        if arm and self.failsafe:
-            self.server.statustext("cannot arm: no sensor data (failsafe)", mav.MAV_SEVERITY_WARNING)
-            return mav.MAV_RESULT_TEMPORARILY_REJECTED
-        if arm and not self.armed:
-            self.controller.reset()
-        self.armed = arm
-        self.server.statustext("armed" if arm else "disarmed", mav.MAV_SEVERITY_INFO)
-        self.server.send_all(self.server.heartbeat())  # ground stations see the new state at once
-        return mav.MAV_RESULT_ACCEPTED
+    def on_missions_changed(self) -> None:
+        """A mission, fence or rally list was accepted or cleared: stored at once (atomically)."""
+        if self.storage is not None:
+            self.storage.save_missions(self.stack.commander.store.items)
+            self._report_storage()
 
     def on_param_changed(self, name: str) -> None:
         if name == "EST_MODE":
-            self.mahony.reset()
+            self.stack.mahony.reset()
+        if self.storage is not None:
+            self.storage.save_params(changed_params(self.params, self.param_defaults))
+            self._report_storage()
+
+    def preflight_storage(self, action: int) -> int:
+        """MAV_CMD_PREFLIGHT_STORAGE param1: 0 read back, 1 write now, 2 reset to defaults (disarmed only)."""
+        if self.storage is None:
+            self.server.statustext("no storage (--storage) for this autopilot", mav.MAV_SEVERITY_WARNING)
+            return mav.MAV_RESULT_DENIED
+        if self.armed:
+            self.server.statustext("preflight storage: disarm first", mav.MAV_SEVERITY_WARNING)
+            return mav.MAV_RESULT_DENIED
+        try:
+            warnings = preflight_storage(action, self.storage, self.params, self.param_defaults)
+        except ValueError as exc:
+            self.server.statustext(str(exc), mav.MAV_SEVERITY_WARNING)
+            return mav.MAV_RESULT_UNSUPPORTED
+        for text in warnings:
+            self.server.statustext(text, mav.MAV_SEVERITY_WARNING)
+        for name in self.params.names():
+            self.server.broadcast_param(name)
+        return mav.MAV_RESULT_ACCEPTED
+
+    def _report_storage(self) -> None:
+        for text in self.storage.take_warnings():
+            self.server.statustext(text, mav.MAV_SEVERITY_WARNING)
 
     def set_attitude_target(self, msg) -> None:
-        """SET_ATTITUDE_TARGET writes the SP_* parameters: one source of truth for the set-point."""
+        """SET_ATTITUDE_TARGET: in OFFBOARD the attitude set-point itself; otherwise it writes the SP_*
+        parameters (STABILIZED's set-point), one source of truth for the set-point."""
         q = msg.q
         if not all(math.isfinite(c) for c in q) or not math.isfinite(msg.thrust):
             self.server.statustext("SET_ATTITUDE_TARGET with NaN ignored", mav.MAV_SEVERITY_WARNING)
             return
-        if not msg.type_mask & mav.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE:
-            norm = math.sqrt(sum(c * c for c in q))
-            if norm < 1e-6:
-                return
+        norm = math.sqrt(sum(c * c for c in q))
+        use_attitude = not msg.type_mask & mav.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE and norm > 1e-6
+        use_thrust = not msg.type_mask & mav.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE
+        full_thrust_n = 3 * self.profile.airframe.f_max_n
+        if self.stack.mode is FlightMode.OFFBOARD:
+            if use_attitude:
+                thrust = max(0.0, min(1.0, msg.thrust)) * full_thrust_n if use_thrust else self.settings.hover_thrust_n
+                self.stack.offboard_attitude = AttitudeSetpoint(quat_to_euler(tuple(c / norm for c in q)),
+                                                                thrust_n=thrust)
+                self.stack.offboard_position = None
+                self.stack.last_offboard_s = self.stack.time_s
+            return
+        if use_attitude:
             eta = quat_to_euler(tuple(c / norm for c in q))
             for i, name in enumerate(("SP_ROLL_DEG", "SP_PITCH_DEG", "SP_YAW_DEG")):
                 p = self.params.params[name]
                 p.put(max(p.lo, min(p.hi, math.degrees(eta[i]))))
-        if not msg.type_mask & mav.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE:
-            self.settings.hover_thrust_n = max(0.0, min(1.0, msg.thrust)) * 3 * self.profile.airframe.f_max_n
+        if use_thrust:
+            self.settings.hover_thrust_n = max(0.0, min(1.0, msg.thrust)) * full_thrust_n
 
     def time_usec(self) -> int:
         return self.sensor_time_usec or 0
-
-    def stream_messages(self, msg_id: int) -> list:
-        t_ms = (self.sensor_time_usec or 0) // 1000
-        eta, omega = self.eta, self.omega
-        if msg_id == mav.MAVLINK_MSG_ID_ATTITUDE:
-            return [mav.MAVLink_attitude_message(t_ms, *eta, *omega)]
-        if msg_id == mav.MAVLINK_MSG_ID_ATTITUDE_QUATERNION:
-            return [mav.MAVLink_attitude_quaternion_message(t_ms, *euler_to_quat(eta), *omega)]
-        if msg_id == mav.MAVLINK_MSG_ID_ATTITUDE_TARGET:
-            sp = self.setpoint()
-            thrust = sp.thrust_n / (3 * self.profile.airframe.f_max_n)
-            return [mav.MAVLink_attitude_target_message(t_ms, 0, list(euler_to_quat(sp.eta_rad)), 0.0, 0.0, 0.0,
-                                                        thrust)]
-        if msg_id == mav.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW:
-            return [self._servo_output_raw()]
-        if msg_id == mav.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT:
-            out = self.output
-            if out is None:
-                return []
-            s_norm = math.sqrt(sum(x * x for x in out.sliding))
-            msgs = [mav.MAVLink_named_value_float_message(t_ms, b"lambda1", out.lambda_hat[0]),
-                    mav.MAVLink_named_value_float_message(t_ms, b"lambda2", out.lambda_hat[1]),
-                    mav.MAVLink_named_value_float_message(t_ms, b"s_norm", s_norm),
-                    mav.MAVLink_named_value_float_message(t_ms, b"tilt_cmd", math.degrees(out.tilt_cmd_rad))]
-            if self.sim_tilt_deg is not None:
-                msgs.append(mav.MAVLink_named_value_float_message(t_ms, b"sim_tilt", self.sim_tilt_deg))
-            return msgs
-        if msg_id == mav.MAVLINK_MSG_ID_DEBUG_VECT:
-            out = self.output
-            if out is None:
-                return []
-            return [mav.MAVLink_debug_vect_message(b"forces_n", self.sensor_time_usec or 0, *out.forces_n)]
-        if msg_id == MSG_HIL_STATE_QUATERNION:
-            return [self.truth_msg] if self.truth_msg is not None else []
-        return []
-
-    def _servo_output_raw(self):
-        af = self.profile.airframe
-        out = self.output
-        pwm = [1000, 1000, 1000, 1500]
-        if out is not None and self.armed and not self.failsafe:
-            for i in range(3):
-                pwm[i] = int(1000 + 1000 * max(0.0, min(1.0, out.forces_n[i] / af.f_max_n)))
-            pwm[3] = int(1500 + 500 * max(-1.0, min(1.0, out.tilt_cmd_rad / math.radians(af.tilt_max_deg))))
-        return mav.MAVLink_servo_output_raw_message((self.sensor_time_usec or 0) & 0xFFFFFFFF, 0, *pwm,
-                                                    0, 0, 0, 0)
 
     # --- main loop --------------------------------------------------------------------------------
     def _hello_sim(self, state: int) -> None:
@@ -355,7 +340,7 @@ class Autopilot:
     def _realtime_tick(self, now_s: float) -> None:
         self.stats.tick(now_s)
         self._realtime_clock_s += DT_S
-        if self.last_sensor is None or self.failsafe:
+        if self.sensor_time_usec is None or self.failsafe:
             return
         controls = self.control_step(DT_S)
         self.sim.send(mav.MAVLink_hil_actuator_controls_message(self.time_usec(), controls, 0, 0))

@@ -6,6 +6,7 @@ control: it moves bytes, counts garbage, and never lets a bad datagram raise.
 from __future__ import annotations
 
 import errno
+import math
 import select
 import socket
 import struct
@@ -54,9 +55,12 @@ def parse_endpoint(text: str) -> EndpointSpec:
 def parse_hostport(text: str, default_host: str = "127.0.0.1") -> tuple[str, int]:
     host, _, port = text.rpartition(":")
     try:
-        return host or default_host, int(port)
+        number = int(port)
     except ValueError:
         raise EndpointError(f"bad HOST:PORT '{text}'") from None
+    if not 0 <= number <= 65535:
+        raise EndpointError(f"port out of range in '{text}'")
+    return host or default_host, number
 
 
 class UdpLink:
@@ -70,16 +74,24 @@ class UdpLink:
     def __init__(self, spec: EndpointSpec, source_system: int, source_component: int,
                  rcvbuf_bytes: int = 4 << 20):
         self.spec = spec
+        try:  # resolved once, here: an unknown host is a start-up error, not a crash mid-flight
+            host = socket.gethostbyname(spec.host)
+        except OSError:
+            raise EndpointError(f"unknown host '{spec.host}' in endpoint '{spec}'") from None
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf_bytes)
         self.sock.setblocking(False)
         if spec.mode == "udpin":
             self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-            self.sock.bind((spec.host, spec.port))
+            try:
+                self.sock.bind((host, spec.port))
+            except OSError as exc:
+                self.sock.close()
+                raise EndpointError(f"cannot listen on {spec.host}:{spec.port}: {exc.strerror}") from None
             self.peer: tuple[str, int] | None = None
         else:
-            self.sock.bind(("0.0.0.0" if spec.host not in ("127.0.0.1", "localhost") else "127.0.0.1", 0))
-            self.peer = (spec.host, spec.port)
+            self.sock.bind(("127.0.0.1" if host.startswith("127.") else "0.0.0.0", 0))
+            self.peer = (host, spec.port)
         self.mav = mav.MAVLink(None, srcSystem=source_system, srcComponent=source_component)
         self.mav.robust_parsing = True
         self.parsers: dict[tuple[str, int], mav.MAVLink] = {}
@@ -162,6 +174,21 @@ class UdpLink:
 
     def close(self) -> None:
         self.sock.close()
+
+
+def statustext_messages(text: str, severity: int, text_id: int) -> list:
+    """STATUSTEXT for any length: over 50 bytes it goes out in chunks sharing `text_id`
+    (MAVLink 2 STATUSTEXT.id/chunk_seq), so a refusal reaches the user whole."""
+    data = text.encode()
+    if len(data) <= 50:
+        return [mav.MAVLink_statustext_message(severity, data)]
+    chunks = [data[i:i + 50] for i in range(0, len(data), 50)]
+    return [mav.MAVLink_statustext_message(severity, chunk, text_id, seq) for seq, chunk in enumerate(chunks)]
+
+
+def safe_int(value: float, default: int = -1) -> int:
+    """int() of a MAVLink float parameter; NaN, inf or absurd values become `default` instead of raising."""
+    return int(value) if math.isfinite(value) and abs(value) < 2**31 else default
 
 
 def wait_readable(socks: list, timeout_s: float, spin_s: float = 0.0) -> list:

@@ -116,6 +116,44 @@ class ParamRegistry:
         self.remote: dict[str, float] = {}  # SIM_ parameters relayed from the simulator
         self.remote_types: dict[str, int] = {}
 
+    def bind_flight(self, flight, gains, limits) -> None:
+        """The flight stack's parameters under PX4's names (FlightParams, PositionGains, TrajectoryLimits)."""
+        big = 1e4
+        for name, key, lo, hi, doc in (
+                ("RTL_RETURN_ALT", "rtl_return_alt_m", 0, 500, "RTL climbs to this height above home, m"),
+                ("RTL_DESCEND_ALT", "rtl_descend_alt_m", 0, 500, "RTL descends fast to this height, m"),
+                ("NAV_ACC_RAD", "acceptance_radius_m", 0.05, 200, "default waypoint acceptance radius, m"),
+                ("NAV_MC_ALT_RAD", "altitude_acceptance_m", 0.05, 200, "waypoint altitude acceptance, m"),
+                ("MIS_TAKEOFF_ALT", "takeoff_alt_m", 0, 500, "default takeoff height, m"),
+                ("MPC_XY_CRUISE", "cruise_speed_m_s", 0.1, 30, "mission cruise speed, m/s"),
+                ("MPC_TKO_SPEED", "takeoff_speed_m_s", 0.1, 10, "takeoff climb speed, m/s"),
+                ("MPC_LAND_SPEED", "land_speed_m_s", 0.1, 5, "landing descent speed, m/s"),
+                ("COM_DL_LOSS_T", "gcs_loss_timeout_s", 1, 600, "GCS heartbeat loss timeout, sim s"),
+                ("BAT_LOW_THR", "battery_low_pct", 0, 100, "low battery, %"),
+                ("BAT_CRIT_THR", "battery_critical_pct", 0, 100, "critical battery, %"),
+                ("GF_MAX_VER_DIST", "fence_max_alt_m", 0, 10000, "fence ceiling above home, 0 = none, m"),
+                ("COM_OF_LOSS_T", "offboard_loss_timeout_s", 0.05, 60, "offboard set-point timeout, s"),
+                ("COM_DISARM_LAND", "disarm_land_s", 0, 60, "disarm this long after landing, 0 = never, s"),
+                ("COM_DISARM_PRFLT", "disarm_preflight_s", 0, 600, "disarm if no takeoff this long, 0 = never, s")):
+            self._add(name, flight, key, lo, hi, doc=doc)
+        actions = "0 none, 1 hold, 2 RTL, 3 land"
+        for name, key in (("NAV_DLL_ACT", "gcs_loss_action"), ("COM_LOW_BAT_ACT", "low_battery_action"),
+                          ("COM_CRIT_BAT_ACT", "critical_battery_action"), ("GF_ACTION", "fence_action"),
+                          ("COM_OBL_ACT", "offboard_loss_action")):
+            self._add(name, flight, key, 0, 3, True, f"failsafe action: {actions}")
+        for name, key, hi in (("MPC_XY_P", "pos_p_xy", 20), ("MPC_Z_P", "pos_p_z", 20),
+                              ("MPC_XY_VEL_P_ACC", "vel_p_xy", 50), ("MPC_XY_VEL_I_ACC", "vel_i_xy", 50),
+                              ("MPC_XY_VEL_D_ACC", "vel_d_xy", 10), ("MPC_Z_VEL_P_ACC", "vel_p_z", 50),
+                              ("MPC_Z_VEL_I_ACC", "vel_i_z", 50), ("MPC_Z_VEL_D_ACC", "vel_d_z", 10),
+                              ("MPC_XY_VEL_MAX", "max_vel_xy_m_s", big), ("MPC_Z_VEL_MAX_UP", "max_vel_up_m_s", big),
+                              ("MPC_Z_VEL_MAX_DN", "max_vel_down_m_s", big), ("MPC_TILTMAX_AIR", "tilt_max_deg", 89),
+                              ("MPC_THR_MIN", "thrust_min_frac", 1), ("MPC_THR_MAX", "thrust_max_frac", 1)):
+            self._add(name, gains, key, 0, hi, doc="position control (PX4 MPC_*), SI units")
+        for name, key in (("MPC_ACC_HOR", "acc_xy_m_s2"), ("MPC_ACC_UP_MAX", "acc_up_m_s2"),
+                          ("MPC_ACC_DOWN_MAX", "acc_down_m_s2"), ("MPC_JERK_AUTO", "jerk_m_s3"),
+                          ("MPC_Z_V_AUTO_UP", "max_vel_up_m_s"), ("MPC_Z_V_AUTO_DN", "max_vel_down_m_s")):
+            self._add(name, limits, key, 0.01, 100, doc="trajectory limits (PX4 MPC_*), SI units")
+
     def _add(self, name, owner, key, lo, hi, integer=False, doc=""):
         assert len(name) <= 16 and name not in self.params, name
         self.params[name] = Param(name, owner, key, lo, hi, integer, doc)

@@ -18,7 +18,8 @@ WALL_S = 10.0
 
 
 def measure(controller: str, estimator: str, log_hz: float, tmp: str, spin_us: float = 0.0) -> float:
-    with SitlProcesses(controller=controller, estimator=estimator, spin_us=spin_us) as sitl:
+    with SitlProcesses(airframe="paper", plant="ideal", controller=controller, estimator=estimator,
+                       spin_us=spin_us) as sitl:
         client = GcsClient(sitl.gcs_endpoint)
         try:
             client.wait_heartbeat(20)
@@ -42,9 +43,36 @@ def measure(controller: str, estimator: str, log_hz: float, tmp: str, spin_us: f
             client.close()
 
 
+def measure_flight(spin_us: float = DEFAULT_SPIN_US) -> float:
+    """tri1 on the free plant with every loop running (estimators, commander, trajectory, position,
+    attitude), hovering at 5 m in Hold after a takeoff: the cost of flight against attitude-only."""
+    import math
+
+    with SitlProcesses(airframe="tri1", plant="free", controller="ftc_wls", estimator="mahony",
+                       spin_us=spin_us) as sitl:
+        client = GcsClient(sitl.gcs_endpoint)
+        try:
+            sitl.wait_ready(client)
+            for msg_id in (mav.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, *LOG_STREAMS):
+                client.set_message_rate(msg_id, 0)
+            client.set_message_rate(mav.MAVLINK_MSG_ID_ATTITUDE, 10)
+            client.wait_armable(20)
+            client.arm(True)
+            client.command(mav.MAV_CMD_NAV_TAKEOFF, (math.nan,) * 6 + (5.0,))
+            client.wait_sim_time(client.sim_time_s + 10.0, 60)
+            t0_sim, t0 = client.sim_time_s, time.monotonic()
+            while time.monotonic() - t0 < WALL_S:
+                client.pump(0.05)
+            return (client.sim_time_s - t0_sim) / (time.monotonic() - t0)
+        finally:
+            client.close()
+
+
 def main() -> None:
     import tempfile
 
+    emit("sitl_lockstep_speed_x_free_flight_all_loops", measure_flight(), "x real time", wall_s=WALL_S,
+         note="tri1, free plant, hovering in Hold: estimators + commander + trajectory + position + attitude")
     with tempfile.TemporaryDirectory() as tmp:
         for spin_us in (DEFAULT_SPIN_US, 0.0, 1000.0):
             tag = "" if spin_us == DEFAULT_SPIN_US else f"_spin{spin_us:.0f}us"

@@ -1,9 +1,11 @@
 """Fly an attitude set-point sequence with SET_ATTITUDE_TARGET, stick the tail servo, watch.
 
-Start the vehicle first (two terminals):
-    tri-sim --realtime
-    tri-autopilot --realtime
+Start the vehicle first (two terminals, after `source .venv/bin/activate`):
+    tri-sim --realtime          # the tri1 stand: gravity on the pivot, real motors and servo
+    tri-autopilot --realtime    # tri1's physical FTC (ftc_wls)
 then: python examples/fly_and_inject.py  (it listens where the autopilot sends: udpin:0.0.0.0:14550)
+Roll and pitch follow the sequence; once the servo sticks, yaw spins up (no allocation can hold it, see
+docs/physics.md §3) while roll and pitch are kept. The script disarms the vehicle when it ends.
 """
 import math
 import os
@@ -24,17 +26,29 @@ def quaternion(roll_deg, pitch_deg, yaw_deg):
             math.cos(r) * math.cos(p) * math.sin(y) - math.sin(r) * math.sin(p) * math.cos(y)]
 
 
-def wait_ack(conn, command):
+def wait_ack(conn, command) -> str:
+    """The MAV_RESULT by name (e.g. MAV_RESULT_ACCEPTED), or a note that no ACK came."""
     ack = conn.recv_match(type="COMMAND_ACK", condition=f"COMMAND_ACK.command=={command}", blocking=True, timeout=3)
-    return None if ack is None else ack.result
+    return "no answer within 3 s" if ack is None else mav.enums["MAV_RESULT"][ack.result].name
 
 
 def main(endpoint="udpin:0.0.0.0:14550"):
     conn = mavutil.mavlink_connection(endpoint, source_system=255)
-    conn.wait_heartbeat(timeout=10)
+    if conn.wait_heartbeat(timeout=10) is None:
+        raise SystemExit(f"no heartbeat on {endpoint} within 10 s: start tri-sim and tri-autopilot first")
     print(f"connected to system {conn.target_system}")
+    conn.recv_match(type="SYS_STATUS", blocking=True, timeout=5,  # pre-arm checks passed (the bit MAVSDK reads)
+                    condition=f"SYS_STATUS.onboard_control_sensors_health & {mav.MAV_SYS_STATUS_PREARM_CHECK}")
     conn.mav.command_long_send(1, 1, mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
     print("arm:", wait_ack(conn, mav.MAV_CMD_COMPONENT_ARM_DISARM))
+    try:
+        fly(conn)
+    finally:
+        conn.mav.command_long_send(1, 1, mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0, 0, 0, 0, 0, 0, 0)
+        print("disarm:", wait_ack(conn, mav.MAV_CMD_COMPONENT_ARM_DISARM))
+
+
+def fly(conn):
     conn.mav.param_set_send(1, 1, b"SYS_FAILURE_EN", 1, mav.MAV_PARAM_TYPE_INT32)
     conn.recv_match(type="PARAM_VALUE", blocking=True, timeout=3)
     sequence = [(0, 0, 0), (10, 0, 0), (0, 5, 0), (0, 0, 20), (0, 0, 0)]
@@ -49,8 +63,11 @@ def main(endpoint="udpin:0.0.0.0:14550"):
                                        mav.FAILURE_TYPE_STUCK, 1, 0, 0, 0, 0)
             print("inject servo stuck:", wait_ack(conn, mav.MAV_CMD_INJECT_FAILURE))
         end = time.monotonic() + 3.0
+        att = None
         while time.monotonic() < end:
-            att = conn.recv_match(type="ATTITUDE", blocking=True, timeout=1)
+            att = conn.recv_match(type="ATTITUDE", blocking=True, timeout=1) or att
+        if att is None:
+            raise SystemExit("no ATTITUDE from the vehicle: is tri-autopilot running and sending to this port?")
         print(f"target {target} -> roll {math.degrees(att.roll):6.2f} pitch {math.degrees(att.pitch):6.2f} "
               f"yaw {math.degrees(att.yaw):6.2f} deg at t={att.time_boot_ms / 1000:.1f}s")
 

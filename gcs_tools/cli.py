@@ -2,12 +2,13 @@
 from __future__ import annotations
 
 import argparse
+import math
 import signal
 import sys
 import time
 from pathlib import Path
 
-from .connection import RESULT_NAMES, GcsClient, GcsError, mav
+from .connection import GcsClient, GcsError, mav
 
 DEFAULT_ENDPOINT = "udpin:0.0.0.0:14550"
 
@@ -18,17 +19,71 @@ def _client(args) -> GcsClient:
     return client
 
 
-def _result(name: str, result: int) -> int:
-    text = RESULT_NAMES.get(result, str(result))
-    if result == mav.MAV_RESULT_ACCEPTED:
-        print(f"{name}: {text}")
+def _endpoint(text: str) -> str:
+    """--connect: checked here, so a typo is one line and not a pymavlink traceback."""
+    from autopilot.mavio import EndpointError, parse_endpoint
+
+    kind = text.split(":", 1)[0]
+    if kind not in ("udpin", "udpout", "udp", "tcp", "tcpin"):
+        raise argparse.ArgumentTypeError(f"'{text}': expected udpin:HOST:PORT, udpout:HOST:PORT or tcp:HOST:PORT")
+    try:
+        parse_endpoint(text.replace("udp:", "udpin:", 1).replace("tcpin:", "udpin:", 1).replace("tcp:", "udpout:", 1))
+    except EndpointError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
+
+
+def _positive(text: str) -> float:
+    value = _finite(text)
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"must be positive, got {text}")
+    return value
+
+
+def _finite(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: '{text}'") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be a finite number, got {text}")
+    return value
+
+
+def cmd_arm(args) -> int:
+    client = _client(args)
+    arm = args.command == "arm"
+    # arming retries while the checks refuse (a second or two after start); then the refusal says which one
+    return _result(args.command, client.arm_when_ready(min(args.timeout, 10.0)) if arm else client.arm(False))
+
+
+def _result(name: str, result) -> int:
+    """ACCEPTED on stdout (exit 0); anything else on stderr with the vehicle's own reason (exit 1)."""
+    if result.accepted:
+        print(f"{name}: {result.describe()}")
         return 0
-    reasons = {mav.MAV_RESULT_DENIED: "denied (is SYS_FAILURE_EN = 1? is the instance valid?)",
-               mav.MAV_RESULT_UNSUPPORTED: "not supported by the vehicle",
-               mav.MAV_RESULT_TEMPORARILY_REJECTED: "temporarily rejected (simulator not connected?)",
-               mav.MAV_RESULT_FAILED: "failed (the simulator did not answer)"}
-    print(f"{name}: {text}: {reasons.get(result, '')}", file=sys.stderr)
+    fallback = {mav.MAV_RESULT_UNSUPPORTED: "not supported by the vehicle",
+                mav.MAV_RESULT_TEMPORARILY_REJECTED: "temporarily rejected (simulator not connected?)",
+                mav.MAV_RESULT_FAILED: "failed (the simulator did not answer)"}
+    print(f"{name}: {result.name}: {result.reason or fallback.get(result, 'the vehicle gave no reason')}",
+          file=sys.stderr)
     return 1
+
+
+def cmd_flight(args) -> int:
+    """takeoff / land / rtl / mode: the mode-free commands and DO_SET_MODE with PX4's numbers."""
+    from autopilot.flight.modes import MODE_NAMES
+
+    client = _client(args)
+    if args.command == "takeoff":
+        return _result("takeoff", client.command(mav.MAV_CMD_NAV_TAKEOFF, (math.nan,) * 6 + (args.alt,)))
+    if args.command == "land":
+        return _result("land", client.command(mav.MAV_CMD_NAV_LAND, (math.nan,) * 7))
+    if args.command == "rtl":
+        return _result("rtl", client.command(mav.MAV_CMD_NAV_RETURN_TO_LAUNCH, ()))
+    mode = {name.lower(): m for m, name in MODE_NAMES.items()}[args.name]
+    return _result(f"mode {args.name}", client.command(mav.MAV_CMD_DO_SET_MODE, (
+        mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mode.main_mode, mode.sub_mode)))
 
 
 def cmd_inject(args) -> int:
@@ -84,8 +139,12 @@ def cmd_log(args) -> int:
 def cmd_report(args) -> int:
     from .report import build_report
 
+    for f in args.logs:
+        if not Path(f).is_file():
+            raise ValueError(f"log file not found: {f}")
     logs = {Path(f).stem: Path(f) for f in args.logs}
-    report = build_report(logs, Path(args.out), args.name or Path(args.logs[0]).stem, args.fault_at)
+    report = build_report(logs, Path(args.out), args.name or Path(args.logs[0]).stem, args.fault_at,
+                          reference="paper_table1" if args.compare_paper else None)
     print((Path(args.out) / "report.md").read_text())
     print(f"figures: {', '.join(report['figures'])}")
     return 0
@@ -102,20 +161,34 @@ def cmd_scenario(args) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="tri-gcs", description="Ground-station tools for tri-ftc (MAVLink 2 over UDP).")
-    p.add_argument("--connect", default=DEFAULT_ENDPOINT,
+    p.add_argument("--connect", default=DEFAULT_ENDPOINT, type=_endpoint,
                    help="MAVLink endpoint, e.g. udpin:0.0.0.0:14550 (default) or udpout:127.0.0.1:14560")
-    p.add_argument("--timeout", type=float, default=10.0, help="seconds to wait for the vehicle's heartbeat")
+    p.add_argument("--timeout", type=_positive, default=10.0, help="seconds to wait for the vehicle's heartbeat")
     sub = p.add_subparsers(dest="command", required=True)
+
+    for name, text in (("arm", "arm the vehicle (MAV_CMD_COMPONENT_ARM_DISARM)"), ("disarm", "disarm the vehicle")):
+        sub.add_parser(name, help=text).set_defaults(func=cmd_arm)
+    t = sub.add_parser("takeoff", help="take off to a height above home (MAV_CMD_NAV_TAKEOFF)")
+    t.add_argument("--alt", type=_positive, default=float("nan"), metavar="M",
+                   help="height above home, m (default: MIS_TAKEOFF_ALT)")
+    t.set_defaults(func=cmd_flight)
+    sub.add_parser("land", help="land where the vehicle is (MAV_CMD_NAV_LAND)").set_defaults(func=cmd_flight)
+    sub.add_parser("rtl", help="return to launch and land").set_defaults(func=cmd_flight)
+    from autopilot.flight.modes import MODE_NAMES
+
+    md = sub.add_parser("mode", help="switch flight mode (DO_SET_MODE with PX4's numbers)")
+    md.add_argument("name", choices=sorted(n.lower() for n in MODE_NAMES.values()))
+    md.set_defaults(func=cmd_flight)
 
     inj = sub.add_parser("inject", help="inject or clear a fault (MAV_CMD_INJECT_FAILURE)")
     isub = inj.add_subparsers(dest="fault", required=True)
     s = isub.add_parser("servo-stuck", help="stick the rear tilt servo")
     s.add_argument("--instance", type=int, default=1, help="servo instance, 1 = tail tilt")
-    s.add_argument("--angle", type=float, default=None, metavar="DEG", help="stuck angle (default: where it is)")
+    s.add_argument("--angle", type=_finite, default=None, metavar="DEG", help="stuck angle (default: where it is)")
     isub.add_parser("clear", help="clear every fault")
     m = isub.add_parser("motor-loss", help="reduce a motor's thrust")
     m.add_argument("--instance", type=int, required=True, help="motor 1..3")
-    m.add_argument("--factor", type=float, required=True, help="remaining thrust fraction 0..1 (0 = off)")
+    m.add_argument("--factor", type=_finite, required=True, help="remaining thrust fraction 0..1 (0 = off)")
     inj.set_defaults(func=cmd_inject)
 
     par = sub.add_parser("params", help="list, get or set parameters")
@@ -125,22 +198,24 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("name")
     st = psub.add_parser("set", help="write one parameter (the echo is printed)")
     st.add_argument("name")
-    st.add_argument("value", type=float)
+    st.add_argument("value", type=float, help="the vehicle refuses NaN or out-of-range values and keeps the old one")
     par.set_defaults(func=cmd_params)
 
     lg = sub.add_parser("log", help="record telemetry to MCAP (+ .tlog)")
     lg.add_argument("--out", required=True, help="FILE.mcap")
     lg.add_argument("--tlog", default=None, help="also write FILE.tlog")
-    lg.add_argument("--duration", type=float, default=None, help="wall seconds (default: until Ctrl-C)")
-    lg.add_argument("--rate-hz", type=float, default=500.0, help="stream rate to request (default 500)")
+    lg.add_argument("--duration", type=_positive, default=None, help="wall seconds (default: until Ctrl-C)")
+    lg.add_argument("--rate-hz", type=_positive, default=500.0, help="stream rate to request (default 500)")
     lg.set_defaults(func=cmd_log)
 
     rp = sub.add_parser("report", help="Table 1 metrics and figures from MCAP logs")
     rp.add_argument("logs", nargs="+", help="one MCAP per controller, named after it (ftc.mcap, smc.mcap)")
     rp.add_argument("--out", required=True, help="output directory")
-    rp.add_argument("--fault-at", type=float, default=None, metavar="S",
+    rp.add_argument("--fault-at", type=_positive, default=None, metavar="S",
                     help="fault time in sim seconds (default: from the log's STATUSTEXT)")
     rp.add_argument("--name", default=None, help="title of the report")
+    rp.add_argument("--compare-paper", action="store_true",
+                    help="set the paper's Table 1 beside ours (for logs of the paper's own experiment)")
     rp.set_defaults(func=cmd_report)
 
     sc = sub.add_parser("scenario", help="run a scenario end to end")

@@ -22,6 +22,30 @@ class GcsError(RuntimeError):
     """A GCS operation that failed: no vehicle, no answer, a refusal. The message says which."""
 
 
+class CommandResult(int):
+    """A MAV_RESULT (compares as the int) that also carries the vehicle's own words: the
+    STATUSTEXTs that arrived between the command and its ACK, so a refusal can say why."""
+
+    reason: str
+
+    def __new__(cls, result: int, reason: str = ""):
+        obj = super().__new__(cls, result)
+        obj.reason = reason
+        return obj
+
+    @property
+    def name(self) -> str:
+        return RESULT_NAMES.get(int(self), str(int(self)))
+
+    @property
+    def accepted(self) -> bool:
+        return self == mav.MAV_RESULT_ACCEPTED
+
+    def describe(self) -> str:
+        """`DENIED: failure injection disabled (SYS_FAILURE_EN=0)`; the name alone when the vehicle said nothing."""
+        return f"{self.name}: {self.reason}" if self.reason else self.name
+
+
 class GcsClient:
     def __init__(self, endpoint: str = "udpin:0.0.0.0:14550", source_system: int = 255,
                  source_component: int = mav.MAV_COMP_ID_MISSIONPLANNER, target_system: int = 1,
@@ -112,21 +136,40 @@ class GcsClient:
         return self.sim_time_s >= t_s or self.wait(lambda m: self.sim_time_s >= t_s, timeout_s) is not None
 
     # --- commands -------------------------------------------------------------------------------
-    def command(self, command: int, params=(0, 0, 0, 0, 0, 0, 0), timeout_s: float = 2.0, retries: int = 2) -> int:
-        """COMMAND_LONG with retransmission (confirmation counts up); returns the MAV_RESULT."""
+    def command(self, command: int, params=(0, 0, 0, 0, 0, 0, 0), timeout_s: float = 2.0,
+                retries: int = 2) -> CommandResult:
+        """COMMAND_LONG with retransmission (confirmation counts up); the MAV_RESULT and the vehicle's reason."""
         p = list(params) + [0] * (7 - len(params))
+        mark = len(self.statustexts)
         for attempt in range(retries + 1):
             self.mav.command_long_send(self.target_system, self.target_component, command, attempt, *p)
             ack = self.wait_type("COMMAND_ACK", timeout_s, lambda m: m.command == command)
             if ack is not None:
-                return ack.result
+                return CommandResult(ack.result, "; ".join(self.statustexts[mark:]))
         raise GcsError(f"no COMMAND_ACK for command {command} after {retries + 1} tries")
 
-    def set_message_rate(self, msg_id: int, hz: float) -> int:
+    def set_message_rate(self, msg_id: int, hz: float) -> CommandResult:
         interval = -1 if hz <= 0 else 1e6 / hz
         return self.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, (msg_id, interval))
 
-    def arm(self, arm: bool = True) -> int:
+    def wait_armable(self, timeout_s: float = 5.0) -> bool:
+        """Until SYS_STATUS says the pre-arm checks pass (the bit MAVSDK's is_armable reads)."""
+        bit = mav.MAV_SYS_STATUS_PREARM_CHECK
+        return self.wait(lambda m: m.get_type() == "SYS_STATUS" and m.onboard_control_sensors_health & bit,
+                         timeout_s) is not None
+
+    def arm_when_ready(self, timeout_s: float = 10.0) -> CommandResult:
+        """Arm at the first moment the vehicle allows (retrying while its checks refuse, as a pilot would);
+        the last refusal, with its reason, when it never does."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            result = self.arm(True)
+            if result.accepted or result not in (mav.MAV_RESULT_DENIED, mav.MAV_RESULT_TEMPORARILY_REJECTED) \
+                    or time.monotonic() >= deadline:
+                return result
+            self.pump(0.1)
+
+    def arm(self, arm: bool = True) -> CommandResult:
         return self.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, (1 if arm else 0,))
 
     # --- parameters -------------------------------------------------------------------------------

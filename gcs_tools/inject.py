@@ -5,7 +5,7 @@ SIM_MOT_LOSS_F) set just before the command, so any GCS can do the same by hand.
 """
 from __future__ import annotations
 
-from .connection import GcsClient, GcsError, mav
+from .connection import CommandResult, GcsClient, GcsError, mav
 
 SERVO, MOTOR = mav.FAILURE_UNIT_SYSTEM_SERVO, mav.FAILURE_UNIT_SYSTEM_MOTOR
 
@@ -25,16 +25,16 @@ def configure_servo_stuck(client: GcsClient, angle_deg: float | None) -> None:
         _set(client, "SIM_SRV_STK_EN", 1)
 
 
-def send_servo_stuck(client: GcsClient, instance: int = 1) -> int:
+def send_servo_stuck(client: GcsClient, instance: int = 1) -> CommandResult:
     return client.command(mav.MAV_CMD_INJECT_FAILURE, (SERVO, mav.FAILURE_TYPE_STUCK, instance))
 
 
-def servo_stuck(client: GcsClient, instance: int = 1, angle_deg: float | None = None) -> int:
+def servo_stuck(client: GcsClient, instance: int = 1, angle_deg: float | None = None) -> CommandResult:
     configure_servo_stuck(client, angle_deg)
     return send_servo_stuck(client, instance)
 
 
-def motor_loss(client: GcsClient, instance: int, factor: float) -> int:
+def motor_loss(client: GcsClient, instance: int, factor: float) -> CommandResult:
     """factor = remaining thrust fraction; 0 switches the motor off (FAILURE_TYPE_OFF)."""
     if factor <= 0.0:
         return client.command(mav.MAV_CMD_INJECT_FAILURE, (MOTOR, mav.FAILURE_TYPE_OFF, instance))
@@ -42,5 +42,5 @@ def motor_loss(client: GcsClient, instance: int, factor: float) -> int:
     return client.command(mav.MAV_CMD_INJECT_FAILURE, (MOTOR, mav.FAILURE_TYPE_WRONG, instance))
 
 
-def clear(client: GcsClient) -> int:
+def clear(client: GcsClient) -> CommandResult:
     return client.command(mav.MAV_CMD_INJECT_FAILURE, (SERVO, mav.FAILURE_TYPE_OK, 0))

@@ -2,31 +2,47 @@
 
 Attitude comes from the relayed sim truth (HIL_STATE_QUATERNION) when the log has it,
 else from the autopilot's ATTITUDE; the report says which. Time is sim time.
+
+Flight runs (a mission on the free plant) add a `"flight"` object (DESIGN §8) measured on the true
+position against the mission's plan: cross-track error = horizontal distance to the planned polyline
+(takeoff point, then every waypoint), altitude error = vertical distance to that leg's height at the
+nearest point, both in cruise (from the takeoff item reached to the land item started, by
+MISSION_ITEM_REACHED); the landing error is horizontal, at the end, to the planned land point; plus the
+sim's touchdown speed and the largest tilt. Figures: the path seen from above and the altitude.
 """
 from __future__ import annotations
 
 import json
 import re
 from dataclasses import dataclass
+from importlib import resources
 from pathlib import Path
 
 import numpy as np
 
 from autopilot.control.model import quat_to_euler
+from autopilot.flight.mission import MissionItem, item_ned
+from autopilot.geo import GeoPoint, ned_from_geodetic
+from autopilot.mavio import mav
 
 from .log import read_mcap
 
 DIVERGE_DEG = 60.0
-PRE_FAULT_FROM_S = 10.0
-# Table 1 of Wang & Xian (2020), post-fault, degrees: max deviation, mean, RMS per axis.
+PRE_FAULT_FROM_S = 10.0  # default start of the pre-fault window (a scenario's settle_s overrides it)
+HOLD_TOL_DEG = 5.0  # an axis is "held" while its |error| stays within this
+PHYSICS_NOTES = "physics.md"
+# Table 1 of Wang & Xian (2020), post-fault, degrees. The paper's signed "max deviation" is stored as
+# its magnitude, the max |error| of our one convention (its signs: ftc −, +, −; smc +, −, +).
 PAPER_TABLE1 = {
-    "ftc": {"max_deg": [-1.0050, 0.7318, -2.0019], "mean_deg": [-0.2738, 0.0342, -0.1781],
+    "ftc": {"max_abs_deg": [1.0050, 0.7318, 2.0019], "mean_deg": [-0.2738, 0.0342, -0.1781],
             "rms_deg": [0.4068, 0.2470, 0.9709]},
-    "smc": {"max_deg": [0.4993, -1.6166, 4.3880], "mean_deg": [0.1003, -0.8676, 2.9427],
+    "smc": {"max_abs_deg": [0.4993, 1.6166, 4.3880], "mean_deg": [0.1003, -0.8676, 2.9427],
             "rms_deg": [0.1325, 0.9886, 3.1795]},
 }
 AXES = ("roll", "pitch", "yaw")
 _FAULT_RE = re.compile(r"stuck at (-?[\d.]+) deg t=([\d.]+)s")
+_TOUCHDOWN_RE = re.compile(r"SIM: (?:touchdown|hard landing) at ([\d.]+) m/s")
+WAYPOINT_COMMANDS = (mav.MAV_CMD_NAV_WAYPOINT, mav.MAV_CMD_NAV_LOITER_TIME, mav.MAV_CMD_NAV_LOITER_UNLIM)
 
 
 @dataclass
@@ -39,6 +55,7 @@ class RunData:
     series: dict  # name -> (t, values)
     fault_time_s: float | None
     fault_angle_deg: float | None
+    flight: FlightTrace | None = None  # a mission flown: the true path and the mission's events
 
     def error_deg(self) -> np.ndarray:
         """η − η_d with every axis wrapped to ±180° (an Euler-state plant may tumble past it)."""
@@ -55,7 +72,157 @@ def _hold(t_query: np.ndarray, t: np.ndarray, v: np.ndarray) -> np.ndarray:
     return v[idx]
 
 
-def load_run(path: str | Path, name: str | None = None) -> RunData:
+@dataclass
+class FlightPlan:
+    """A mission's geometry in local NED about `home`: the polyline flown in cruise (the takeoff point,
+    then every waypoint), the planned land point, and the items that bound cruise."""
+
+    home: GeoPoint
+    path_ned_m: np.ndarray  # (K, 3)
+    land_ne_m: tuple[float, float] | None
+    takeoff_seq: int | None  # cruise starts when this item is reached …
+    land_seq: int | None  # … and ends when this one starts (the item before it is reached)
+    last_seq: int
+
+
+@dataclass
+class FlightTrace:
+    """One flight: true position and tilt (sim truth), the autopilot's estimate, and the mission's events."""
+
+    t_s: np.ndarray
+    position_ned_m: np.ndarray  # (N, 3) truth
+    tilt_deg: np.ndarray  # (N,) truth: angle of the body z axis from the vertical
+    items_reached: list[tuple[float, int]]  # (sim time, seq) of MISSION_ITEM_REACHED
+    touchdown_speeds_m_s: list[float]
+    completed: bool  # the last item reached, and the vehicle ended landed and disarmed
+    estimate: tuple[np.ndarray, np.ndarray] | None = None  # (t, (M, 3) NED) from the autopilot
+
+
+def plan_from_items(items: list[MissionItem], home: GeoPoint) -> FlightPlan:
+    """The planned polyline of a mission that starts on the ground at home (the vehicle's start)."""
+    here = (0.0, 0.0, 0.0)
+    path, takeoff_seq, land_seq, land = [], None, None, None
+    for item in items:
+        if item.command == mav.MAV_CMD_NAV_TAKEOFF:
+            here = (here[0], here[1], item_ned(item, home)[2])
+            takeoff_seq = item.seq if takeoff_seq is None else takeoff_seq
+        elif item.command in WAYPOINT_COMMANDS:
+            if not path:  # no takeoff item: the vehicle climbs where it stands, then flies to the waypoint
+                path.append((here[0], here[1], item_ned(item, home)[2]))
+            here = item_ned(item, home)
+        elif item.command in (mav.MAV_CMD_NAV_LAND, mav.MAV_CMD_NAV_RETURN_TO_LAUNCH):
+            land_seq = item.seq
+            if item.command == mav.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+                land = (0.0, 0.0)
+            else:
+                land = (here[0], here[1]) if item.is_here else tuple(item_ned(item, home)[:2])
+            path.append(here)
+            here = (land[0], land[1], here[2])
+        else:
+            continue
+        path.append(here)
+    dedup = [p for i, p in enumerate(path) if i == 0 or p != path[i - 1]]
+    return FlightPlan(home, np.array(dedup, dtype=float).reshape(-1, 3), land, takeoff_seq, land_seq,
+                      items[-1].seq if items else -1)
+
+
+def distance_to_polyline(points_ne: np.ndarray, polyline_ned: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per point: the horizontal distance to the nearest segment of the polyline, and the polyline's down
+    position at that nearest point (interpolated along the segment)."""
+    pts = np.asarray(points_ne, dtype=float).reshape(-1, 2)
+    line = np.asarray(polyline_ned, dtype=float).reshape(-1, 3)
+    if len(line) == 1:
+        line = np.vstack([line, line])
+    a, b = line[:-1], line[1:]  # (S, 3)
+    ab = b[:, :2] - a[:, :2]
+    length2 = (ab ** 2).sum(axis=1)
+    rel = pts[:, None, :] - a[None, :, :2]  # (N, S, 2)
+    u = np.where(length2 > 0, (rel * ab[None]).sum(axis=2) / np.where(length2 > 0, length2, 1.0), 0.0)
+    u = np.clip(u, 0.0, 1.0)
+    nearest = a[None, :, :2] + u[..., None] * ab[None]
+    dist = np.hypot(*(pts[:, None, :] - nearest).transpose(2, 0, 1))
+    best = np.argmin(dist, axis=1)
+    rows = np.arange(len(pts))
+    down = a[best, 2] + u[rows, best] * (b[best, 2] - a[best, 2])
+    return dist[rows, best], down
+
+
+def cruise_window(plan: FlightPlan, items_reached: list[tuple[float, int]]) -> tuple[float, float] | None:
+    """From the takeoff item reached to the land item started; None when the mission never got there."""
+    reached = {}
+    for t, seq in items_reached:
+        reached.setdefault(seq, t)
+    start = reached.get(plan.takeoff_seq) if plan.takeoff_seq is not None else min(reached.values(), default=None)
+    if plan.land_seq is not None:
+        end = reached.get(plan.land_seq - 1)
+    else:
+        end = reached.get(plan.last_seq)
+    if start is None or end is None or end <= start:
+        return None
+    return start, end
+
+
+def flight_metrics(trace: FlightTrace, plan: FlightPlan) -> dict:
+    """DESIGN §8's flight keys; None where the flight never reached the phase a number needs."""
+    window = cruise_window(plan, trace.items_reached)
+    result = {"completed": bool(trace.completed), "cruise_window_s": list(window) if window else None,
+              "cross_track_rms_m": None, "cross_track_max_m": None, "altitude_error_max_m": None}
+    pos = trace.position_ned_m
+    if window is not None:
+        cruise = (trace.t_s >= window[0]) & (trace.t_s <= window[1])
+        if cruise.any():
+            dist, down = distance_to_polyline(pos[cruise, :2], plan.path_ned_m)
+            result["cross_track_rms_m"] = round(float(np.sqrt((dist ** 2).mean())), 4)
+            result["cross_track_max_m"] = round(float(dist.max()), 4)
+            result["altitude_error_max_m"] = round(float(np.abs(pos[cruise, 2] - down).max()), 4)
+    landing = None
+    if plan.land_ne_m is not None and len(pos):
+        landing = round(float(np.hypot(pos[-1, 0] - plan.land_ne_m[0], pos[-1, 1] - plan.land_ne_m[1])), 4)
+    result["landing_error_m"] = landing
+    speeds = trace.touchdown_speeds_m_s
+    result["touchdown_speed_m_s"] = round(float(max(speeds)), 4) if speeds else None
+    result["touchdowns"] = len(speeds)
+    result["max_tilt_deg"] = round(float(trace.tilt_deg.max()), 4) if len(trace.tilt_deg) else None
+    return result
+
+
+def tilt_deg(quaternions) -> np.ndarray:
+    """Angle between the body z axis and the vertical, of (w, x, y, z) quaternions."""
+    q = np.asarray(quaternions, dtype=float).reshape(-1, 4)
+    r33 = 1.0 - 2.0 * (q[:, 1] ** 2 + q[:, 2] ** 2)
+    return np.degrees(np.arccos(np.clip(r33, -1.0, 1.0)))
+
+
+def flight_from_messages(msgs: dict, plan: FlightPlan, items_reached: list[tuple[float, int]]) -> FlightTrace:
+    """A SITL flight from its log: truth from HIL_STATE_QUATERNION (lat/lon degE7, alt mm AMSL), the
+    estimate from LOCAL_POSITION_NED, touchdowns from the sim, the end state from HEARTBEAT and
+    EXTENDED_SYS_STATE. MISSION_ITEM_REACHED carries no time: the runner stamps it (`items_reached`)."""
+    truth = msgs.get("HIL_STATE_QUATERNION", [])
+    t = np.array([m["time_usec"] for m in truth], dtype=float) / 1e6
+    pos = np.array([ned_from_geodetic(GeoPoint(m["lat"] * 1e-7, m["lon"] * 1e-7, m["alt"] * 1e-3), plan.home)
+                    for m in truth], dtype=float).reshape(-1, 3)
+    tilt = tilt_deg([m["attitude_quaternion"] for m in truth])
+    order = np.argsort(t, kind="stable")
+    local = msgs.get("LOCAL_POSITION_NED", [])
+    estimate = (np.array([m["time_boot_ms"] for m in local], dtype=float) / 1e3,
+                np.array([[m["x"], m["y"], m["z"]] for m in local], dtype=float)) if local else None
+    speeds = [m["value"] for m in msgs.get("NAMED_VALUE_FLOAT", []) if m["name"] == "touchdown"]
+    if not speeds:  # the sim's STATUSTEXT says the same where the autopilot does not relay the value
+        speeds = [float(x.group(1)) for x in (_TOUCHDOWN_RE.search(m["text"]) for m in msgs.get("STATUSTEXT", []))
+                  if x]
+    beats = [m for m in msgs.get("HEARTBEAT", []) if m.get("type") != mav.MAV_TYPE_GCS]
+    armed_at_end = bool(beats) and bool(beats[-1]["base_mode"] & mav.MAV_MODE_FLAG_SAFETY_ARMED)
+    states = [m["landed_state"] for m in msgs.get("EXTENDED_SYS_STATE", [])]
+    flew = any(s != mav.MAV_LANDED_STATE_ON_GROUND for s in states)
+    landed = bool(states) and states[-1] == mav.MAV_LANDED_STATE_ON_GROUND
+    done = any(seq == plan.last_seq for _, seq in items_reached)
+    return FlightTrace(t[order], pos[order], tilt[order], list(items_reached), speeds,
+                       done and flew and landed and not armed_at_end, estimate)
+
+
+def load_run(path: str | Path, name: str | None = None, plan: FlightPlan | None = None,
+             items_reached: list[tuple[float, int]] | None = None) -> RunData:
+    """`plan`: a flight run; its trace is read from the same log (`items_reached` stamped by the runner)."""
     msgs = read_mcap(path)
     truth = msgs.get("HIL_STATE_QUATERNION", [])
     att = msgs.get("ATTITUDE", [])
@@ -93,78 +260,222 @@ def load_run(path: str | Path, name: str | None = None) -> RunData:
         if match:
             fault_angle, fault_t = float(match.group(1)), float(match.group(2))
             break
-    return RunData(name or Path(path).stem, t, eta, eta_d, source, series, fault_t, fault_angle)
+    flight = flight_from_messages(msgs, plan, items_reached or []) if plan is not None else None
+    return RunData(name or Path(path).stem, t, eta, eta_d, source, series, fault_t, fault_angle, flight)
 
 
 def _stats(err: np.ndarray) -> dict:
+    """max |error|, signed mean and RMS per axis: one convention everywhere (README, JSON, markdown)."""
     if len(err) == 0:
-        return {"max_abs_deg": [None] * 3, "max_signed_deg": [None] * 3, "mean_deg": [None] * 3,
-                "rms_deg": [None] * 3, "samples": 0}
-    idx = np.abs(err).argmax(axis=0)
-    return {"max_abs_deg": np.abs(err).max(axis=0).round(4).tolist(),
-            "max_signed_deg": [round(float(err[idx[i], i]), 4) for i in range(3)],
-            "mean_deg": err.mean(axis=0).round(4).tolist(),
+        return {"max_abs_deg": [None] * 3, "mean_deg": [None] * 3, "rms_deg": [None] * 3, "samples": 0}
+    return {"max_abs_deg": np.abs(err).max(axis=0).round(4).tolist(), "mean_deg": err.mean(axis=0).round(4).tolist(),
             "rms_deg": np.sqrt((err ** 2).mean(axis=0)).round(4).tolist(), "samples": int(len(err))}
 
 
-def metrics(run: RunData, fault_time_s: float | None) -> dict:
-    """Table 1 metrics: pre-fault 10 s ≤ t < t_f, post-fault t ≥ t_f, cut at divergence (±60°)."""
+def _first_beyond(t: np.ndarray, err: np.ndarray, tol_deg: float) -> list:
+    """Per axis, the first time |error| exceeds tol_deg (None: never)."""
+    out = []
+    for i in range(3):
+        idx = np.where(np.abs(err[:, i]) > tol_deg)[0]
+        out.append(round(float(t[idx[0]]), 3) if len(idx) else None)
+    return out
+
+
+def metrics(run: RunData, fault_time_s: float | None, pre_fault_from_s: float | None = None,
+            hold_tol_deg: float = HOLD_TOL_DEG) -> dict:
+    """Table 1 metrics: pre-fault `pre_fault_from_s` ≤ t < t_f, post-fault t ≥ t_f, cut at divergence (±60°),
+    and what happened in plain words: held, lost at t = …, or never held (beyond ±hold_tol_deg)."""
     err = run.error_deg()
     out_of_bounds = np.where(np.abs(err).max(axis=1) > DIVERGE_DEG)[0]
     diverged_at = float(run.t_s[out_of_bounds[0]]) if len(out_of_bounds) else None
     valid = run.t_s < diverged_at if diverged_at is not None else np.ones(len(run.t_s), bool)
     t_f = fault_time_s if fault_time_s is not None else np.inf
-    pre = valid & (run.t_s >= PRE_FAULT_FROM_S) & (run.t_s < t_f)
+    if pre_fault_from_s is None:
+        pre_fault_from_s = min(PRE_FAULT_FROM_S, 0.5 * fault_time_s) if fault_time_s is not None else PRE_FAULT_FROM_S
+    pre = valid & (run.t_s >= pre_fault_from_s) & (run.t_s < t_f)
     post = valid & (run.t_s >= t_f)
     uncut = run.t_s >= t_f  # every post-fault sample: shows roll/pitch held while yaw spins away
-    return {"diverged": diverged_at is not None, "diverged_at_s": diverged_at, "attitude_source": run.source,
-            "pre_fault": _stats(err[pre]), "post_fault": _stats(err[post]), "post_fault_uncut": _stats(err[uncut]),
-            "fault_detected_at_s": run.fault_time_s, "fault_angle_deg": run.fault_angle_deg}
+    end_s = float(run.t_s[-1]) if len(run.t_s) else 0.0
+    result = {"diverged": diverged_at is not None, "diverged_at_s": diverged_at, "attitude_source": run.source,
+              "windows_s": {"pre_fault": [pre_fault_from_s, min(t_f, end_s)],
+                            "post_fault": [fault_time_s, end_s] if fault_time_s is not None else None},
+              "pre_fault": _stats(err[pre]), "post_fault": _stats(err[post]), "post_fault_uncut": _stats(err[uncut]),
+              "fault_detected_at_s": run.fault_time_s, "fault_angle_deg": run.fault_angle_deg,
+              "hold_tol_deg": hold_tol_deg}
+    settled = run.t_s >= pre_fault_from_s
+    result["lost_at_s"] = _first_beyond(run.t_s[settled], err[settled], hold_tol_deg)
+    result["outcome"] = _outcome(result, fault_time_s)
+    return result
+
+
+def _outcome(r: dict, fault_time_s: float | None) -> str:
+    """One line a reader can trust: held / lost at t = … / never held, per axis where they differ."""
+    tol = r["hold_tol_deg"]
+    pre = r["pre_fault"]
+    if pre["samples"] and max(pre["max_abs_deg"]) > tol:
+        worst = int(np.argmax(pre["max_abs_deg"]))
+        return (f"never held: {AXES[worst]} error reached {pre['max_abs_deg'][worst]:.1f}° before the fault "
+                f"(beyond ±{tol:g}°)")
+    if fault_time_s is not None and r["post_fault_uncut"]["samples"] == 0:
+        return "no samples after the fault time: the run ended before it"
+    lost = r["lost_at_s"]
+    if all(t is None for t in lost):
+        window = r["post_fault_uncut"] if fault_time_s is not None else pre
+        return (f"held{' through the fault' if fault_time_s is not None else ''} (max |error| "
+                + ", ".join(f"{AXES[i]} {window['max_abs_deg'][i]:.2f}°" for i in range(3)) + ")")
+    parts = []
+    for when in sorted({t for t in lost if t is not None}):
+        axes = [AXES[i] for i in range(3) if lost[i] == when]
+        after = f", {when - fault_time_s:.2f} s after the fault" if fault_time_s is not None else ""
+        parts.append(f"{' and '.join(axes)} lost at t = {when:.2f} s{after}")
+    kept = [AXES[i] for i in range(3) if lost[i] is None]
+    if kept:
+        full = r["post_fault_uncut"]["max_abs_deg"]
+        parts.append(" and ".join(kept) + " held (max |error| "
+                     + ", ".join(f"{full[AXES.index(a)]:.2f}°" for a in kept) + ")")
+    return f"{'; '.join(parts)} (beyond ±{tol:g}°)"
 
 
 def _fmt(x) -> str:
     return "—" if x is None else f"{x:.4f}°"
 
 
+def title_of(name: str, reference: str | None, fault_time_s: float | None) -> str:
+    if reference == "paper_table1":
+        return f"{name}: the paper's Table 1, reproduced"
+    return f"{name}: attitude error {'before and after the fault' if fault_time_s is not None else ''}".rstrip()
+
+
 def markdown_table(name: str, results: dict, fault_time_s: float | None, sim_speed_x: float | None,
-                   description: str = "") -> str:
-    lines = [f"# {name}: Table 1 reproduced", ""]
+                   description: str = "", reference: str | None = None) -> str:
+    lines = [f"# {title_of(name, reference, fault_time_s)}", ""]
     if description:
         lines += [description.strip(), ""]
+    first = next(iter(results.values()))
     if fault_time_s is not None:
-        lines.append(f"Fault at t_f = {fault_time_s:g} s. Post-fault metrics cover t ≥ t_f, pre-fault 10 s ≤ t < t_f.")
+        lo, hi = first["windows_s"]["pre_fault"]
+        lines.append(f"Fault at t_f = {fault_time_s:g} s. Error = η − η_d per axis (yaw wrapped to ±180°). "
+                     f"Post-fault: t ≥ t_f; pre-fault: {lo:g} s ≤ t < {hi:g} s. Every window stops where a run "
+                     f"diverged (an angle beyond ±{DIVERGE_DEG:g}°).")
     if sim_speed_x:
         how = "In-process simulation" if all(r["attitude_source"].startswith("in-process") for r in results.values()) \
             else "Lockstep SITL (separate processes over UDP)"
         lines.append(f"{how} ran at {sim_speed_x:.1f}× real time.")
-    lines.append("")
+    lines += ["", "## What happened", ""]
+    for c, r in results.items():
+        lines.append(f"- **{c}**: {r['outcome']}.")
+    lines += ["", "## Post-fault error" if fault_time_s is not None else "## Error", ""]
+    paper = PAPER_TABLE1 if reference == "paper_table1" else {}
     controllers = list(results)
-    head = "| post-fault | " + " | ".join(
-        f"{c} (ours) | {c} (paper)" if c in PAPER_TABLE1 else f"{c} (ours)" for c in controllers) + " |"
-    lines += [head, "|" + "---|" * (1 + sum(2 if c in PAPER_TABLE1 else 1 for c in controllers))]
-    rows = [("max deviation", "max_signed_deg", "max_deg"), ("error mean", "mean_deg", "mean_deg"),
-            ("error RMS", "rms_deg", "rms_deg")]
-    for label, ours_key, paper_key in rows:
+    head = "| | " + " | ".join(f"{c} (ours) | {c} (paper)" if c in paper else c for c in controllers) + " |"
+    lines += [head, "|" + "---|" * (1 + sum(2 if c in paper else 1 for c in controllers))]
+    window = "post_fault" if fault_time_s is not None else "pre_fault"
+    for label, key in (("max \\|error\\|", "max_abs_deg"), ("mean error", "mean_deg"), ("RMS error", "rms_deg")):
         for i, axis in enumerate(AXES):
             cells = []
             for c in controllers:
-                cells.append(_fmt(results[c]["post_fault"][ours_key][i]))
-                if c in PAPER_TABLE1:
-                    cells.append(_fmt(PAPER_TABLE1[c][paper_key][i]))
+                cells.append(_fmt(results[c][window][key][i]))
+                if c in paper:
+                    cells.append(_fmt(paper[c][key][i]))
             lines.append(f"| {axis} {label} | " + " | ".join(cells) + " |")
     lines.append("")
+    if paper:
+        lines.append("The paper reports a signed maximum deviation; its magnitude is the max |error| shown here.")
     for c in controllers:
         r = results[c]
-        state = f"diverged at t = {r['diverged_at_s']:.2f} s" if r["diverged"] else "stayed within ±60°"
         pre = r["pre_fault"]["max_abs_deg"]
-        lines.append(f"- **{c}**: {state}; pre-fault max |error| "
-                     f"{', '.join(_fmt(v) for v in pre)} (roll, pitch, yaw); attitude from {r['attitude_source']}.")
+        lines.append(f"- **{c}**: pre-fault max |error| {', '.join(_fmt(v) for v in pre)} (roll, pitch, yaw); "
+                     f"attitude from {r['attitude_source']}.")
         if r["diverged"]:
             full = r["post_fault_uncut"]["max_abs_deg"]
-            lines.append(f"  Over the whole post-fault window (not cut at divergence) max |error| is "
-                         f"{', '.join(_fmt(v) for v in full)} (roll, pitch, yaw; wrapped to ±180°).")
-    lines.append("")
+            lines.append(f"  Diverged at t = {r['diverged_at_s']:.2f} s: the table covers "
+                         f"{r['diverged_at_s'] - (fault_time_s or 0.0):.2f} s after the fault. Over the whole "
+                         f"post-fault window max |error| is {', '.join(_fmt(v) for v in full)} (roll, pitch, yaw).")
+    lines += ["", f"Why the physical plants behave as they do: [physics.md]({PHYSICS_NOTES}), the notes shipped "
+                  "with tri-ftc (copied beside this report).", ""]
     return "\n".join(lines)
+
+
+def _m(x, unit: str = "m") -> str:
+    return "—" if x is None else f"{x:.2f} {unit}"
+
+
+def flight_markdown(results: dict) -> str:
+    """The flight section: one line of numbers per run."""
+    lines = ["## Flight", "",
+             "True position against the mission's plan. Cross-track = horizontal distance to the planned "
+             "polyline, altitude error = vertical distance to the leg's height, both in cruise (takeoff "
+             "item reached → land item started); landing error horizontal, at the end, to the planned land "
+             "point.", "",
+             "| run | completed | cross-track RMS | cross-track max | altitude error max | landing error "
+             "| touchdown speed | max tilt |", "|---|---|---|---|---|---|---|---|"]
+    for name, r in results.items():
+        f = r["flight"]
+        lines.append(f"| {name} | {'yes' if f['completed'] else 'no'} | {_m(f['cross_track_rms_m'])} | "
+                     f"{_m(f['cross_track_max_m'])} | {_m(f['altitude_error_max_m'])} | {_m(f['landing_error_m'])} | "
+                     f"{_m(f['touchdown_speed_m_s'], 'm/s')} | {_m(f['max_tilt_deg'], '°')} |")
+    lines.append("")
+    for name, r in results.items():
+        f = r["flight"]
+        window = f["cruise_window_s"]
+        cruise = f"cruise {window[0]:.1f}–{window[1]:.1f} s" if window else "never reached cruise"
+        lines.append(f"- **{name}**: {'mission completed: landed and disarmed' if f['completed'] else 'mission not completed'}"
+                     f"; {cruise}; {f['touchdowns']} touchdown(s).")
+    return "\n".join(lines) + "\n"
+
+
+def flight_figures(runs: list[RunData], plan: FlightPlan, out_dir: Path) -> list[Path]:
+    """path.png (top view, plan vs true path and estimate) and altitude.png (height above home vs time)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    flown = [r for r in runs if r.flight is not None]
+    fig, ax = plt.subplots(1, 1, figsize=(6.5, 6.5))
+    ax.plot(plan.path_ned_m[:, 1], plan.path_ned_m[:, 0], "k--", linewidth=1.2, label="plan")
+    if plan.land_ne_m is not None:
+        ax.plot(plan.land_ne_m[1], plan.land_ne_m[0], "kx", markersize=10, label="planned land point")
+    for run in flown:
+        tr = run.flight
+        line, = ax.plot(tr.position_ned_m[:, 1], tr.position_ned_m[:, 0], linewidth=1.0, label=f"{run.name} (truth)")
+        if tr.estimate is not None:
+            ax.plot(tr.estimate[1][:, 1], tr.estimate[1][:, 0], ":", color=line.get_color(), linewidth=0.9,
+                    label=f"{run.name} (estimate)")
+    ax.set_xlabel("east (m)")
+    ax.set_ylabel("north (m)")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_title("Path seen from above")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    fig.tight_layout()
+    paths = [out_dir / "path.png"]
+    fig.savefig(paths[0], dpi=110)
+    plt.close(fig)
+
+    fig, ax = plt.subplots(1, 1, figsize=(8, 3.8))
+    for height in sorted({round(-d, 3) for d in plan.path_ned_m[:, 2]}):
+        ax.axhline(height, color="k", linestyle="--", linewidth=0.8)
+    for run in flown:
+        tr = run.flight
+        line, = ax.plot(tr.t_s, -tr.position_ned_m[:, 2], linewidth=1.0, label=f"{run.name} (truth)")
+        if tr.estimate is not None:
+            ax.plot(tr.estimate[0], -tr.estimate[1][:, 2], ":", color=line.get_color(), linewidth=0.9,
+                    label=f"{run.name} (estimate)")
+        window = cruise_window(plan, tr.items_reached)
+        if window:
+            ax.axvspan(*window, color=line.get_color(), alpha=0.08, label=f"{run.name} cruise")
+    ax.set_xlabel("sim time t (s)")
+    ax.set_ylabel("height above home (m)")
+    ax.set_title("Altitude (dashed: the legs' planned heights)")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    fig.tight_layout()
+    paths.append(out_dir / "altitude.png")
+    fig.savefig(paths[1], dpi=110)
+    plt.close(fig)
+    return paths
 
 
 def figures(runs: list[RunData], out_dir: Path, fault_time_s: float | None) -> list[Path]:
@@ -176,13 +487,15 @@ def figures(runs: list[RunData], out_dir: Path, fault_time_s: float | None) -> l
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = []
 
-    def finish(fig, axes, name):
+    def finish(fig, axes, name, legend=True):
         for ax in np.atleast_1d(axes):
             if fault_time_s is not None:
-                ax.axvline(fault_time_s, color="k", linestyle="--", linewidth=0.8)
+                ax.axvline(fault_time_s, color="k", linestyle="--", linewidth=0.8, label="fault")
             ax.grid(True, alpha=0.3)
-        np.atleast_1d(axes)[-1].set_xlabel("t (s)")
-        np.atleast_1d(axes)[0].legend(loc="upper right", fontsize=8)
+            ax.ticklabel_format(axis="y", useOffset=False)
+        np.atleast_1d(axes)[-1].set_xlabel("sim time t (s)")
+        if legend:
+            np.atleast_1d(axes)[0].legend(loc="upper right", fontsize=8)
         fig.tight_layout()
         path = out_dir / f"{name}.png"
         fig.savefig(path, dpi=110)
@@ -194,26 +507,34 @@ def figures(runs: list[RunData], out_dir: Path, fault_time_s: float | None) -> l
         for i, ax in enumerate(axes):
             ax.plot(run.t_s, run.eta_deg[:, i], label=run.name, linewidth=0.8)
             ax.set_ylabel(f"{AXES[i]} (deg)")
-    axes[0].set_title("Attitude (cf. paper Figs 3 and 7); dashed: fault")
+    axes[0].set_title(f"Attitude (cf. paper Figs 3 and 7), clipped to ±{DIVERGE_DEG:g}°")
     for ax in axes:
         lo, hi = ax.get_ylim()
         ax.set_ylim(max(lo, -DIVERGE_DEG), min(hi, DIVERGE_DEG))
     finish(fig, axes, "attitude")
 
-    plots = [("forces_n", "rotor forces (N), cf. Figs 4 and 8", ("f1", "f2", "f3")),
-             ("pwm", "motor PWM (µs), cf. Figs 6 and 9", ("motor 1", "motor 2", "motor 3"))]
-    for key, title, labels in plots:
-        have = [r for r in runs if key in r.series]
-        if not have:
-            continue
+    have = [r for r in runs if "forces_n" in r.series]  # one axis per controller: their scales differ by 10⁴
+    if have:
+        fig, axes = plt.subplots(len(have), 1, figsize=(8, 2.4 * len(have) + 0.6), sharex=True, squeeze=False)
+        for ax, run in zip(axes[:, 0], have):
+            t, v = run.series["forces_n"]
+            for i in range(3):
+                ax.plot(t, v[:, i], label=f"f{i + 1}", linewidth=0.8)
+            ax.set_ylabel(f"{run.name}\nforce (N)")
+            ax.legend(loc="upper right", fontsize=8, ncol=3)
+        axes[0, 0].set_title("Rotor force commands, one axis per controller (cf. Figs 4 and 8)")
+        finish(fig, axes[:, 0], "forces_n", legend=False)
+
+    have = [r for r in runs if "pwm" in r.series]
+    if have:
         fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
         for run in have:
-            t, v = run.series[key]
+            t, v = run.series["pwm"]
             for i, ax in enumerate(axes):
                 ax.plot(t, v[:, i], label=run.name, linewidth=0.8)
-                ax.set_ylabel(labels[i])
-        axes[0].set_title(title)
-        finish(fig, axes, key)
+                ax.set_ylabel(f"motor {i + 1} PWM (µs)")
+        axes[0].set_title("Motor PWM (cf. Figs 6 and 9)")
+        finish(fig, axes, "pwm")
 
     fig, ax = plt.subplots(1, 1, figsize=(8, 3.5))
     for run in runs:
@@ -232,29 +553,47 @@ def figures(runs: list[RunData], out_dir: Path, fault_time_s: float | None) -> l
             for i, key in enumerate(("lambda1", "lambda2")):
                 t, v = run.series[key]
                 axes[i].plot(t, v, label=run.name, linewidth=0.9)
-                axes[i].set_ylabel(f"λ̂{i + 1}")
-        axes[0].set_title("Adaptive estimates (cf. Fig 5)")
+                axes[i].set_ylabel(f"λ̂{i + 1} (m)")
+        axes[0].set_title("Adaptive estimates λ̂1 = l3 cosα, λ̂2 = k cosα − l3 sinα (cf. Fig 5)")
         finish(fig, axes, "lambda")
     return paths
 
 
 def build_report(logs: dict[str, Path], out_dir: Path, name: str, fault_time_s: float | None = None,
-                 sim_speed_x: float | None = None, description: str = "") -> dict:
-    runs = [load_run(path, controller) for controller, path in logs.items()]
-    return report_runs(runs, out_dir, name, fault_time_s, sim_speed_x, description)
+                 sim_speed_x: float | None = None, description: str = "", reference: str | None = None,
+                 pre_fault_from_s: float | None = None, plan: FlightPlan | None = None,
+                 items_reached: dict[str, list] | None = None) -> dict:
+    """`plan`: flight runs; `items_reached` per run the runner's sim-time stamps of MISSION_ITEM_REACHED."""
+    runs = [load_run(path, controller, plan, (items_reached or {}).get(controller)) for controller, path in logs.items()]
+    return report_runs(runs, out_dir, name, fault_time_s, sim_speed_x, description, reference, pre_fault_from_s,
+                       plan)
 
 
 def report_runs(runs: list[RunData], out_dir: Path, name: str, fault_time_s: float | None = None,
-                sim_speed_x: float | None = None, description: str = "") -> dict:
-    """report.json, report.md and figures for runs from logs or from the in-process simulator."""
+                sim_speed_x: float | None = None, description: str = "", reference: str | None = None,
+                pre_fault_from_s: float | None = None, plan: FlightPlan | None = None) -> dict:
+    """report.json, report.md and figures for runs from logs or from the in-process simulator.
+    `reference = "paper_table1"` sets the paper's numbers beside ours (only the paper's own scenario);
+    `plan` with runs that carry a FlightTrace adds the flight section."""
     if fault_time_s is None:
         detected = [r.fault_time_s for r in runs if r.fault_time_s is not None]
         fault_time_s = min(detected) if detected else None
-    results = {r.name: metrics(r, fault_time_s) for r in runs}
+    results = {r.name: metrics(r, fault_time_s, pre_fault_from_s) for r in runs}
+    flown = {r.name: r for r in runs if r.flight is not None} if plan is not None else {}
+    for run_name, run in flown.items():
+        results[run_name]["flight"] = flight_metrics(run.flight, plan)
     report = {"scenario": name, "fault_time_s": fault_time_s, "sim_speed_x": sim_speed_x, "runs": results}
+    if reference:
+        report["reference"] = reference
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "report.json").write_text(json.dumps(report, indent=2))
-    (out_dir / "report.md").write_text(markdown_table(name, results, fault_time_s, sim_speed_x, description))
-    report["figures"] = [str(p) for p in figures(runs, out_dir, fault_time_s)]
+    text = markdown_table(name, results, fault_time_s, sim_speed_x, description, reference)
+    if flown:
+        text += "\n" + flight_markdown({n: results[n] for n in flown})
+    (out_dir / "report.md").write_text(text)
+    (out_dir / PHYSICS_NOTES).write_text(resources.files("tri_ftc_docs").joinpath(PHYSICS_NOTES).read_text())
+    paths = figures(runs, out_dir, fault_time_s)
+    if flown:
+        paths += flight_figures(runs, plan, out_dir)
+    report["figures"] = [str(p) for p in paths]
     return report
-

@@ -14,24 +14,27 @@ import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from autopilot.control import AttitudeSetpoint, load_profile, make_controller
+from autopilot.control.model import GRAVITY_M_S2
 from autopilot.daemon import DEFAULT_SPIN_US
 from autopilot.estimator import MahonyEstimator
 from autopilot.params import ParamRegistry, Settings
-from sim.faults import Fault, FaultSet
+from sim.faults import FaultSet
 from sim.inprocess import closed_loop
 from sim.scenario import Scenario, load_scenario
 from sim.world import World
 
 from . import inject
 from .connection import GcsClient, GcsError, mav
+from .flight import fly_mission, fly_mission_inprocess
 from .log import TelemetryLogger
-from .report import RunData, build_report, report_runs
+from .report import RunData, build_report, plan_from_items, report_runs
 
 # 100 Hz per stream: at 5x real time the logger then parses ~5000 messages per wall second, which one
 # core keeps up with while the sim and the autopilot share the other (2-core CI machine).
@@ -39,6 +42,9 @@ LOG_RATE_HZ = 100.0
 LOG_STREAMS = (mav.MAVLINK_MSG_ID_ATTITUDE, mav.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW, mav.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT,
                mav.MAVLINK_MSG_ID_DEBUG_VECT, mav.MAVLINK_MSG_ID_ATTITUDE_TARGET, 115)
 QUIET_STREAMS = (mav.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,)
+
+
+INJECTION_SIM_PARAMS = ("SIM_SRV_STK_EN", "SIM_SRV_STK_DEG", "SIM_MOT_LOSS_F")
 
 
 def _die_with_parent() -> None:
@@ -96,20 +102,46 @@ class SitlProcesses:
                   "--spin-us", str(self.spin_us)]
         for endpoint in self.extra_gcs:
             ap_cmd += ["--gcs", endpoint]
-        for name, value in self.params.items():
-            ap_cmd += ["--param", f"{name}={value}"]
+        for name, value in self.params.items():  # the sim's own parameters go to the sim, as a GCS's would
+            (sim_cmd if name.startswith("SIM_") else ap_cmd).extend(["--param", f"{name}={value}"])
         self.outputs = []
         self.procs = []
-        for name, cmd in (("sim", sim_cmd), ("autopilot", ap_cmd)):
-            if self.log_dir:
-                self.log_dir.mkdir(parents=True, exist_ok=True)
-                out = open(self.log_dir / f"{self.controller}_{name}.log", "w")
-            else:
-                out = subprocess.DEVNULL
+        self._scratch = Path(tempfile.mkdtemp(prefix="tri_sitl_"))  # storage, and the logs unless log_dir
+        folder = self.log_dir or self._scratch
+        folder.mkdir(parents=True, exist_ok=True)
+        self.log_paths = [folder / f"{self.controller}_{name}.log" for name in ("sim", "autopilot")]
+        ap_cmd += ["--storage", str(self._scratch / "storage")]  # each run starts from the defaults
+        for path, cmd in zip(self.log_paths, (sim_cmd, ap_cmd)):
+            out = open(path, "w")
             self.outputs.append(out)
             self.procs.append(subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                                                start_new_session=True, preexec_fn=_die_with_parent))
         return self
+
+    def wait_ready(self, client: GcsClient, timeout_s: float = 20.0):
+        """The autopilot's first heartbeat; a daemon that exits first is reported at once, with its reason."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            failure = self.exit_report()
+            if failure:
+                raise GcsError(failure)
+            try:
+                return client.wait_heartbeat(min(0.25, max(0.01, deadline - time.monotonic())))
+            except GcsError:
+                if time.monotonic() >= deadline:
+                    raise GcsError(f"no heartbeat from tri-autopilot within {timeout_s:g} s (both processes running; "
+                                   f"output in {', '.join(map(str, self.log_paths))})") from None
+
+    def exit_report(self) -> str | None:
+        """'tri-autopilot exited with status 2: tri-autopilot: error: …' for the first daemon that has ended."""
+        for name, proc, path in zip(("tri-sim", "tri-autopilot"), self.procs, self.log_paths):
+            code = proc.poll()
+            if code is None:
+                continue
+            lines = [ln.strip() for ln in path.read_text(errors="replace").splitlines() if ln.strip()]
+            errors = [ln for ln in lines if "error" in ln.lower()] or lines[-1:] or ["(no output)"]
+            return f"{name} exited with status {code} at start-up: {errors[-1]}"
+        return None
 
     @property
     def gcs_endpoint(self) -> str:
@@ -129,8 +161,9 @@ class SitlProcesses:
                 os.killpg(p.pid, signal.SIGKILL)
                 p.wait()
         for out in getattr(self, "outputs", []):
-            if out is not subprocess.DEVNULL:
-                out.close()
+            out.close()
+        if getattr(self, "_scratch", None):
+            shutil.rmtree(self._scratch, ignore_errors=True)
 
     def __enter__(self):
         return self.start()
@@ -166,8 +199,9 @@ def fly(client: GcsClient, sc: Scenario, progress=None, wall_timeout_s: float | 
     _, reason = client.param_set("SYS_FAILURE_EN", 1)
     if reason:
         raise GcsError(f"SYS_FAILURE_EN refused: {reason}")
-    if client.arm(True) != mav.MAV_RESULT_ACCEPTED:
-        raise GcsError("arming refused")
+    armed = client.arm_when_ready()
+    if not armed.accepted:
+        raise GcsError(f"arming refused: {armed.describe()}")
     events = [(f.t_s, "fault", f) for f in sc.faults]
     events += [(sp["t_s"], "setpoint", sp) for sp in sc.setpoints]
     events.sort(key=lambda e: e[0])
@@ -206,8 +240,10 @@ def fly(client: GcsClient, sc: Scenario, progress=None, wall_timeout_s: float | 
     return (client.sim_time_s - start_sim) / wall if wall > 0 else 0.0
 
 
-def _run_controllers(sc: Scenario, out_dir: Path, controllers: list[str], log, tag: str = "") -> tuple[dict, list]:
-    logs, speeds = {}, []
+def _run_controllers(sc: Scenario, out_dir: Path, controllers: list[str], log,
+                     tag: str = "") -> tuple[dict, list, dict]:
+    """Logs, sim speeds, and for a mission per run the (sim time, seq) of every MISSION_ITEM_REACHED."""
+    logs, speeds, items_reached = {}, [], {}
     for controller in controllers:
         log(f"[{sc.name}{tag}] {controller}: starting tri-sim ({sc.plant}, {sc.airframe}) and tri-autopilot")
         params = dict(sc.params)
@@ -219,18 +255,24 @@ def _run_controllers(sc: Scenario, out_dir: Path, controllers: list[str], log, t
             client = GcsClient(sitl.gcs_endpoint)
             logger = TelemetryLogger(mcap_path, out_dir / f"{controller}.tlog")
             try:
-                client.wait_heartbeat(15.0)
+                sitl.wait_ready(client)
                 prepare(client)
                 client.listeners.append(logger)
-                speed = fly(client, sc, progress=lambda t: log(f"[{sc.name}{tag}] {controller}: t={t:5.1f}s / "
-                                                                f"{sc.duration_s:g}s"))
+
+                def progress(t):
+                    log(f"[{sc.name}{tag}] {controller}: t={t:5.1f}s / {sc.duration_s:g}s")
+                if sc.has_mission:
+                    items_reached[controller] = []
+                    speed = fly_mission(client, sc, items_reached[controller], progress=progress)
+                else:
+                    speed = fly(client, sc, progress=progress)
             finally:
                 logger.close()
                 client.close()
         speeds.append(speed)
         logs[controller] = mcap_path
         log(f"[{sc.name}{tag}] {controller}: done at {speed:.1f}x real time, {logger.count} messages -> {mcap_path}")
-    return logs, speeds
+    return logs, speeds, items_reached
 
 
 def run_scenario(path: str | Path, out_dir: str | Path, controllers: list[str] | None = None, log=print,
@@ -251,25 +293,33 @@ def run_scenario(path: str | Path, out_dir: str | Path, controllers: list[str] |
 def _report_case(sc: Scenario, out_dir: Path, controllers: list[str], log, title: str, inprocess: bool,
                  tag: str = "", flown: dict | None = None) -> dict:
     """`flown`: in-process results already computed (controller -> (RunData, speed)), e.g. by a pool."""
+    plan = plan_from_items(sc.mission_items(), sc.world_config().home) if sc.has_mission else None
     if inprocess:
         flown = flown or {c: fly_inprocess(sc, c) for c in controllers}
         for controller, (_, speed) in flown.items():
             log(f"[{sc.name}{tag}] {controller}: in-process at {speed:.1f}x real time")
         runs = [flown[c][0] for c in controllers]
         speed = round(min(flown[c][1] for c in controllers), 2)
-        return report_runs(runs, out_dir, title, sc.fault_time_s, speed, sc.description)
-    logs, speeds = _run_controllers(sc, out_dir, controllers, log, tag)
-    return build_report(logs, out_dir, title, sc.fault_time_s, sim_speed_x=round(min(speeds), 2),
-                        description=sc.description)
+        return report_runs(runs, out_dir, title, sc.fault_time_s, speed, sc.description, sc.reference,
+                           sc.pre_fault_from_s, plan)
+    logs, speeds, items_reached = _run_controllers(sc, out_dir, controllers, log, tag)
+    return build_report(logs, out_dir, title, sc.fault_time_s, round(min(speeds), 2), sc.description, sc.reference,
+                        sc.pre_fault_from_s, plan, items_reached)
 
 
-def fly_inprocess(sc: Scenario, controller: str) -> tuple[RunData, float]:
-    """The scenario without processes: faults enter the plant at their times, the law never sees them."""
+def inprocess_setup(sc: Scenario):
+    """What an in-process run is made of: the controller's profile, its parameter registry with [params]
+    applied, and the vehicle's World with the scenario's faults (injected ones at their times)."""
     profile = load_profile(sc.airframe)  # the controller's (parameters apply here) …
     plant = load_profile(sc.airframe).airframe  # … and the vehicle's own, as in SITL
-    thrust = sc.thrust_n if sc.thrust_n is not None else round(plant.mass_kg * 9.80665, 3)
+    thrust = sc.thrust_n if sc.thrust_n is not None else round(plant.mass_kg * GRAVITY_M_S2, 3)
     registry = ParamRegistry(profile, Settings(hover_thrust_n=thrust))
     for name, value in sc.params.items():
+        if name in INJECTION_SIM_PARAMS:
+            continue  # they shape a live MAV_CMD_INJECT_FAILURE; in-process faults carry their own angle/factor
+        if name.startswith("SIM_"):
+            raise GcsError(f"{sc.name}: [params] {name} is a simulator parameter, not applied in-process; "
+                           "run without --inprocess")
         registry.set(name, float(value))
     faults = FaultSet(sc.make_sim_faults())
     for f in sc.faults:
@@ -278,8 +328,16 @@ def fly_inprocess(sc: Scenario, controller: str) -> tuple[RunData, float]:
                 if earlier.start_s <= f.t_s and (earlier.end_s is None or earlier.end_s > f.t_s):
                     earlier.end_s = f.t_s
         else:
-            faults.add(Fault(f.kind, f.instance, f.t_s, angle_deg=f.angle_deg, factor=f.factor))
-    world = World(plant, sc.world_config(), sc.make_disturbance(), faults)
+            faults.add(f.to_fault())
+    return profile, registry, World(plant, sc.world_config(), sc.make_disturbance(), faults)
+
+
+def fly_inprocess(sc: Scenario, controller: str) -> tuple[RunData, float]:
+    """The scenario without processes: faults enter the plant at their times, the law never sees them.
+    A mission scenario flies the whole autopilot (gcs_tools.flight)."""
+    if sc.has_mission:
+        return fly_mission_inprocess(sc, controller)
+    profile, registry, world = inprocess_setup(sc)
     measure = None
     if sc.estimator == "mahony":
         estimator = MahonyEstimator()
@@ -324,7 +382,8 @@ def run_sweep(sc: Scenario, out_dir: Path, controllers: list[str], log, inproces
         speeds.append(report["sim_speed_x"])
         for controller, result in report["runs"].items():
             rows.append({**case, "controller": controller, "dir": f"case_{i:02d}", "diverged": result["diverged"],
-                         "diverged_at_s": result["diverged_at_s"], "post_fault": result["post_fault"]})
+                         "diverged_at_s": result["diverged_at_s"], "outcome": result["outcome"],
+                         "post_fault": result["post_fault"]})
     summary = {"scenario": sc.name, "sweep": rows, "sim_speed_x": round(min(speeds), 2)}
     (out_dir / "report.json").write_text(json.dumps(summary, indent=2))
     (out_dir / "report.md").write_text(sweep_markdown(sc, rows))
@@ -335,11 +394,11 @@ def run_sweep(sc: Scenario, out_dir: Path, controllers: list[str], log, inproces
 def sweep_markdown(sc: Scenario, rows: list[dict]) -> str:
     keys = list(sc.sweep)
     lines = [f"# {sc.name}: sweep", "", sc.description.strip(), "",
-             "| " + " | ".join(keys) + " | controller | outcome | post-fault max abs roll / pitch / yaw (deg) |",
+             "| " + " | ".join(keys) + " | controller | what happened | post-fault max \\|error\\| roll / pitch / yaw "
+             "(deg, until a divergence) |",
              "|" + "---|" * (len(keys) + 3)]
     for r in rows:
         m = r["post_fault"]["max_abs_deg"]
-        outcome = f"diverged at {r['diverged_at_s']:.2f} s" if r["diverged"] else "held"
         values = " / ".join("—" if v is None else f"{v:.3f}" for v in m)
-        lines.append("| " + " | ".join(str(r[k]) for k in keys) + f" | {r['controller']} | {outcome} | {values} |")
+        lines.append("| " + " | ".join(str(r[k]) for k in keys) + f" | {r['controller']} | {r['outcome']} | {values} |")
     return "\n".join(lines) + "\n"

@@ -20,6 +20,8 @@ import numpy as np
 import pytest
 
 from autopilot.control.model import quat_to_euler
+from autopilot.control.profiles import load_profile
+from sim.scenario import load_scenario
 
 from . import inject
 from .connection import GcsClient, GcsError, mav
@@ -27,15 +29,30 @@ from .log import TelemetryLogger
 from .scenario import SitlProcesses, prepare
 
 
-class Sitl:
-    """One tri-sim + tri-autopilot pair in lockstep, driven over MAVLink by pymavlink."""
+DEFAULT_SCENARIO = "paper_table1"  # the paper's world: ρ(t), J × 1.1, sensor noise — a fault shows on it
 
-    def __init__(self, log_dir: Path, airframe: str = "paper", plant: str = "ideal", controller: str = "ftc",
-                 estimator: str = "truth", scenario: str | Path | None = None, seed: int = 0,
-                 params: dict | None = None, telemetry_hz: float = 100.0):
+
+class Sitl:
+    """One tri-sim + tri-autopilot pair in lockstep, driven over MAVLink by pymavlink.
+
+    The world (disturbance, noise, model mismatch) comes from `scenario` (a shipped name or a TOML
+    path; None = the daemons' own defaults); airframe, plant, controller, estimator, seed and
+    parameters default to the scenario's and can each be overridden.
+    """
+
+    def __init__(self, log_dir: Path, scenario: str | Path | None = DEFAULT_SCENARIO, airframe: str | None = None,
+                 plant: str | None = None, controller: str | None = None, estimator: str | None = None,
+                 seed: int | None = None, params: dict | None = None, telemetry_hz: float = 100.0):
         self.log_dir = Path(log_dir)
-        self.processes = SitlProcesses(airframe, plant, controller, estimator,
-                                       Path(scenario) if scenario else None, seed, dict(params or {}), self.log_dir)
+        sc = load_scenario(scenario) if scenario else None
+        airframe = airframe or (sc.airframe if sc else "tri1")
+        profile = load_profile(airframe)
+        controller = controller or (sc.controllers[0] if sc else profile.defaults.controller)
+        self.processes = SitlProcesses(
+            airframe, plant or (sc.plant if sc else "stand"), controller,
+            estimator or (sc.estimator if sc else profile.defaults.estimator), sc.path if sc else None,
+            seed if seed is not None else (sc.seed if sc else 0), {**(sc.params if sc else {}), **(params or {})},
+            self.log_dir)
         self.telemetry_hz = telemetry_hz
         self.mcap_path = self.log_dir / f"{controller}.mcap"
         self._samples: dict[str, list] = {"truth": [], "estimate": []}
@@ -46,7 +63,7 @@ class Sitl:
     def start(self) -> "Sitl":
         self.processes.start()
         self.client = GcsClient(self.processes.gcs_endpoint)
-        self.client.wait_heartbeat(20.0)
+        self.processes.wait_ready(self.client)
         prepare(self.client, self.telemetry_hz)
         self.logger = TelemetryLogger(self.mcap_path)
         self.client.listeners += [self.logger, self._record]
@@ -86,12 +103,18 @@ class Sitl:
 
     # --- actions -------------------------------------------------------------------------------
     def arm(self) -> None:
-        result = self.client.arm(True)
-        if result != mav.MAV_RESULT_ACCEPTED:
-            raise GcsError(f"arming refused: MAV_RESULT {result}")
+        result = self.client.arm_when_ready()
+        if not result.accepted:
+            raise GcsError(f"arming refused: {result.describe()}")
 
     def disarm(self) -> None:
         self.client.arm(False)
+
+    @property
+    def armed(self) -> bool:
+        """From the latest HEARTBEAT (the autopilot sends one at once when the state changes)."""
+        hb = self.client.latest.get("HEARTBEAT")
+        return bool(hb and hb.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
 
     def set_param(self, name: str, value: float) -> float:
         echoed, reason = self.client.param_set(name, value)
@@ -173,9 +196,13 @@ class Sitl:
         k, axis = np.unravel_index(np.argmax(excess), excess.shape)
         if excess[k, axis] > 1.0:
             name = ("roll", "pitch", "yaw")[axis]
+            worst = np.abs(err).max(axis=0)
             raise AssertionError(
                 f"{name} error {err[k, axis]:+.3f}° at sim t={t[k]:.3f}s exceeds ±{bounds[axis]:g}° "
-                f"(worst sample of {len(err)} over {for_s:g} s). Logs: " + ", ".join(map(str, self.output_paths)))
+                f"(worst sample of {len(err)} over {for_s:g} s; max |error| roll {worst[0]:.3f}°, pitch "
+                f"{worst[1]:.3f}°, yaw {worst[2]:.3f}°; controller {self.processes.controller}"
+                f"{'' if self.armed else '; the vehicle is NOT armed: call arm() first'}). Logs: "
+                + ", ".join(map(str, self.output_paths)))
 
 
 # --- the pytest plugin ------------------------------------------------------------------------------
@@ -186,13 +213,22 @@ def pytest_runtest_makereport(item, call):
     setattr(item, f"_tri_rep_{report.when}", report)
 
 
+def pytest_addoption(parser):
+    group = parser.getgroup("tri_sitl", "tri-ftc SITL fixtures")
+    group.addoption("--tri-controller", default=None, metavar="NAME",
+                    help="run every tri_sitl test with this controller (ftc, smc, ftc_wls) unless it names one")
+
+
 @pytest.fixture
 def tri_sitl_factory(request):
-    """Start `Sitl`s with custom airframe, plant, controller, estimator, scenario, seed, params."""
+    """Start `Sitl`s with custom scenario, airframe, plant, controller, estimator, seed, params."""
     handles: list[Sitl] = []
     base = Path(tempfile.mkdtemp(prefix=f"tri_sitl_{request.node.name[:40]}_"))
+    forced_controller = request.config.getoption("--tri-controller")
 
     def make(**kwargs) -> Sitl:
+        if forced_controller and kwargs.get("controller") is None:
+            kwargs["controller"] = forced_controller
         handle = Sitl(base / f"run{len(handles)}", **kwargs)
         handles.append(handle)
         try:
@@ -216,5 +252,6 @@ def tri_sitl_factory(request):
 
 @pytest.fixture
 def tri_sitl(tri_sitl_factory) -> Sitl:
-    """The paper's airframe on the ideal plant with the FTC, truth attitude, lockstep."""
+    """The paper's experiment world (`paper_table1`: ideal plant, paper airframe, FTC, Mahony estimator,
+    disturbance ρ(t), inertia × 1.1, sensor noise), lockstep. `pytest --tri-controller smc` swaps the law."""
     return tri_sitl_factory()

@@ -3,7 +3,9 @@
 Pure functions of (state, inputs, parameters) over lists of floats; `integrate.rk4`
 advances them. The attitude plants use the Euler state [φ θ ψ ωx ωy ωz]; the free
 plant uses [pn pe pd vn ve vd qw qx qy qz ωx ωy ωz] (NED, body FRD, quaternion
-body->NED) so it has no gimbal lock.
+body->NED) so it has no gimbal lock. The ideal and stand plants take their torque from
+the paper's maps (11) and (9); the free plant's wrench comes from the airframe's rotor
+table (`rotors.py`), independently of the controller's model.
 """
 from __future__ import annotations
 
@@ -11,6 +13,8 @@ import math
 from dataclasses import dataclass
 
 from autopilot.control.model import (
+    GRAVITY_M_S2,
+    matTvec,
     matvec,
     quat_to_rotation,
     torque_full,
@@ -18,7 +22,8 @@ from autopilot.control.model import (
 )
 from autopilot.control.profiles import Airframe
 
-GRAVITY_M_S2 = 9.80665
+from .rotors import RotorGeometry, rotor_geometry, rotor_wrench
+
 PLANTS = ("ideal", "stand", "free")
 
 
@@ -34,14 +39,17 @@ class PlantParams:
     mass_kg: float
     yaw_drag_n_m_s: float
     friction_n_m_s: tuple[float, float, float]
-    linear_drag_n_s_m: float = 0.1
+    linear_drag_n_s_m: tuple[float, float, float] = (0.1, 0.1, 0.1)  # body x, y, z, on the airspeed
+    quadratic_drag_n_s2_m2: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    rotors: RotorGeometry = ()
 
     @classmethod
     def from_airframe(cls, af: Airframe, inertia_scale=(1.0, 1.0, 1.0)) -> "PlantParams":
         return cls(
             tuple(j * s for j, s in zip(af.inertia_kg_m2, inertia_scale)),
             af.l1_m, af.l2_m, af.l3_m, af.k_m, af.mass_kg, af.yaw_drag_n_m_s,
-            tuple(af.bearing_friction_n_m_s),
+            tuple(af.bearing_friction_n_m_s), tuple(af.aero.linear_drag_n_s_m),
+            tuple(af.aero.quadratic_drag_n_s2_m2), rotor_geometry(af.rotors),
         )
 
 
@@ -50,8 +58,9 @@ def plant_wrench(plant: str, forces_n, alpha_rad, params: PlantParams):
     if plant == "ideal":  # eq (11): the paper's HILS model, signed forces allowed
         a = torque_map_simplified(alpha_rad, params.l1_m, params.l2_m, params.l3_m, params.k_m)
         return matvec(a, forces_n), None
-    torque = torque_full(forces_n, alpha_rad, params.l1_m, params.l2_m, params.l3_m, params.k_m)  # eq (9)
-    return torque, (body_force_n(forces_n, alpha_rad) if plant == "free" else None)
+    if plant == "free":  # the rotor table: Σ r × F + reaction torques
+        return rotor_wrench(params.rotors, forces_n, alpha_rad)
+    return torque_full(forces_n, alpha_rad, params.l1_m, params.l2_m, params.l3_m, params.k_m), None  # eq (9)
 
 
 def _rate_dynamics(wx, wy, wz, torque, rho, params: PlantParams, friction):
@@ -87,24 +96,33 @@ def stand_derivative(state, wrench, rho, params: PlantParams):
 
 
 def body_force_n(forces_n, alpha_rad):
-    """Rotor force in body FRD: f1, f2 and f3 cosα up (−z), f3 sinα sideways (+y), consistent with (9)."""
+    """Rotor force in body FRD: f1, f2 and f3 cosα up (−z), f3 sinα sideways.
+
+    Sideways is −y: eq (9)'s τψ = −l3 f3 sinα comes from this force at x = +l3, where its τθ =
+    l3 f3 cosα puts rotor 3 (tests/sim/test_rotors.py checks the rotor table against both)."""
     f1, f2, f3 = forces_n
-    return (0.0, f3 * math.sin(alpha_rad), -(f1 + f2 + f3 * math.cos(alpha_rad)))
+    return (0.0, -f3 * math.sin(alpha_rad), -(f1 + f2 + f3 * math.cos(alpha_rad)))
 
 
-def free_derivative(state, wrench, rho, params: PlantParams):
-    """6-DOF rigid body: gravity, rotor thrust, linear and yaw drag, ω̇ as on the stand, q̇ = ½ q⊗ω."""
+def free_derivative(state, inputs, rho, params: PlantParams):
+    """6-DOF rigid body: gravity, rotor wrench, body drag on the airspeed (v − wind), yaw drag,
+    ω̇ as on the stand, q̇ = ½ q⊗ω. `inputs` = (torque, body force, wind NED)."""
     vn, ve, vd = state[3:6]
     q = state[6:10]
     wx, wy, wz = state[10:13]
-    torque, fb = wrench
-    fn = matvec(quat_to_rotation(q), fb)
-    m, c = params.mass_kg, params.linear_drag_n_s_m
+    torque, fb, wind = inputs
+    rot = quat_to_rotation(q)
+    air = matTvec(rot, (vn - wind[0], ve - wind[1], vd - wind[2]))  # body airspeed
+    c1, c2 = params.linear_drag_n_s_m, params.quadratic_drag_n_s2_m2
+    fn = matvec(rot, (fb[0] - (c1[0] + c2[0] * abs(air[0])) * air[0],
+                      fb[1] - (c1[1] + c2[1] * abs(air[1])) * air[1],
+                      fb[2] - (c1[2] + c2[2] * abs(air[2])) * air[2]))
+    m = params.mass_kg
     w_dot = _rate_dynamics(wx, wy, wz, torque, rho, params, (0.0, 0.0, params.yaw_drag_n_m_s))
     qw, qx, qy, qz = q
     return [
         vn, ve, vd,
-        (fn[0] - c * vn) / m, (fn[1] - c * ve) / m, (fn[2] - c * vd) / m + GRAVITY_M_S2,
+        fn[0] / m, fn[1] / m, fn[2] / m + GRAVITY_M_S2,
         0.5 * (-qx * wx - qy * wy - qz * wz),
         0.5 * (qw * wx + qy * wz - qz * wy),
         0.5 * (qw * wy - qx * wz + qz * wx),

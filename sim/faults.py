@@ -2,14 +2,14 @@
 
 Kinds: servo_stuck (at its position when it starts, or at a given angle), servo_drift
 and servo_oscillation (time-varying, the paper's future work), motor_loss (thrust × factor)
-and motor_off. Each has a start and an optional end in sim seconds.
+and motor_off; gps_loss (no fix while active). Each has a start and an optional end in sim seconds.
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
 
-KINDS = ("servo_stuck", "servo_drift", "servo_oscillation", "motor_loss", "motor_off")
+KINDS = ("servo_stuck", "servo_drift", "servo_oscillation", "motor_loss", "motor_off", "gps_loss")
 
 
 @dataclass
@@ -34,9 +34,25 @@ class Fault:
             raise ValueError(f"servo instance must be 1 (the tail tilt), got {self.instance}")
         if not 0.0 <= self.factor <= 1.0:
             raise ValueError(f"motor_loss factor must be within 0..1, got {self.factor}")
+        for name in ("start_s", "rate_deg_s", "amplitude_deg", "freq_hz", "angle_deg", "end_s"):
+            value = getattr(self, name)
+            if value is not None and not math.isfinite(value):
+                raise ValueError(f"{self.kind} {name} must be a finite number, got {value}")
+        if self.end_s is not None and self.end_s <= self.start_s:
+            raise ValueError(f"{self.kind} end_s ({self.end_s:g}) must be after start_s ({self.start_s:g})")
+
+    def check_servo_range(self, tilt_max_deg: float) -> None:
+        """A servo fault's angle must be one the servo can reach: the one range check every path uses."""
+        if self.kind.startswith("servo") and self.angle_deg is not None:
+            check_servo_angle(self.angle_deg, tilt_max_deg, f"{self.kind} angle_deg")
 
     def active(self, t_s: float) -> bool:
         return t_s >= self.start_s and (self.end_s is None or t_s < self.end_s)
+
+
+def check_servo_angle(angle_deg: float, tilt_max_deg: float, what: str = "stuck angle") -> None:
+    if not (math.isfinite(angle_deg) and abs(angle_deg) <= tilt_max_deg):
+        raise ValueError(f"{what} {angle_deg:g}° is outside the servo range ±{tilt_max_deg:g}°")
 
 
 class FaultSet:
@@ -80,6 +96,9 @@ class FaultSet:
                 elif f.kind == "motor_loss":
                     factor *= f.factor
         return factor
+
+    def gps_lost(self, t_s: float) -> bool:
+        return any(f.kind == "gps_loss" and f.active(t_s) for f in self.faults)
 
     def describe(self, t_s: float) -> list[str]:
         return [f"{f.kind} #{f.instance}" for f in self.faults if f.active(t_s)]

@@ -1,7 +1,9 @@
 """The simulator's MAVLink side (PX4 HIL convention, DESIGN §1).
 
-sim -> autopilot: HIL_SENSOR + HIL_STATE_QUATERNION in one datagram per step, plus the
-true servo angle as NAMED_VALUE_FLOAT "sim_tilt" at 50 Hz; STATUSTEXT when a fault starts.
+sim -> autopilot: HIL_SENSOR (IMU, mag, barometer; `fields_updated` marks the fresh ones) +
+HIL_STATE_QUATERNION (truth; lat/lon/alt AMSL about the home) in one datagram per step, HIL_GPS and
+BATTERY_STATUS at 10 Hz, the true servo angle as NAMED_VALUE_FLOAT "sim_tilt" at 50 Hz; STATUSTEXT
+when a fault starts and at a touchdown (with NAMED_VALUE_FLOAT "touchdown", its speed in m/s).
 autopilot -> sim: HIL_ACTUATOR_CONTROLS (controls[0..2] motors of f_max, controls[3] tilt of
 ±α_max; time_usec echoes the sensor time it answers), COMMAND_LONG MAV_CMD_INJECT_FAILURE,
 and the parameter protocol for the SIM_ parameters.
@@ -13,15 +15,17 @@ import time
 from dataclasses import dataclass
 
 from autopilot.daemon import DEFAULT_SPIN_US
-from autopilot.mavio import UdpLink, mav, wait_readable
+from autopilot.geo import geodetic_from_ned
+from autopilot.mavio import UdpLink, mav, safe_int, statustext_messages, wait_readable
 
 from .faults import Fault
+from .sensors import FIELDS_BARO, FIELDS_IMU_MAG
 from .world import World
 
 FAILURE_UNIT_MOTOR = mav.FAILURE_UNIT_SYSTEM_MOTOR  # 101
 FAILURE_UNIT_SERVO = mav.FAILURE_UNIT_SYSTEM_SERVO  # 102
-HOME_LAT_DEG, HOME_LON_DEG = 47.397742, 8.545594  # PX4's default SITL home
-EARTH_RADIUS_M = 6378137.0
+BATTERY_EVERY_STEPS = 50  # 10 Hz at 2 ms
+UINT16_UNKNOWN = 65535
 
 
 @dataclass
@@ -32,17 +36,68 @@ class SimParam:
     integer: bool = False
     doc: str = ""
 
+    def refusal(self, value: float) -> str | None:
+        """Why `value` cannot be set (None: it can) — the wording the autopilot's registry uses."""
+        if not math.isfinite(value):
+            return f"{value} is not a finite number"
+        if not self.lo <= value <= self.hi:
+            return f"{value:g} outside {self.lo:g}..{self.hi:g}"
+        if self.integer and value != round(value):
+            return "must be an integer"
+        return None
+
 
 def sim_parameters(world: World) -> dict[str, SimParam]:
     tilt_max = world.airframe.tilt_max_deg
     stuck = world.config.stuck_angle_deg
+    wind = world.wind.spec
     return {
         "SIM_SRV_STK_EN": SimParam(0.0 if stuck is None else 1.0, 0, 1, True,
                                    "1: a stuck servo holds SIM_SRV_STK_DEG; 0: where it is"),
         "SIM_SRV_STK_DEG": SimParam(0.0 if stuck is None else stuck, -tilt_max, tilt_max, False,
                                     "stuck servo angle, deg"),
         "SIM_MOT_LOSS_F": SimParam(0.5, 0.0, 1.0, False, "remaining thrust fraction of a motor-loss fault"),
+        **{f"SIM_WIND_{axis}": SimParam(wind.mean_ned_m_s[i], -30.0, 30.0, False, f"mean wind, {name}, m/s")
+           for i, (axis, name) in enumerate((("N", "towards north"), ("E", "towards east"), ("D", "downwards")))},
+        "SIM_WIND_GUST": SimParam(wind.gust_std_m_s, 0.0, 15.0, False, "gust standard deviation per axis, m/s"),
+        "SIM_BAT_DRAIN": SimParam(1.0, 0.0, 1000.0, False, "battery drain time factor (1 = real time)"),
     }
+
+
+def _apply_sim_parameters(world: World, params: dict[str, SimParam]) -> None:
+    """The live SIM_ parameters that shape the plant: wind and battery drain (cheap, every step)."""
+    spec = world.wind.spec
+    spec.mean_ned_m_s = (params["SIM_WIND_N"].value, params["SIM_WIND_E"].value, params["SIM_WIND_D"].value)
+    spec.gust_std_m_s = params["SIM_WIND_GUST"].value
+    if world.battery is not None:
+        world.battery.drain_factor = params["SIM_BAT_DRAIN"].value
+
+
+def _clamp16(x: float) -> int:
+    return max(-32768, min(32767, int(round(x))))
+
+
+def _gps_message(world: World, time_usec: int):
+    g = world.read_gps()
+    if not g.fix_type:
+        return mav.MAVLink_hil_gps_message(time_usec, 0, 0, 0, 0, UINT16_UNKNOWN, UINT16_UNKNOWN, UINT16_UNKNOWN,
+                                           0, 0, 0, UINT16_UNKNOWN, 0, 0, 0)
+    vn, ve, vd = g.vel_ned_m_s
+    return mav.MAVLink_hil_gps_message(
+        time_usec, g.fix_type, int(round(g.lat_deg * 1e7)), int(round(g.lon_deg * 1e7)), int(round(g.alt_m * 1000)),
+        min(UINT16_UNKNOWN - 1, int(round(g.eph_m * 100))), min(UINT16_UNKNOWN - 1, int(round(g.epv_m * 100))),
+        min(UINT16_UNKNOWN - 1, int(round(g.ground_speed_m_s * 100))), _clamp16(vn * 100), _clamp16(ve * 100),
+        _clamp16(vd * 100), int(round(g.course_deg * 100)) % 36000, g.satellites, 0, 0)
+
+
+def _battery_message(world: World):
+    b = world.battery
+    mv = min(UINT16_UNKNOWN - 1, int(round(b.voltage_v * 1000 / b.spec.cells)))
+    cells = [mv] * b.spec.cells + [UINT16_UNKNOWN] * (10 - b.spec.cells)
+    return mav.MAVLink_battery_status_message(
+        0, mav.MAV_BATTERY_FUNCTION_ALL, mav.MAV_BATTERY_TYPE_LIPO, 32767, cells,
+        min(32767, int(round(b.current_a * 100))), int(round(b.consumed_mah)), -1, b.remaining_pct, 0,
+        mav.MAV_BATTERY_CHARGE_STATE_OK, [0, 0, 0, 0], 0, 0)
 
 
 class SimServer:
@@ -63,29 +118,46 @@ class SimServer:
     # --- messages ------------------------------------------------------------------------
     def _sensor_datagram(self) -> bytes:
         w = self.world
+        _apply_sim_parameters(w, self.params)
         reading = w.read_sensors()
+        baro, baro_fresh = w.read_baro()
+        fields = FIELDS_IMU_MAG | (FIELDS_BARO if baro_fresh else 0)
         q = w.quaternion()
         omega = w.omega()
-        pn, pe, pd = w.position_ned()
         vn, ve, vd = w.velocity_ned()
-        lat = HOME_LAT_DEG + math.degrees(pn / EARTH_RADIUS_M)
-        lon = HOME_LON_DEG + math.degrees(pe / (EARTH_RADIUS_M * math.cos(math.radians(HOME_LAT_DEG))))
+        truth = geodetic_from_ned(w.position_ned(), w.config.home)
         m = self.link.mav
         sensor = mav.MAVLink_hil_sensor_message(
-            reading.time_usec, *reading.accel, *reading.gyro, *reading.mag, 1013.25, 0.0, -pd, 20.0,
-            0x1FFF, 0)
-        clamp16 = lambda x: max(-32768, min(32767, int(x)))  # noqa: E731
+            reading.time_usec, *reading.accel, *reading.gyro, *reading.mag, baro.pressure_hpa, 0.0,
+            baro.pressure_alt_m, baro.temperature_c, fields, 0)
         state = mav.MAVLink_hil_state_quaternion_message(
-            reading.time_usec, list(q), *omega, int(lat * 1e7), int(lon * 1e7), int(-pd * 1000),
-            clamp16(vn * 100), clamp16(ve * 100), clamp16(vd * 100), 0, 0, 0, 0, 0)
+            reading.time_usec, list(q), *omega, int(round(truth.lat_deg * 1e7)), int(round(truth.lon_deg * 1e7)),
+            int(round(truth.alt_m * 1000)), _clamp16(vn * 100), _clamp16(ve * 100), _clamp16(vd * 100),
+            0, 0, 0, 0, 0)
         data = sensor.pack(m) + state.pack(m)
+        if w.gps_due():
+            data += _gps_message(w, reading.time_usec).pack(m)
+        if w.battery is not None and w.steps % BATTERY_EVERY_STEPS == 0:
+            data += _battery_message(w).pack(m)
         if w.steps % 10 == 0:
             data += mav.MAVLink_named_value_float_message(
                 reading.time_usec // 1000, b"sim_tilt", math.degrees(w.servo_rad)).pack(m)
+        speed = w.take_touchdown()
+        if speed is not None:
+            data += mav.MAVLink_named_value_float_message(reading.time_usec // 1000, b"touchdown", speed).pack(m)
+            self._report_touchdown(speed)
         return data
 
+    def _report_touchdown(self, speed_m_s: float) -> None:
+        if speed_m_s > self.world.config.hard_landing_m_s:
+            self._statustext(f"SIM: hard landing at {speed_m_s:.2f} m/s", mav.MAV_SEVERITY_WARNING)
+        else:
+            self._statustext(f"SIM: touchdown at {speed_m_s:.2f} m/s")
+
     def _statustext(self, text: str, severity=mav.MAV_SEVERITY_NOTICE) -> None:
-        self.link.send(mav.MAVLink_statustext_message(severity, text.encode()[:50]))
+        self._text_id = getattr(self, "_text_id", 0) % 32767 + 1
+        for msg in statustext_messages(text, severity, 32768 + self._text_id):  # ids apart from the autopilot's
+            self.link.send(msg)
         self.log(text)
 
     def handle(self, msg) -> None:
@@ -113,23 +185,29 @@ class SimServer:
         ptype = mav.MAV_PARAM_TYPE_INT32 if p.integer else mav.MAV_PARAM_TYPE_REAL32
         self.link.send(mav.MAVLink_param_value_message(name.encode(), p.value, ptype, len(self.params), index))
 
+    def set_param(self, name: str, value: float) -> str | None:
+        """Apply a SIM_ parameter (PARAM_SET or `tri-sim --param`); returns why not, or None."""
+        if name not in self.params:
+            return f"unknown parameter (known: {', '.join(self.params)})"
+        reason = self.params[name].refusal(value)
+        if reason is None:
+            self.params[name].value = float(value)
+        return reason
+
     def _param_set(self, msg) -> None:
         name = msg.param_id
         if name not in self.params:
             self._statustext(f"SIM: unknown parameter {name}", mav.MAV_SEVERITY_WARNING)
             return
-        p = self.params[name]
-        value = msg.param_value
-        if not math.isfinite(value) or not p.lo <= value <= p.hi or (p.integer and value != round(value)):
-            self._statustext(f"SIM: {name}={value} rejected, range {p.lo}..{p.hi}", mav.MAV_SEVERITY_WARNING)
-        else:
-            p.value = float(value)
+        reason = self.set_param(name, msg.param_value)
+        if reason:
+            self._statustext(f"SIM: {name}: {reason}", mav.MAV_SEVERITY_WARNING)
         self._send_param(name, list(self.params).index(name))
 
     def _command(self, msg) -> None:
         result = mav.MAV_RESULT_UNSUPPORTED
         if msg.command == mav.MAV_CMD_INJECT_FAILURE:
-            result = self._inject(int(msg.param1), int(msg.param2), int(msg.param3))
+            result = self._inject(safe_int(msg.param1), safe_int(msg.param2), safe_int(msg.param3))
         self.link.send(mav.MAVLink_command_ack_message(msg.command, result, 0, 0, msg.target_system,
                                                        msg.target_component))
 
@@ -138,6 +216,8 @@ class SimServer:
         t = w.t_s
         if ftype == mav.FAILURE_TYPE_OK:
             if unit not in (FAILURE_UNIT_MOTOR, FAILURE_UNIT_SERVO):
+                self._statustext(f"SIM: failure unit {unit} not simulated (servo 102, motor 101)",
+                                 mav.MAV_SEVERITY_WARNING)
                 return mav.MAV_RESULT_UNSUPPORTED
             w.faults.clear(t)
             self._statustext(f"SIM: faults cleared at t={t:.3f}s")
@@ -159,6 +239,8 @@ class SimServer:
         except ValueError as exc:
             self._statustext(f"SIM: {exc}", mav.MAV_SEVERITY_WARNING)
             return mav.MAV_RESULT_DENIED
+        self._statustext(f"SIM: failure unit {unit} type {ftype} not simulated (servo 102: stuck 2; motor 101: "
+                         "off 1, wrong 4; 0 clears)", mav.MAV_SEVERITY_WARNING)
         return mav.MAV_RESULT_UNSUPPORTED
 
     # --- stepping ------------------------------------------------------------------------

@@ -1,14 +1,46 @@
-"""IMU and magnetometer models: what HIL_SENSOR carries (gyro rad/s, accel m/s², mag gauss)."""
+"""Sensor models: IMU and magnetometer (HIL_SENSOR gyro rad/s, accel m/s², mag gauss), barometer
+(HIL_SENSOR abs_pressure hPa, pressure_alt m, temperature °C) and GPS (HIL_GPS).
+
+Noise is seeded and zero by default (the truth, exactly); typical values are in `SensorNoise`'s comments.
+"""
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from autopilot.control.model import matTvec
+from autopilot.geo import GeoPoint, geodetic_from_ned
 
 EARTH_MAG_NED_GAUSS = (0.21, 0.0, 0.43)  # mid-latitude field, declination 0
+BARO_RATE_HZ = 50.0
+GPS_RATE_HZ = 10.0
+GPS_SATELLITES = 12
+# HIL_SENSOR fields_updated bits (PX4): 0-2 accel, 3-5 gyro, 6-8 mag, 9 abs_pressure, 10 diff_pressure,
+# 11 pressure_alt, 12 temperature.
+FIELDS_IMU_MAG = 0x1FF
+FIELDS_BARO = (1 << 9) | (1 << 11) | (1 << 12)
+
+# ISA troposphere (ICAO Doc 7488).
+ISA_P0_PA = 101325.0
+ISA_T0_K = 288.15
+ISA_LAPSE_K_M = 0.0065
+ISA_EXPONENT = 9.80665 * 0.0289644 / (8.31446 * 0.0065)  # g M / (R L) ≈ 5.2559
+
+
+def isa_pressure_pa(alt_amsl_m: float) -> float:
+    return ISA_P0_PA * (1.0 - ISA_LAPSE_K_M * alt_amsl_m / ISA_T0_K) ** ISA_EXPONENT
+
+
+def isa_altitude_m(pressure_pa: float) -> float:
+    """The inverse of `isa_pressure_pa`: what a barometric altimeter shows."""
+    return ISA_T0_K / ISA_LAPSE_K_M * (1.0 - (pressure_pa / ISA_P0_PA) ** (1.0 / ISA_EXPONENT))
+
+
+def isa_temperature_c(alt_amsl_m: float) -> float:
+    return ISA_T0_K - ISA_LAPSE_K_M * alt_amsl_m - 273.15
 
 
 @dataclass
@@ -18,6 +50,12 @@ class SensorNoise:
     mag_gauss: float = 0.0
     gyro_bias_rad_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
     delay_steps: int = 0  # whole control periods of sensor latency
+    baro_hpa: float = 0.0  # white pressure noise; MS5611 ≈ 0.012 hPa (≈ 10 cm)
+    baro_temperature_c: float = 0.0  # white temperature noise; ≈ 0.1 °C
+    gps_pos_m: float = 0.0  # white position noise per axis; u-blox M8 ≈ 0.3 m
+    gps_walk_m_s: float = 0.0  # position random walk, m/√s; ≈ 0.05 (a slowly wandering fix)
+    gps_vel_m_s: float = 0.0  # white velocity noise per axis; ≈ 0.05 m/s
+    gps_delay_steps: int = 0  # whole control periods of GPS latency; ≈ 50 (100 ms)
 
 
 @dataclass
@@ -61,3 +99,83 @@ class Imu:
         if len(self._queue) > n.delay_steps:
             return self._queue.popleft()
         return self._queue[0]
+
+
+def normal_stream(rng, n: int):
+    """An endless iterator of standard normals, drawn in blocks (one numpy call per 1000 samples)."""
+    while True:
+        yield from rng.standard_normal(1000 * n).tolist()
+
+
+@dataclass
+class BaroReading:
+    pressure_hpa: float
+    pressure_alt_m: float  # ISA altitude of the measured pressure, AMSL
+    temperature_c: float
+
+
+class Baro:
+    """ISA pressure and temperature at the true altitude AMSL, with seeded white noise."""
+
+    def __init__(self, noise: SensorNoise, seed: int = 0):
+        self.noise = noise
+        self._z = normal_stream(np.random.default_rng(seed + 15485863), 2)
+
+    def read(self, alt_amsl_m: float) -> BaroReading:
+        n = self.noise
+        p_hpa = isa_pressure_pa(alt_amsl_m) / 100.0 + n.baro_hpa * next(self._z)
+        temp = isa_temperature_c(alt_amsl_m) + n.baro_temperature_c * next(self._z)
+        return BaroReading(p_hpa, isa_altitude_m(p_hpa * 100.0), temp)
+
+
+@dataclass
+class GpsReading:
+    fix_type: int  # 3: 3-D fix, 0: none
+    lat_deg: float
+    lon_deg: float
+    alt_m: float  # AMSL
+    vel_ned_m_s: tuple[float, float, float]
+    eph_m: float
+    epv_m: float
+    satellites: int
+
+    @property
+    def ground_speed_m_s(self) -> float:
+        return math.hypot(self.vel_ned_m_s[0], self.vel_ned_m_s[1])
+
+    @property
+    def course_deg(self) -> float:
+        """Course over ground, 0..360° from north."""
+        return math.degrees(math.atan2(self.vel_ned_m_s[1], self.vel_ned_m_s[0])) % 360.0
+
+
+class Gps:
+    """A GPS receiver: the true position and velocity `gps_delay_steps` periods ago, with a position
+    error that wanders (random walk) plus white noise on position and velocity."""
+
+    def __init__(self, noise: SensorNoise, home: GeoPoint, seed: int = 0):
+        self.noise = noise
+        self.home = home
+        self._z = normal_stream(np.random.default_rng(seed + 32452843), 3)
+        self._walk = [0.0, 0.0, 0.0]
+        self._truth: deque = deque(maxlen=noise.gps_delay_steps + 1)
+
+    def record(self, position_ned_m, velocity_ned_m_s) -> None:
+        """The truth of one control period (call every period, so that the delay is in periods)."""
+        self._truth.append((position_ned_m, velocity_ned_m_s))
+
+    def read(self, dt_since_last_s: float, lost: bool) -> GpsReading:
+        n = self.noise
+        z = self._z
+        walk = n.gps_walk_m_s * math.sqrt(dt_since_last_s)
+        for i in range(3):
+            self._walk[i] += walk * next(z)
+        pos, vel = self._truth[0]
+        noisy_pos = tuple(pos[i] + self._walk[i] + n.gps_pos_m * next(z) for i in range(3))
+        noisy_vel = tuple(vel[i] + n.gps_vel_m_s * next(z) for i in range(3))
+        if lost:
+            return GpsReading(0, 0.0, 0.0, 0.0, (0.0, 0.0, 0.0), 99.99, 99.99, 0)
+        fix = geodetic_from_ned(noisy_pos, self.home)
+        accuracy = max(0.01, math.hypot(n.gps_pos_m, walk))
+        return GpsReading(3, fix.lat_deg, fix.lon_deg, fix.alt_m, noisy_vel, accuracy, 1.5 * accuracy,
+                          GPS_SATELLITES)

@@ -30,6 +30,13 @@ class Proc:
         return self.p.stdout.read() if self.p.poll() is not None else ""
 
 
+@pytest.fixture(autouse=True)
+def private_storage(tmp_path, monkeypatch):
+    """Every test's daemons persist into their own folder: nothing leaks between tests or into ~."""
+    monkeypatch.setenv("TRI_FTC_STORAGE", str(tmp_path / "tri_ftc_storage"))
+    return tmp_path / "tri_ftc_storage"
+
+
 @pytest.fixture
 def spawn():
     procs = []

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 
+GRAVITY_M_S2 = 9.80665  # standard gravity: the one value the plant, the estimators and the position loop use
 Vec3 = tuple[float, float, float]
 Mat3 = tuple[Vec3, Vec3, Vec3]
 

@@ -155,8 +155,8 @@ def test_fault_injection_denied_then_accepted_with_one_ack_each(vehicle):
     acks = _acks(c, mav.MAV_CMD_INJECT_FAILURE, 1.5)
     assert [a.result for a in acks] == [mav.MAV_RESULT_ACCEPTED]
     assert any("stuck" in t for t in c.statustexts)
-    c.mav.command_long_send(1, 1, mav.MAV_CMD_NAV_LAND, 0, 0, 0, 0, 0, 0, 0, 0)
-    assert [a.result for a in _acks(c, mav.MAV_CMD_NAV_LAND)] == [mav.MAV_RESULT_UNSUPPORTED]
+    c.mav.command_long_send(1, 1, mav.MAV_CMD_IMAGE_START_CAPTURE, 0, 0, 0, 0, 0, 0, 0, 0)
+    assert [a.result for a in _acks(c, mav.MAV_CMD_IMAGE_START_CAPTURE)] == [mav.MAV_RESULT_UNSUPPORTED]
 
 
 def test_arming_makes_the_motors_spin(vehicle):
@@ -177,24 +177,42 @@ def test_arming_makes_the_motors_spin(vehicle):
 def test_missions_fences_and_rally_points_round_trip(vehicle):
     start, _ = vehicle
     c = start()
-    for mission_type in (mav.MAV_MISSION_TYPE_MISSION, mav.MAV_MISSION_TYPE_FENCE):
+    commands = {mav.MAV_MISSION_TYPE_MISSION: (mav.MAV_CMD_NAV_WAYPOINT, 0.0),
+                mav.MAV_MISSION_TYPE_FENCE: (mav.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, 500.0),
+                mav.MAV_MISSION_TYPE_RALLY: (mav.MAV_CMD_NAV_RALLY_POINT, 0.0)}
+    for mission_type, (command, param1) in commands.items():
         c.mav.mission_count_send(1, 1, 2, mission_type)
         for seq in range(2):
             req = c.wait_type("MISSION_REQUEST_INT", 2, lambda m: m.seq == seq)
             assert req is not None and req.mission_type == mission_type
-            c.mav.mission_item_int_send(1, 1, seq, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mav.MAV_CMD_NAV_WAYPOINT,
-                                        0, 1, 0, 0, 0, 0, 473977420 + seq, 85455940, 10.0 + seq, mission_type)
+            c.mav.mission_item_int_send(1, 1, seq, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, command,
+                                        0, 1, param1, 0, 0, 0, 473977420 + seq, 85455940, 10.0 + seq, mission_type)
         ack = c.wait_type("MISSION_ACK", 2)
-        assert ack.type == mav.MAV_MISSION_ACCEPTED and ack.mission_type == mission_type
+        assert ack.type == mav.MAV_MISSION_ACCEPTED and ack.mission_type == mission_type, ack.type
         c.mav.mission_request_list_send(1, 1, mission_type)
         assert c.wait_type("MISSION_COUNT", 2, lambda m, mt=mission_type: m.mission_type == mt).count == 2
         c.mav.mission_request_int_send(1, 1, 1, mission_type)
         item = c.wait_type("MISSION_ITEM_INT", 2)
         assert (item.x, item.z) == (473977421, 11.0)
+    _upload(c, [(mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, 31337, 0.0, 473977420, 85455940, 10.0)])
+    refused = c.wait_type("MISSION_ACK", 2)
+    assert refused.type == mav.MAV_MISSION_UNSUPPORTED  # an unknown command: refused, the old mission kept
+    assert any("31337" in t or "unsupported" in t.lower() for t in c.statustexts), c.statustexts[-3:]
+    c.mav.mission_request_list_send(1, 1, mav.MAV_MISSION_TYPE_MISSION)
+    assert c.wait_type("MISSION_COUNT", 2, lambda m: m.mission_type == 0).count == 2
     c.mav.mission_clear_all_send(1, 1, mav.MAV_MISSION_TYPE_ALL)
     assert c.wait_type("MISSION_ACK", 2).type == mav.MAV_MISSION_ACCEPTED
     c.mav.mission_request_list_send(1, 1, mav.MAV_MISSION_TYPE_MISSION)
     assert c.wait_type("MISSION_COUNT", 2).count == 0
+
+
+def _upload(c, items, mission_type=0):
+    """MISSION_COUNT, then each item as asked for; returns nothing (the caller reads the MISSION_ACK)."""
+    c.mav.mission_count_send(1, 1, len(items), mission_type)
+    for seq, (frame, command, param1, x, y, z) in enumerate(items):
+        req = c.wait_type("MISSION_REQUEST_INT", 2, lambda m, s=seq: m.seq == s)
+        assert req is not None, f"no request for item {seq}"
+        c.mav.mission_item_int_send(1, 1, seq, frame, command, 0, 1, param1, 0, 0, math.nan, x, y, z, mission_type)
 
 
 def test_signing_refuses_unsigned_writes_but_telemetry_flows(vehicle):
@@ -267,6 +285,7 @@ def test_garbage_flood_leaves_telemetry_rates_unchanged(vehicle):
 def test_sim_link_loss_triggers_and_clears_the_failsafe(vehicle, spawn):
     start, state = vehicle
     c = start(realtime=True)
+    assert c.wait_armable(5.0)
     assert c.arm(True) == mav.MAV_RESULT_ACCEPTED
     state["sim"].stop()
     text = c.wait(lambda m: m.get_type() == "STATUSTEXT" and "failsafe" in m.text, 3)
@@ -290,3 +309,59 @@ def test_autopilot_exits_cleanly_on_sigint(vehicle):
     start()
     state["ap"].p.send_signal(signal.SIGINT)
     assert state["ap"].p.wait(timeout=5) == 0
+
+
+NAN = float("nan")
+
+
+@pytest.mark.parametrize("command,params,expected", [
+    (mav.MAV_CMD_COMPONENT_ARM_DISARM, (NAN,), mav.MAV_RESULT_DENIED),
+    (mav.MAV_CMD_SET_MESSAGE_INTERVAL, (NAN, 1e5), mav.MAV_RESULT_DENIED),
+    (mav.MAV_CMD_SET_MESSAGE_INTERVAL, (mav.MAVLINK_MSG_ID_ATTITUDE, NAN), mav.MAV_RESULT_DENIED),
+    (mav.MAV_CMD_GET_MESSAGE_INTERVAL, (float("inf"),), mav.MAV_RESULT_DENIED),
+    (mav.MAV_CMD_REQUEST_MESSAGE, (NAN,), mav.MAV_RESULT_UNSUPPORTED),
+    (mav.MAV_CMD_REQUEST_MESSAGE, (1e30,), mav.MAV_RESULT_UNSUPPORTED),
+    (mav.MAV_CMD_INJECT_FAILURE, (NAN, NAN, NAN), mav.MAV_RESULT_UNSUPPORTED),
+    (mav.MAV_CMD_INJECT_FAILURE, (mav.FAILURE_UNIT_SYSTEM_SERVO, mav.FAILURE_TYPE_STUCK, 3), mav.MAV_RESULT_DENIED),
+    (mav.MAV_CMD_DO_SET_ROI, (NAN,) * 7, mav.MAV_RESULT_UNSUPPORTED),
+])
+def test_bad_command_parameters_get_a_result_and_the_vehicle_lives_on(vehicle, command, params, expected):
+    start, state = vehicle
+    c = start()
+    c.param_set("SYS_FAILURE_EN", 1)
+    result = c.command(command, params)
+    assert result == expected, result.describe()
+    if command == mav.MAV_CMD_INJECT_FAILURE:
+        assert result.reason.startswith("SIM: "), result.reason  # the sim's own words, relayed whole
+    assert c.param_get("FTC_C2_P") == pytest.approx(2.64)  # both processes still serve
+    assert state["ap"].p.poll() is None and state["sim"].p.poll() is None
+
+
+def test_parameters_and_mission_survive_kill_9(spawn, private_storage):
+    """A killed autopilot comes back with what it had stored (atomic files), and a reset clears it."""
+    sim_port, gcs_port = free_udp_port(), free_udp_port()
+    spawn("tri-sim", "--bind", f"127.0.0.1:{sim_port}", "--quiet")
+    args = ("--sim", f"127.0.0.1:{sim_port}", "--gcs", f"udpout:127.0.0.1:{gcs_port}", "--quiet")
+    first = spawn("tri-autopilot", *args)
+    c = GcsClient(f"udpin:127.0.0.1:{gcs_port}")
+    try:
+        c.wait_heartbeat(15)
+        assert c.param_set("FTC_C2_P", 3.0)[1] is None
+        _upload(c, [(mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mav.MAV_CMD_NAV_WAYPOINT, 0.0, 473977420 + i, 85455940,
+                     10.0 + i) for i in range(3)])
+        assert c.wait_type("MISSION_ACK", 2).type == mav.MAV_MISSION_ACCEPTED
+        first.p.kill()
+        first.p.wait()
+        spawn("tri-autopilot", *args)
+        c.latest.pop("HEARTBEAT", None)
+        c.wait_heartbeat(15)
+        assert c.param_get("FTC_C2_P") == pytest.approx(3.0)
+        c.mav.mission_request_list_send(1, 1, 0)
+        assert c.wait_type("MISSION_COUNT", 2, lambda m: m.mission_type == 0).count == 3
+        c.mav.mission_request_int_send(1, 1, 2, 0)
+        assert c.wait_type("MISSION_ITEM_INT", 2).x == 473977422
+        assert c.command(mav.MAV_CMD_PREFLIGHT_STORAGE, (2,)).accepted  # reset parameters to defaults
+        assert c.param_get("FTC_C2_P") == pytest.approx(2.64)
+    finally:
+        c.close()
+    assert (private_storage / "params.json").is_file()

@@ -38,7 +38,7 @@ def test_controller_switch_only_while_disarmed(tri_sitl):
 
 
 def test_cleared_fault_gives_the_servo_back(tri_sitl_factory):
-    sitl = tri_sitl_factory(plant="stand", airframe="tri1", controller="ftc_wls")
+    sitl = tri_sitl_factory(scenario=None, plant="stand", airframe="tri1", controller="ftc_wls", estimator="truth")
     sitl.arm()
     sitl.run_for(2.0)
     sitl.inject_servo_stuck(angle_deg=-2.5)
@@ -58,7 +58,7 @@ def test_motor_loss_is_seen_by_the_plant_only(tri_sitl_factory):
     The law rejects what assumption 1 bounds (‖ρ‖ < b0 + b1‖η‖ + b2‖ω‖², b0 = 0.8 rad/s²): in-process
     the steady roll error is 0.2° at 95 %, 3° at 90 % and 37° at 80 % — motor loss is not the fault
     the paper designs for, and these numbers say how far its robustness reaches."""
-    sitl = tri_sitl_factory(plant="stand", airframe="tri1", controller="ftc_wls")
+    sitl = tri_sitl_factory(scenario=None, plant="stand", airframe="tri1", controller="ftc_wls", estimator="truth")
     sitl.arm()
     sitl.wait_attitude(0, 0, 0, tol_deg=0.5, within_s=5.0)
     before = sitl.client.wait_type("SERVO_OUTPUT_RAW", 2)

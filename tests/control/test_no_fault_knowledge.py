@@ -1,6 +1,7 @@
 """'No fault diagnosis': the controller package imports nothing from the simulator and takes no fault input."""
 import ast
 import inspect
+import re
 from pathlib import Path
 
 import autopilot
@@ -31,9 +32,11 @@ def test_controller_step_sees_only_attitude_rates_and_setpoint():
 
 
 def test_the_autopilot_relays_injection_without_reading_it():
-    """The loop forwards MAV_CMD_INJECT_FAILURE to the sim; no fault state exists on the autopilot side."""
-    from autopilot import loop
+    """The loop forwards MAV_CMD_INJECT_FAILURE to the sim; no fault state exists on the autopilot side:
+    the law is stepped on the estimated attitude, rates and the set-point only."""
+    from autopilot import flight_stack, loop
 
-    source = inspect.getsource(loop)
-    assert "controller.step(self.eta, self.omega, self.setpoint(), dt_s)" in source
-    assert "Fault" not in source and "servo_angle" not in source
+    stack = inspect.getsource(flight_stack)
+    assert "self.controller.step(self.eta, self.omega, sp, dt_s)" in stack
+    for source in (inspect.getsource(loop), stack):
+        assert "Fault" not in source and "servo_angle" not in source and not re.search(r"\bfaults?\b", source)

@@ -4,6 +4,7 @@ import sys
 
 import pytest
 
+from gcs_tools.connection import mav
 from tests.conftest import free_udp_port
 
 
@@ -28,7 +29,27 @@ def test_inject_is_denied_until_enabled_then_accepted(endpoint):
     assert accepted.returncode == 0 and "ACCEPTED" in accepted.stdout
     assert gcs(endpoint, "inject", "clear").returncode == 0
     bad = gcs(endpoint, "inject", "motor-loss", "--instance", "5", "--factor", "0")
-    assert bad.returncode == 1 and "DENIED" in bad.stderr
+    assert bad.returncode == 1 and "MAV_RESULT_DENIED: SIM: motor instance must be 1..3, got 5" in bad.stderr, bad.stderr
+
+
+def test_refusals_are_shown_whole_with_the_vehicles_reason(endpoint):
+    assert gcs(endpoint, "params", "set", "SYS_FAILURE_EN", "1").returncode == 0
+    angle = gcs(endpoint, "inject", "servo-stuck", "--angle", "999")
+    assert angle.returncode == 1 and "SIM_SRV_STK_DEG: 999 outside -30..30" in angle.stderr, angle.stderr
+    instance = gcs(endpoint, "inject", "servo-stuck", "--instance", "3")
+    assert instance.returncode == 1, instance.stderr
+    assert "MAV_RESULT_DENIED: SIM: servo instance must be 1 (the tail tilt), got 3" in instance.stderr
+    assert "is the instance valid?" not in instance.stderr  # the reason, not a guess
+
+
+def test_arm_and_disarm(endpoint):
+    armed = gcs(endpoint, "arm")
+    assert armed.returncode == 0 and armed.stdout.startswith("arm: MAV_RESULT_ACCEPTED: armed"), armed.stdout + armed.stderr
+    client_view = gcs(endpoint, "params", "set", "CTL_MODE", "1")  # refused while armed, with the reason
+    assert client_view.returncode == 1 and "disarm first" in client_view.stderr
+    disarmed = gcs(endpoint, "disarm")
+    assert disarmed.returncode == 0 and "ACCEPTED" in disarmed.stdout
+    assert gcs(endpoint, "params", "set", "CTL_MODE", "1").returncode == 0
 
 
 def test_params_errors_are_clear(endpoint):
@@ -43,3 +64,45 @@ def test_params_errors_are_clear(endpoint):
 def test_no_vehicle_is_a_clear_error():
     done = gcs(f"udpin:127.0.0.1:{free_udp_port()}", "--timeout", "1", "params", "list")
     assert done.returncode == 1 and "no heartbeat" in done.stderr
+
+
+@pytest.mark.parametrize("args,message", [
+    (["--connect", "garbage", "params", "list"], "expected udpin:HOST:PORT"),
+    (["--connect", "udpin:0.0.0.0:99999", "params", "list"], "port out of range"),
+    (["--timeout", "-1", "params", "list"], "must be positive"),
+    (["inject", "servo-stuck", "--angle", "nan"], "must be a finite number"),
+    (["report", "no_such.mcap", "--out", "x"], "log file not found: no_such.mcap"),
+    (["scenario", "run", "no_such.toml", "--out", "x"], "scenario file not found: no_such.toml"),
+    (["scenario", "run", "no_such", "--out", "x"], "no shipped scenario of that name (shipped: mission_square"),
+])
+def test_bad_input_is_one_clear_line(tmp_path, args, message):
+    done = subprocess.run([sys.executable, "-m", "gcs_tools.cli", *args], capture_output=True, text=True,
+                          timeout=30, cwd=tmp_path)
+    assert done.returncode == 2, done.stderr
+    assert "Traceback" not in done.stderr and message in done.stderr, done.stderr
+
+
+def test_takeoff_mode_and_land_from_the_command_line(spawn):
+    from gcs_tools.connection import GcsClient
+
+    sim_port, gcs_port, watch_port = free_udp_port(), free_udp_port(), free_udp_port()
+    spawn("tri-sim", "--plant", "free", "--bind", f"127.0.0.1:{sim_port}", "--quiet")
+    spawn("tri-autopilot", "--sim", f"127.0.0.1:{sim_port}", "--gcs", f"udpout:127.0.0.1:{gcs_port}",
+          "--gcs", f"udpout:127.0.0.1:{watch_port}", "--quiet")
+    endpoint = f"udpin:127.0.0.1:{gcs_port}"
+    watch = GcsClient(f"udpin:127.0.0.1:{watch_port}")
+    try:
+        watch.wait_heartbeat(15)
+        assert gcs(endpoint, "arm").returncode == 0
+        took = gcs(endpoint, "takeoff", "--alt", "3")
+        assert took.returncode == 0 and "MAV_RESULT_ACCEPTED" in took.stdout, took.stdout + took.stderr
+        climbed = watch.wait(lambda m: m.get_type() == "GLOBAL_POSITION_INT" and m.relative_alt > 2500, 60)
+        assert climbed is not None
+        held = gcs(endpoint, "mode", "position")  # after the takeoff the vehicle holds in Hold
+        assert held.returncode == 0 and "mode: Position" in held.stdout, held.stdout + held.stderr
+        assert gcs(endpoint, "land").returncode == 0
+        disarmed = watch.wait(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1
+                              and not m.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED, 90)
+        assert disarmed is not None and any("disarmed: landed" in t for t in watch.statustexts)
+    finally:
+        watch.close()

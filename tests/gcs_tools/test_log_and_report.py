@@ -64,7 +64,7 @@ def test_metrics_split_pre_and_post_fault():
     err[(t >= 10) & (t < 30), 0] = -0.5
     m = metrics(_run(err, t), 30.0)
     assert m["pre_fault"]["max_abs_deg"] == [0.5, 0.0, 0.0]
-    assert m["pre_fault"]["max_signed_deg"][0] == -0.5
+    assert m["pre_fault"]["mean_deg"][0] == -0.5
     assert m["post_fault"]["mean_deg"] == [0.0, 2.0, 0.0]
     assert m["post_fault"]["rms_deg"] == [0.0, 2.0, 0.0]
     assert not m["diverged"]
@@ -80,8 +80,42 @@ def test_metrics_cut_at_divergence():
     assert m["post_fault"]["max_abs_deg"][2] == 1.0  # only the samples before leaving ±60°
 
 
-def test_markdown_has_paper_columns():
+def test_paper_columns_only_for_the_papers_scenario():
     t = np.arange(0, 40, 0.01)
     m = metrics(_run(np.zeros((len(t), 3)), t), 30.0)
-    text = markdown_table("demo", {"ftc": m, "smc": m}, 30.0, 12.0)
-    assert "ftc (paper)" in text and "-1.0050°" in text and "4.3880°" in text
+    paper = markdown_table("demo", {"ftc": m, "smc": m}, 30.0, 12.0, reference="paper_table1")
+    assert "Table 1, reproduced" in paper and "ftc (paper)" in paper
+    assert "1.0050°" in paper and "4.3880°" in paper and "-1.0050" not in paper  # one convention: max |error|
+    other = markdown_table("demo", {"ftc": m, "smc": m}, 30.0, 12.0)
+    assert "Table 1" not in other and "(paper)" not in other and "before and after the fault" in other
+
+
+def _outcome(err, t, fault=30.0):
+    return metrics(_run(err, t), fault)["outcome"]
+
+
+def test_outcomes_say_plainly_what_happened():
+    t = np.arange(0, 60, 0.01)
+    err = np.full((len(t), 3), 0.1)
+    assert _outcome(err, t).startswith("held through the fault (max |error| roll 0.10°")
+    lost = err.copy()
+    lost[t >= 30.61, 2] = 120.0  # yaw spins away …
+    lost[t >= 43.2, :2] = 90.0  # … roll and pitch follow later
+    text = _outcome(lost, t)
+    assert "yaw lost at t = 30.61 s, 0.61 s after the fault" in text and "roll and pitch lost at t = 43.20 s" in text
+    kept = err.copy()
+    kept[t >= 30.61, 2] = 120.0
+    assert "roll and pitch held (max |error| 0.10°, 0.10°)" in _outcome(kept, t)
+    never = err.copy()
+    never[:, 1] = 33.0
+    assert _outcome(never, t).startswith("never held: pitch error reached 33.0° before the fault")
+    assert _outcome(err[t < 20], t[t < 20]) == "no samples after the fault time: the run ended before it"
+
+
+def test_pre_fault_window_follows_an_early_fault():
+    t = np.arange(0, 20, 0.01)
+    err = np.zeros((len(t), 3))
+    err[(t >= 2.5) & (t < 5.0), 0] = 0.3
+    m = metrics(_run(err, t), 5.0)
+    assert m["windows_s"]["pre_fault"] == [2.5, 5.0] and m["pre_fault"]["samples"] == 250
+    assert m["pre_fault"]["max_abs_deg"][0] == 0.3

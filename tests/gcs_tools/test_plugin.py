@@ -29,6 +29,30 @@ def test_user_test_file_passes_outside_the_repository(outside):
     assert "2 passed" in done.stdout
 
 
+def test_the_same_example_fails_with_a_controller_that_loses_the_vehicle(outside):
+    shutil.copy(EXAMPLE, outside / "test_user.py")
+    done = _pytest(outside, "--tri-controller", "smc", "-k", "servo_sticks")
+    assert done.returncode == 1, done.stdout[-3000:]
+    assert re.search(r"(roll|pitch|yaw) error [+-]\d+\.\d+° at sim t=\d+\.\d+s exceeds ±(1|2\.5)° .*controller smc",
+                     done.stdout), done.stdout[-3000:]
+    assert "1 failed" in done.stdout
+
+
+def test_an_unarmed_vehicle_or_a_bound_too_tight_fails(outside):
+    """The world moves on its own (ρ(t), noise): neither an unarmed vehicle nor 0.001° can pass."""
+    (outside / "test_cannot_pass.py").write_text(
+        "def test_unarmed(tri_sitl):\n"
+        "    tri_sitl.assert_attitude_within((1.0, 1.0, 2.5), for_s=5.0)\n"
+        "def test_too_tight(tri_sitl):\n"
+        "    tri_sitl.arm()\n"
+        "    tri_sitl.wait_attitude(0, 0, 0, tol_deg=0.5, within_s=5.0)\n"
+        "    tri_sitl.assert_attitude_within(0.001, for_s=2.0)\n")
+    done = _pytest(outside)
+    assert done.returncode == 1 and "2 failed" in done.stdout, done.stdout[-3000:]
+    assert "the vehicle is NOT armed: call arm() first" in done.stdout
+    assert re.search(r"error [+-]\d+\.\d+° at sim t=\d+\.\d+s exceeds ±0\.001°", done.stdout), done.stdout[-3000:]
+
+
 def test_failing_assertion_reports_worst_sample_and_keeps_logs(outside):
     (outside / "test_fails.py").write_text(
         "def test_too_tight(tri_sitl):\n"

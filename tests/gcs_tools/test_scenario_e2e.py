@@ -68,3 +68,32 @@ def test_inprocess_run_agrees_with_the_sitl_run(paper_report, tmp_path):
         assert local["runs"]["ftc"]["post_fault"][key] == pytest.approx(sitl["runs"]["ftc"]["post_fault"][key],
                                                                         abs=0.02)
     assert local["runs"]["smc"]["diverged_at_s"] == pytest.approx(sitl["runs"]["smc"]["diverged_at_s"], abs=0.05)
+
+
+@pytest.mark.parametrize("kwargs,message", [
+    ({"params": {"FTC_P": 4}}, r"tri-autopilot exited with status 2 at start-up: tri-autopilot: error: FTC_P=4 rejected"),
+    ({"controller": "ftc_nope"}, r"tri-autopilot exited with status 2 at start-up: .*invalid choice: 'ftc_nope'"),
+    ({"params": {"SIM_NOPE": 1}}, r"tri-sim exited with status 2 at start-up: tri-sim: error: --param SIM_NOPE=1"),
+])
+def test_a_daemon_that_dies_at_start_up_is_reported_at_once_with_its_reason(kwargs, message):
+    import time
+
+    from gcs_tools.connection import GcsClient, GcsError
+    from gcs_tools.scenario import SitlProcesses
+
+    with SitlProcesses(**kwargs) as sitl:
+        client = GcsClient(sitl.gcs_endpoint)
+        started = time.monotonic()
+        with pytest.raises(GcsError, match=message):
+            sitl.wait_ready(client, timeout_s=20.0)
+        client.close()
+        assert time.monotonic() - started < 8.0  # not the 20 s heartbeat timeout
+
+
+def test_scenario_run_refuses_a_bad_parameter_before_starting_anything(tmp_path):
+    scenario = tmp_path / "bad.toml"
+    scenario.write_text('name = "bad"\n[params]\nFTC_NOPE = 1\n')
+    done = subprocess.run([sys.executable, "-m", "gcs_tools.cli", "scenario", "run", str(scenario), "--out",
+                           str(tmp_path / "out")], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2 and "[params] FTC_NOPE: unknown parameter 'FTC_NOPE'" in done.stderr, done.stderr
+    assert "Traceback" not in done.stderr

@@ -40,7 +40,7 @@ stuck_angle_deg = [-5.0, 5.0]
     ftc = [r for r in rows if r["controller"] == "ftc"]
     assert all(not r["diverged"] and max(r["post_fault"]["max_abs_deg"]) < 1.0 for r in ftc)
     assert all(r["diverged"] for r in rows if r["controller"] == "smc")
-    assert "| -5.0 | ftc | held |" in (out / "report.md").read_text()
+    assert "| -5.0 | ftc | held through the fault" in (out / "report.md").read_text()
 
 
 def _start_long_run(tmp_path, **popen):

@@ -8,7 +8,7 @@ from scipy.optimize import fsolve
 
 from autopilot.control import load_profile
 from autopilot.control.model import quat_to_rotation
-from sim.dynamics import GRAVITY_M_S2, PlantParams, body_force_n, ideal_derivative, plant_wrench
+from sim.dynamics import GRAVITY_M_S2, PlantParams, ideal_derivative, plant_wrench
 from sim.faults import Fault, FaultSet
 from sim.integrate import rk4_step
 from sim.world import World, WorldConfig
@@ -25,7 +25,7 @@ def _momentum_and_energy(world):
 def test_torque_free_rotation_conserves_momentum_and_energy(plant):
     af = load_profile("paper").airframe
     world = World(af, WorldConfig(plant=plant, initial_eta_deg=(10, -5, 20)))
-    world.params.linear_drag_n_s_m = 0.0
+    world.params.linear_drag_n_s_m = world.params.quadratic_drag_n_s2_m2 = (0.0, 0.0, 0.0)
     world.params.yaw_drag_n_m_s = 0.0
     world.state[-3:] = [1.5, -2.0, 3.0]  # tumbling about all axes (Jx ≠ Jy ≠ Jz)
     if plant == "free":
@@ -178,12 +178,6 @@ def test_accelerometer_and_magnetometer_at_rest():
     r = world.read_sensors()
     assert r.accel == pytest.approx((0.0, 0.0, -GRAVITY_M_S2), abs=1e-9)
     assert r.mag[0] == pytest.approx(0.0, abs=1e-9) and r.mag[1] < 0  # north is to the left facing east
-
-
-def test_body_force_matches_torque_map_sign():
-    """The tail's lateral force f3 sinα at x = −l3 gives τψ = −l3 f3 sinα, as in eq (9c)."""
-    fb = body_force_n((0.0, 0.0, 2.0), math.radians(10.0))
-    assert fb[1] == pytest.approx(2.0 * math.sin(math.radians(10.0)))
 
 
 def test_sensor_delay_shifts_readings_by_whole_periods():

@@ -1,4 +1,5 @@
 """tri-sim as a real process over real UDP: lockstep, determinism, garbage, injection, re-sync."""
+import math
 import os
 import socket
 
@@ -149,3 +150,89 @@ def test_scenario_sim_faults_act_inside_the_sim(spawn, fake_autopilot, tmp_path)
     after = [v for t, v in tilts if t > 250]
     assert before and all(v == 0.0 for v in before)
     assert max(after) == pytest.approx(3.0, abs=0.2) and min(after) == pytest.approx(-3.0, abs=0.2)
+
+
+def _collect(link, steps, types):
+    """Answer `steps` lockstep sensor packets; returns the messages of `types` by their sensor time."""
+    seen, count, sensor_time = [], 0, None
+    while count < steps:
+        msg = recv_until(link, lambda m: m.get_type() in ("HIL_SENSOR", *types), 5.0,
+                         hello=HELLO if sensor_time is None else None)
+        assert msg is not None, f"nothing after {count} steps"
+        if msg.get_type() == "HIL_SENSOR":
+            sensor_time = msg.time_usec
+            seen.append((sensor_time, msg))
+            _step(link, msg, (0.0, 0.0, 0.0, 0.0))
+            count += 1
+        else:
+            seen.append((sensor_time, msg))
+    return seen
+
+
+def test_gps_at_10_hz_battery_and_baro_over_udp(spawn, fake_autopilot):
+    port = free_udp_port()
+    spawn("tri-sim", "--bind", f"127.0.0.1:{port}", "--plant", "free", "--home=-33.8568,151.2153,20", "--quiet")
+    seen = _collect(fake_autopilot(port), 260, ("HIL_GPS", "BATTERY_STATUS", "HIL_STATE_QUATERNION"))
+    gps = [(t, m) for t, m in seen if m.get_type() == "HIL_GPS"]
+    assert [t for t, _ in gps] == [0, 100_000, 200_000, 300_000, 400_000, 500_000]  # every 50th 2 ms step
+    g = gps[-1][1]
+    assert (g.fix_type, g.lat, g.lon, g.alt) == (3, -338568000, 1512153000, 20000) and g.satellites_visible > 0
+    state = next(m for _, m in seen if m.get_type() == "HIL_STATE_QUATERNION")
+    assert (state.lat, state.lon, state.alt) == (g.lat, g.lon, g.alt)  # the same home
+    battery = [m for _, m in seen if m.get_type() == "BATTERY_STATUS"]
+    assert len(battery) == 6 and battery[0].voltages[:3] == [4200, 4200, 4200] and battery[0].battery_remaining == 100
+    sensors = [m for _, m in seen if m.get_type() == "HIL_SENSOR"]
+    fresh = [bool(m.fields_updated & (1 << 9)) for m in sensors[:20]]
+    assert fresh == [k % 10 == 0 for k in range(20)] and all(m.fields_updated & 0x1FF == 0x1FF for m in sensors)
+    assert sensors[0].abs_pressure == pytest.approx(1010.83, abs=0.05)  # ISA at 20 m AMSL
+    assert sensors[0].pressure_alt == pytest.approx(20.0, abs=0.01)
+
+
+def test_wind_and_battery_drain_parameters_are_settable(spawn, fake_autopilot):
+    port = free_udp_port()
+    spawn("tri-sim", "--bind", f"127.0.0.1:{port}", "--quiet")
+    link = fake_autopilot(port)
+    for name, value in (("SIM_WIND_N", 4.5), ("SIM_WIND_E", -2.0), ("SIM_WIND_D", 0.5), ("SIM_WIND_GUST", 1.5),
+                        ("SIM_BAT_DRAIN", 20.0)):
+        setting = mav.MAVLink_param_set_message(1, 160, name.encode(), value, mav.MAV_PARAM_TYPE_REAL32)
+        echo = recv_until(link, lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == name, 5.0, hello=setting)
+        assert echo.param_value == value
+    link.send(mav.MAVLink_param_set_message(1, 160, b"SIM_WIND_GUST", -1.0, mav.MAV_PARAM_TYPE_REAL32))
+    echo = recv_until(link, lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "SIM_WIND_GUST", 2.0)
+    assert echo.param_value == 1.5  # a negative std is refused
+
+
+class _Capture:
+    """A link that keeps what the server sends (in-process, no socket)."""
+
+    def __init__(self):
+        from autopilot.mavio import mav as dialect
+
+        self.mav = dialect.MAVLink(None, srcSystem=1, srcComponent=1)
+        self.sent = []
+
+    def send(self, msg):
+        self.sent.append(msg)
+
+
+def test_touchdown_and_sim_parameters_reach_the_world_in_process():
+    from autopilot.control import load_profile
+    from sim.link import SimServer
+    from sim.world import World, WorldConfig
+
+    world = World(load_profile("tri1").airframe, WorldConfig(plant="free"))
+    server = SimServer(world, _Capture(), log=lambda text: None)
+    server.params["SIM_WIND_N"].value = 3.0
+    server.params["SIM_BAT_DRAIN"].value = 7.0
+    world.state[2] = -0.5
+    touchdowns = []
+    for _ in range(500):
+        data = server._sensor_datagram()
+        for msg in server.link.mav.parse_buffer(data) or []:
+            if msg.get_type() == "NAMED_VALUE_FLOAT" and msg.name == "touchdown":
+                touchdowns.append(msg.value)
+        world.step((0.0, 0.0, 0.0), 0.0)
+    texts = [m.text for m in server.link.sent if m.get_type() == "STATUSTEXT"]
+    assert world.wind.spec.mean_ned_m_s == (3.0, 0.0, 0.0) and world.battery.drain_factor == 7.0
+    assert touchdowns == [pytest.approx(math.sqrt(2 * 9.80665 * 0.5), rel=0.02)]  # drag on: a little slower
+    assert texts == [f"SIM: hard landing at {touchdowns[0]:.2f} m/s"]

@@ -1,0 +1,270 @@
+"""Position control cascade after PX4 `mc_pos_control` (PositionControl.cpp), pure and in SI units.
+
+position --P--> velocity --PID--> acceleration --> thrust vector (N, NED) --> attitude set-point
+
+* P on position, PID on velocity with anti-windup as PX4: the vertical integrator stops in the
+  saturated direction, the horizontal one is a tracking anti-windup on the produced acceleration.
+* Limits as PX4: horizontal / up / down speed, tilt of the thrust vector, collective thrust in
+  [thrust_min, thrust_max] · 3 f_max with vertical priority (a horizontal margin is kept).
+* Set-point axes that are NaN are not controlled (PX4 trajectory_setpoint): a NaN position leaves
+  the velocity feed-forward alone, a NaN velocity the acceleration feed-forward; nothing at all
+  means zero acceleration (level, hover thrust) on that axis.
+* Thrust vector -> attitude: body z = −thrust direction, yaw as given (PX4 bodyzToAttitude), then
+  ZYX Euler for the attitude law (`AttitudeSetpoint.eta_rad`).
+
+Frames: local NED (z down), body FRD. Thrust is in newtons from the airframe's mass, so no
+hover-thrust estimate is needed; the vertical integrator takes up any mismatch.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from .model import GRAVITY_M_S2, Vec3
+from .profiles import Airframe
+from .setpoint import AttitudeSetpoint
+
+NAN3: Vec3 = (math.nan, math.nan, math.nan)
+
+
+@dataclass
+class PositionGains:
+    """PX4 MPC_* gains and limits in SI units (acceleration-based velocity gains, PX4 ≥ 1.12)."""
+
+    pos_p_xy: float = 0.95  # MPC_XY_P, 1/s
+    pos_p_z: float = 1.0  # MPC_Z_P, 1/s
+    vel_p_xy: float = 1.8  # MPC_XY_VEL_P_ACC, 1/s
+    vel_i_xy: float = 0.4  # MPC_XY_VEL_I_ACC, 1/s²
+    vel_d_xy: float = 0.2  # MPC_XY_VEL_D_ACC, dimensionless
+    vel_p_z: float = 4.0  # MPC_Z_VEL_P_ACC, 1/s
+    vel_i_z: float = 2.0  # MPC_Z_VEL_I_ACC, 1/s²
+    vel_d_z: float = 0.0  # MPC_Z_VEL_D_ACC, dimensionless
+    vel_d_lp_hz: float = 5.0  # MPC_VELD_LP: low-pass of the differentiated velocity
+    max_vel_xy_m_s: float = 12.0  # MPC_XY_VEL_MAX
+    max_vel_up_m_s: float = 3.0  # MPC_Z_VEL_MAX_UP
+    max_vel_down_m_s: float = 1.5  # MPC_Z_VEL_MAX_DN
+    tilt_max_deg: float = 45.0  # MPC_TILTMAX_AIR
+    thrust_min_frac: float = 0.12  # MPC_THR_MIN, of 3 f_max
+    thrust_max_frac: float = 0.9  # MPC_THR_MAX (PX4 1.0: here 10 % stays for the attitude torques)
+    thrust_xy_margin_frac: float = 0.3  # MPC_THR_XY_MARG, of 3 f_max
+
+
+@dataclass(slots=True)
+class PositionSetpoint:
+    """PX4 trajectory_setpoint: NaN components are not controlled."""
+
+    position_ned: Vec3 = NAN3
+    velocity_ned: Vec3 = NAN3
+    acceleration_ned: Vec3 = NAN3
+    yaw_rad: float = math.nan  # NaN: keep the last yaw commanded
+
+
+@dataclass(slots=True)
+class PositionOutput:
+    attitude: AttitudeSetpoint
+    velocity_sp_ned: Vec3  # after the speed limits; 0 on an axis whose velocity is not controlled
+    acceleration_sp_ned: Vec3  # what the thrust vector was built from (before thrust saturation)
+    thrust_ned_n: Vec3  # the saturated thrust vector, N; attitude.thrust_n is its norm
+    finite: bool = True
+
+
+def _nan_to_zero(x: float) -> float:
+    return x if math.isfinite(x) else 0.0
+
+
+def _add_if_not_nan(setpoint: float, addition: float) -> float:
+    """PX4 ControlMath::addIfNotNan: a NaN set-point takes the addition, a NaN addition changes nothing."""
+    if not math.isfinite(setpoint):
+        return addition
+    if math.isfinite(addition):
+        return setpoint + addition
+    return setpoint
+
+
+def constrain_xy(v0: tuple[float, float], v1: tuple[float, float], max_norm: float) -> tuple[float, float]:
+    """PX4 ControlMath::constrainXY: v0 + s·v1 with |·| ≤ max_norm, v0 (position P) has priority."""
+    sx, sy = v0[0] + v1[0], v0[1] + v1[1]
+    if math.hypot(sx, sy) <= max_norm:
+        return sx, sy
+    n0 = math.hypot(*v0)
+    if n0 >= max_norm:
+        return (v0[0] / n0 * max_norm, v0[1] / n0 * max_norm) if n0 > 0.0 else (0.0, 0.0)
+    # |v0 + s v1| = max_norm, 0 ≤ s < 1: the positive root of a quadratic in s
+    a = v1[0] * v1[0] + v1[1] * v1[1]
+    b = 2.0 * (v0[0] * v1[0] + v0[1] * v1[1])
+    c = n0 * n0 - max_norm * max_norm
+    s = (-b + math.sqrt(max(b * b - 4.0 * a * c, 0.0))) / (2.0 * a)
+    return v0[0] + s * v1[0], v0[1] + s * v1[1]
+
+
+def limit_tilt(body_z: Vec3, max_rad: float) -> Vec3:
+    """PX4 ControlMath::limitTilt against world up (NED (0, 0, 1) is body z level); body_z is unit."""
+    cos_t = max(-1.0, min(1.0, body_z[2]))
+    angle = min(math.acos(cos_t), max_rad)
+    rx, ry = body_z[0], body_z[1]
+    norm = math.hypot(rx, ry)
+    if norm < 1e-9:  # exactly parallel: any horizontal direction
+        rx, ry, norm = 1.0, 0.0, 1.0
+    s = math.sin(angle) / norm
+    return (s * rx, s * ry, math.cos(angle))
+
+
+def bodyz_to_rotation(body_z: Vec3, yaw_rad: float):
+    """PX4 ControlMath::bodyzToAttitude: the rotation body->NED with this body z axis and yaw."""
+    bz = body_z
+    norm = math.sqrt(bz[0] ** 2 + bz[1] ** 2 + bz[2] ** 2)
+    bz = (0.0, 0.0, 1.0) if norm < 1e-9 else (bz[0] / norm, bz[1] / norm, bz[2] / norm)
+    yc = (-math.sin(yaw_rad), math.cos(yaw_rad), 0.0)  # desired yaw direction rotated by π/2
+    bx = (yc[1] * bz[2] - yc[2] * bz[1], yc[2] * bz[0] - yc[0] * bz[2], yc[0] * bz[1] - yc[1] * bz[0])
+    if bz[2] < 0.0:  # keep the nose to the front while upside down
+        bx = (-bx[0], -bx[1], -bx[2])
+    if abs(bz[2]) < 1e-6:  # thrust in the horizontal plane: yaw is undefined, pick x down
+        bx = (0.0, 0.0, 1.0)
+    nx = math.sqrt(bx[0] ** 2 + bx[1] ** 2 + bx[2] ** 2)
+    bx = (bx[0] / nx, bx[1] / nx, bx[2] / nx)
+    by = (bz[1] * bx[2] - bz[2] * bx[1], bz[2] * bx[0] - bz[0] * bx[2], bz[0] * bx[1] - bz[1] * bx[0])
+    return ((bx[0], by[0], bz[0]), (bx[1], by[1], bz[1]), (bx[2], by[2], bz[2]))
+
+
+def rotation_to_euler(r) -> Vec3:
+    """ZYX Euler angles (φ, θ, ψ) of a rotation matrix body->NED (the same angles as model.quat_to_euler)."""
+    phi = math.atan2(r[2][1], r[2][2])
+    theta = math.asin(max(-1.0, min(1.0, -r[2][0])))
+    psi = math.atan2(r[1][0], r[0][0])
+    return phi, theta, psi
+
+
+def thrust_to_attitude(thrust_ned_n: Vec3, yaw_rad: float) -> AttitudeSetpoint:
+    """Thrust vector (N, NED) and yaw -> Euler attitude with body z = −thrust direction, thrust = |vector|."""
+    thrust = math.sqrt(thrust_ned_n[0] ** 2 + thrust_ned_n[1] ** 2 + thrust_ned_n[2] ** 2)
+    body_z = (-thrust_ned_n[0], -thrust_ned_n[1], -thrust_ned_n[2])
+    return AttitudeSetpoint(rotation_to_euler(bodyz_to_rotation(body_z, yaw_rad)), thrust_n=thrust)
+
+
+class PositionController:
+    """One PX4 PositionControl step per call; gains and airframe are read by reference each step."""
+
+    def __init__(self, airframe: Airframe, gains: PositionGains | None = None):
+        self.airframe = airframe
+        self.gains = gains or PositionGains()
+        self.reset()
+
+    def reset(self, yaw_rad: float = 0.0) -> None:
+        self.vel_int = [0.0, 0.0, 0.0]  # integral of the velocity loop, m/s² (PX4 _vel_int)
+        self.yaw_rad = yaw_rad
+        self._vel_prev: Vec3 | None = None
+        self._vel_dot = [0.0, 0.0, 0.0]
+
+    def thrust_limits_n(self) -> tuple[float, float, float]:
+        """(min, max, horizontal margin) collective thrust in N."""
+        full = 3.0 * self.airframe.f_max_n
+        g = self.gains
+        return g.thrust_min_frac * full, g.thrust_max_frac * full, g.thrust_xy_margin_frac * full
+
+    def step(self, position_ned: Vec3, velocity_ned: Vec3, sp: PositionSetpoint, dt_s: float,
+             accel_ned: Vec3 | None = None) -> PositionOutput:
+        """One cascade step. `accel_ned` (an estimate of v̇) feeds the D term; without it v is
+        differentiated and low-passed at `vel_d_lp_hz` (PX4 MPC_VELD_LP)."""
+        if math.isfinite(sp.yaw_rad):
+            yaw = sp.yaw_rad
+        else:
+            yaw = self.yaw_rad
+        state = (*position_ned, *velocity_ned, *(accel_ned or (0.0, 0.0, 0.0)), yaw, dt_s)
+        if not all(math.isfinite(x) for x in state) or dt_s <= 0.0:
+            return self._safe_output()
+        g = self.gains
+        vel_dot = self._velocity_derivative(velocity_ned, dt_s) if accel_ned is None else accel_ned
+
+        # _positionControl: P on position plus velocity feed-forward, then the speed limits
+        p_gain = (g.pos_p_xy, g.pos_p_xy, g.pos_p_z)
+        vel_p = [(sp.position_ned[i] - position_ned[i]) * p_gain[i] for i in range(3)]
+        vel_sp = [_add_if_not_nan(sp.velocity_ned[i], vel_p[i]) for i in range(3)]
+        vel_p = [_nan_to_zero(v) for v in vel_p]
+        if math.isfinite(vel_sp[0]) and math.isfinite(vel_sp[1]):
+            vel_sp[0], vel_sp[1] = constrain_xy((vel_p[0], vel_p[1]), (vel_sp[0] - vel_p[0], vel_sp[1] - vel_p[1]),
+                                                g.max_vel_xy_m_s)
+        else:
+            for i in range(2):
+                if math.isfinite(vel_sp[i]):
+                    vel_sp[i] = max(-g.max_vel_xy_m_s, min(g.max_vel_xy_m_s, vel_sp[i]))
+        if math.isfinite(vel_sp[2]):
+            vel_sp[2] = max(-g.max_vel_up_m_s, min(g.max_vel_down_m_s, vel_sp[2]))
+
+        # _velocityControl: PID on velocity, added to the acceleration feed-forward
+        kp, ki, kd = (g.vel_p_xy, g.vel_p_xy, g.vel_p_z), (g.vel_i_xy, g.vel_i_xy, g.vel_i_z), (
+            g.vel_d_xy, g.vel_d_xy, g.vel_d_z)
+        vel_err = [vel_sp[i] - velocity_ned[i] for i in range(3)]  # NaN where velocity is not controlled
+        acc_sp = [
+            _nan_to_zero(_add_if_not_nan(sp.acceleration_ned[i],
+                                         vel_err[i] * kp[i] + self.vel_int[i] - vel_dot[i] * kd[i]))
+            for i in range(3)
+        ]
+        thrust = self._acceleration_control(acc_sp, yaw)
+        thr_min, thr_max, thr_margin = self.thrust_limits_n()
+
+        # anti-windup, vertical: no integration in the saturated direction (NED: thrust z < 0 is up)
+        if (thrust[2] >= -thr_min and vel_err[2] >= 0.0) or (thrust[2] <= -thr_max and vel_err[2] <= 0.0):
+            vel_err[2] = 0.0
+        # vertical priority: keep a horizontal margin, give the rest to z, then what is left to xy
+        t_xy = math.hypot(thrust[0], thrust[1])
+        allocated_xy = min(t_xy, thr_margin)
+        thrust[2] = max(thrust[2], -math.sqrt(max(thr_max * thr_max - allocated_xy * allocated_xy, 0.0)))
+        t_xy_max = math.sqrt(max(thr_max * thr_max - thrust[2] * thrust[2], 0.0))
+        if t_xy > t_xy_max:
+            thrust[0], thrust[1] = thrust[0] / t_xy * t_xy_max, thrust[1] / t_xy * t_xy_max
+        # anti-windup, horizontal: PX4's tracking on the acceleration the saturated thrust produces
+        hover_n = self.airframe.mass_kg * GRAVITY_M_S2
+        produced = (thrust[0] * GRAVITY_M_S2 / hover_n, thrust[1] * GRAVITY_M_S2 / hover_n)
+        if acc_sp[0] ** 2 + acc_sp[1] ** 2 > produced[0] ** 2 + produced[1] ** 2:
+            limited = produced
+        else:
+            limited = (acc_sp[0], acc_sp[1])
+        arw_gain = 2.0 / g.vel_p_xy if g.vel_p_xy > 0.0 else 0.0
+        for i in range(2):
+            vel_err[i] -= arw_gain * (acc_sp[i] - limited[i])
+
+        attitude = thrust_to_attitude((thrust[0], thrust[1], thrust[2]), yaw)
+        out = PositionOutput(attitude, (_nan_to_zero(vel_sp[0]), _nan_to_zero(vel_sp[1]), _nan_to_zero(vel_sp[2])),
+                             (acc_sp[0], acc_sp[1], acc_sp[2]), (thrust[0], thrust[1], thrust[2]))
+        values = (*attitude.eta_rad, attitude.thrust_n, *out.thrust_ned_n, *out.acceleration_sp_ned,
+                  *out.velocity_sp_ned)
+        if not all(math.isfinite(x) for x in values):
+            return self._safe_output()
+        for i in range(3):
+            if math.isfinite(vel_err[i]):
+                self.vel_int[i] += vel_err[i] * ki[i] * dt_s
+        self.vel_int[2] = max(-GRAVITY_M_S2, min(GRAVITY_M_S2, self.vel_int[2]))  # PX4: |∫| ≤ g
+        self.yaw_rad = yaw
+        return out
+
+    def _acceleration_control(self, acc_sp: list[float], yaw: float) -> list[float]:
+        """PX4 _accelerationControl: tilt-limited body z from a − g, thrust projected on it, ≥ thrust_min."""
+        g = self.gains
+        specific = (-acc_sp[0], -acc_sp[1], GRAVITY_M_S2 - acc_sp[2])  # −(a − g): body z direction
+        norm = math.sqrt(specific[0] ** 2 + specific[1] ** 2 + specific[2] ** 2)
+        body_z = (0.0, 0.0, 1.0) if norm < 1e-9 else (specific[0] / norm, specific[1] / norm, specific[2] / norm)
+        body_z = limit_tilt(body_z, math.radians(g.tilt_max_deg))
+        hover_n = self.airframe.mass_kg * GRAVITY_M_S2
+        collective = hover_n * (GRAVITY_M_S2 - acc_sp[2]) / GRAVITY_M_S2 / body_z[2]  # thrust that gives a_z
+        collective = max(collective, self.thrust_limits_n()[0])
+        return [-body_z[0] * collective, -body_z[1] * collective, -body_z[2] * collective]
+
+    def _velocity_derivative(self, velocity_ned: Vec3, dt_s: float) -> list[float]:
+        prev = self._vel_prev
+        self._vel_prev = velocity_ned
+        if prev is None:
+            return self._vel_dot
+        alpha = 1.0 - math.exp(-2.0 * math.pi * self.gains.vel_d_lp_hz * dt_s)
+        for i in range(3):
+            self._vel_dot[i] += alpha * ((velocity_ned[i] - prev[i]) / dt_s - self._vel_dot[i])
+        return self._vel_dot
+
+    def _safe_output(self) -> PositionOutput:
+        """Level at the last yaw with hover thrust (within limits), state not advanced."""
+        thr_min, thr_max, _ = self.thrust_limits_n()
+        hover = min(max(self.airframe.mass_kg * GRAVITY_M_S2, thr_min), thr_max)
+        if not math.isfinite(hover):
+            hover = 0.0
+        yaw = self.yaw_rad if math.isfinite(self.yaw_rad) else 0.0
+        return PositionOutput(AttitudeSetpoint((0.0, 0.0, yaw), thrust_n=hover), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0),
+                              (0.0, 0.0, -hover), finite=False)

@@ -1,0 +1,249 @@
+"""Jerk-limited set-points along straight legs, for the navigator (PX4 FlightTaskAuto's role).
+
+A leg is the line start -> end. Its frame is (u along the leg, e1, e2 across it); each of the
+three coordinates is a 1-D jerk-limited generator (`jerk_limited_step`): the along-track one goes to
+the leg's length and stops, the two cross-track ones go to 0. A leg started from rest on its line
+(or moving along it) has zero cross-track state, so the set-point stays exactly on the line; a leg
+started while moving across it brings the cross-track motion smoothly to zero instead of jumping.
+
+Each step applies a constant jerk over dt (exact integration), chosen as the largest of a few
+candidates after which a maximal braking manoeuvre still stops at the target and the speed can
+still be held at the cap: |jerk| ≤ J and |a| ≤ A by construction, the cap and the target within
+one step's rounding.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from .model import Vec3
+from .position import PositionSetpoint
+
+SNAP_M = 1e-4  # closer than this to the target and (almost) at rest: the set-point is the target
+SNAP_M_S = 1e-3
+
+
+@dataclass
+class TrajectoryLimits:
+    """PX4 MPC_* auto-mode limits in SI units; the cruise speed is along the leg."""
+
+    cruise_m_s: float = 5.0  # MPC_XY_CRUISE
+    max_vel_up_m_s: float = 3.0  # MPC_Z_V_AUTO_UP
+    max_vel_down_m_s: float = 1.5  # MPC_Z_V_AUTO_DN
+    acc_xy_m_s2: float = 3.0  # MPC_ACC_HOR
+    acc_up_m_s2: float = 4.0  # MPC_ACC_UP_MAX
+    acc_down_m_s2: float = 3.0  # MPC_ACC_DOWN_MAX
+    jerk_m_s3: float = 4.0  # MPC_JERK_AUTO
+    land_speed_m_s: float = 0.7  # MPC_LAND_SPEED
+
+
+def braking_distance_rest(v: float, a_max: float, j_max: float) -> float:
+    """Distance to stop from speed v ≥ 0 at zero acceleration: jerk −J, (hold −A), jerk +J."""
+    if v <= a_max * a_max / j_max:
+        return v * math.sqrt(v / j_max)  # triangular acceleration, peak √(J v) ≤ A
+    return 0.5 * v * (v / a_max + a_max / j_max)
+
+
+def stopping_distance(v: float, a: float, a_max: float, j_max: float) -> float:
+    """Distance travelled until v = 0 under maximal braking from (v ≥ 0, a), |a| ≤ A."""
+    if a > 0.0:  # first bring a to 0 (jerk −J), then brake from rest of acceleration
+        t0 = a / j_max
+        return v * t0 + 0.5 * a * t0 * t0 - j_max * t0 ** 3 / 6.0 + braking_distance_rest(
+            v + a * a / (2.0 * j_max), a_max, j_max)
+    shed = a * a / (2.0 * j_max)  # speed lost while a returns to 0 at jerk +J
+    if v <= shed:  # braking too hard already: v reaches 0 even with jerk +J from now on
+        t = (-a - math.sqrt(max(a * a - 2.0 * j_max * v, 0.0))) / j_max
+        return v * t + 0.5 * a * t * t + j_max * t ** 3 / 6.0
+    # (v, a) lies on the first ramp of the braking from rest at v + shed: subtract that ramp
+    v0 = v + shed
+    t = -a / j_max
+    return braking_distance_rest(v0, a_max, j_max) - (v0 * t - j_max * t ** 3 / 6.0)
+
+
+def _advance(p: float, v: float, a: float, j: float, dt: float) -> tuple[float, float, float]:
+    return (p + v * dt + 0.5 * a * dt * dt + j * dt ** 3 / 6.0, v + a * dt + 0.5 * j * dt * dt, a + j * dt)
+
+
+def jerk_limited_step(p: float, v: float, a: float, target: float, v_max: float, a_max: float, j_max: float,
+                      dt: float) -> tuple[float, float, float, float]:
+    """One step of a 1-D point-to-point move to `target` that ends at rest: returns (p, v, a, jerk)."""
+    d = target - p
+    if abs(d) <= SNAP_M and abs(v) <= SNAP_M_S and abs(a) <= j_max * dt:  # the last step keeps |jerk| ≤ J
+        return target, 0.0, 0.0, 0.0
+    sign = 1.0 if d > 0.0 or (d == 0.0 and v >= 0.0) else -1.0  # work toward +: d̃ = |d|, ṽ = σv, ã = σa
+    va, aa, dist = sign * v, sign * a, abs(d)
+    hi = min(j_max, max((a_max - aa) / dt, -j_max))  # keeps |a| ≤ A (or brings it back at −J)
+    lo = max(-j_max, min((-a_max - aa) / dt, j_max))
+
+    def feasible(jt: float) -> tuple[bool, bool]:
+        """(speed cap holds, braking still stops at the target) after a step at jerk jt."""
+        pt, vt, at = _advance(0.0, va, aa, jt, dt)
+        cap_ok = vt + at * abs(at) / (2.0 * j_max) <= v_max + 1e-9  # the speed it settles at if a goes to 0 now
+        at = max(-a_max, min(a_max, at))
+        return cap_ok, vt <= 0.0 or stopping_distance(vt, at, a_max, j_max) <= dist - pt + 1e-9
+
+    # the largest feasible of: full jerk, hold a, bring a to 0 now (cruise), full braking
+    candidates = sorted({hi, lo, min(max(0.0, lo), hi), min(max(-aa / dt, lo), hi)}, reverse=True)
+    best, above = lo, None
+    for jt in candidates:
+        cap_ok, stop_ok = feasible(jt)
+        if cap_ok and stop_ok:
+            best = jt
+            break
+        above = jt
+    if above is not None and abs(aa + best * dt) > 1e-12:
+        for _ in range(12):  # bisect onto the boundary: no early braking, no creeping stop, no undershoot
+            mid = 0.5 * (best + above)
+            if all(feasible(mid)):
+                best = mid
+            else:
+                above = mid
+    jerk = sign * best
+    p, v, a = _advance(p, v, a, jerk, dt)
+    return p, v, a, jerk
+
+
+def _sub(a: Vec3, b: Vec3) -> Vec3:
+    return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
+
+
+def _dot(a: Vec3, b: Vec3) -> float:
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _leg_frame(direction: Vec3) -> tuple[Vec3, Vec3, Vec3]:
+    """Unit u along `direction` (north if it is zero) and two unit vectors across it."""
+    n = math.sqrt(_dot(direction, direction))
+    u = (1.0, 0.0, 0.0) if n < 1e-9 else (direction[0] / n, direction[1] / n, direction[2] / n)
+    seed = (0.0, 0.0, 1.0) if abs(u[2]) < 0.9 else (1.0, 0.0, 0.0)
+    e1 = (u[1] * seed[2] - u[2] * seed[1], u[2] * seed[0] - u[0] * seed[2], u[0] * seed[1] - u[1] * seed[0])
+    n1 = math.sqrt(_dot(e1, e1))
+    e1 = (e1[0] / n1, e1[1] / n1, e1[2] / n1)
+    e2 = (u[1] * e1[2] - u[2] * e1[1], u[2] * e1[0] - u[0] * e1[2], u[0] * e1[1] - u[1] * e1[0])
+    return u, e1, e2
+
+
+class Trajectory:
+    """Set-point generator: straight legs, hold and land; `step(dt)` gives the next PositionSetpoint."""
+
+    def __init__(self, limits: TrajectoryLimits | None = None, position_ned: Vec3 = (0.0, 0.0, 0.0),
+                 yaw_rad: float = math.nan):
+        self.limits = limits or TrajectoryLimits()
+        self.mode = "hold"
+        self.speed_m_s = self.limits.cruise_m_s
+        self.yaw_rad = yaw_rad
+        self._set_frame(position_ned, position_ned, position_ned, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+
+    # --- state -------------------------------------------------------------------------------
+    def position_ned(self) -> Vec3:
+        return self._to_ned(self._p, self.origin, True)
+
+    def velocity_ned(self) -> Vec3:
+        return self._to_ned(self._v, self.origin, False)
+
+    def acceleration_ned(self) -> Vec3:
+        return self._to_ned(self._a, self.origin, False)
+
+    @property
+    def distance_to_go_m(self) -> float:
+        if self.mode == "land":
+            return math.inf
+        return math.sqrt((self.length_m - self._p[0]) ** 2 + self._p[1] ** 2 + self._p[2] ** 2)
+
+    @property
+    def arrived(self) -> bool:
+        """At the end of the leg (or the hold point) and at rest; never while landing."""
+        return self.mode != "land" and self._p == [self.length_m, 0.0, 0.0] and not any(self._v + self._a)
+
+    # --- commands ----------------------------------------------------------------------------
+    def start_leg(self, end_ned: Vec3, speed_m_s: float | None = None, start_ned: Vec3 | None = None,
+                  yaw_rad: float = math.nan) -> None:
+        """Fly the line start -> end (start defaults to the current set-point) and stop at the end.
+        The set-point carries on from its current position, velocity and acceleration."""
+        if speed_m_s is not None:
+            self.set_speed(speed_m_s)
+        start = self.position_ned() if start_ned is None else start_ned
+        self.mode, self.yaw_rad = "leg", yaw_rad
+        self._set_frame(start, end_ned, self.position_ned(), self.velocity_ned(), self.acceleration_ned())
+
+    def reset(self, position_ned: Vec3, velocity_ned: Vec3 = (0.0, 0.0, 0.0), yaw_rad: float = math.nan) -> None:
+        """Start over from the vehicle's own state (arming, a switch into a position mode in flight):
+        from its position and velocity, braking to a hold."""
+        self.mode, self.yaw_rad = "hold", yaw_rad
+        self._set_frame(position_ned, position_ned, position_ned, velocity_ned, (0.0, 0.0, 0.0))
+        if any(velocity_ned):
+            self.hold()
+
+    def set_speed(self, speed_m_s: float) -> None:
+        """DO_CHANGE_SPEED: the new cruise speed along the leg, effective on the next step."""
+        if math.isfinite(speed_m_s) and speed_m_s > 0.0:
+            self.speed_m_s = speed_m_s
+
+    def hold(self) -> None:
+        """Brake to rest (jerk-limited) along the current motion and hold where it stops."""
+        p, v, acc = self.position_ned(), self.velocity_ned(), self.acceleration_ned()
+        speed = math.sqrt(_dot(v, v))
+        end = p
+        if speed > 0.0:
+            u = (v[0] / speed, v[1] / speed, v[2] / speed)
+            a_max, j_max = self._axis_limits(u)[1:]
+            along_a = max(-a_max, min(a_max, _dot(acc, u)))
+            d = stopping_distance(speed, along_a, a_max, j_max)
+            end = (p[0] + d * u[0], p[1] + d * u[1], p[2] + d * u[2])
+        self.mode = "hold"
+        self._set_frame(p, end, p, v, acc)
+
+    def land(self, speed_m_s: float | None = None, at_ned: Vec3 | None = None) -> None:
+        """Descend at the land speed (vertical position not controlled), horizontally at `at_ned`'s north
+        and east (the land point; default: where the set-point is)."""
+        if speed_m_s is not None and speed_m_s > 0.0:
+            self.limits.land_speed_m_s = speed_m_s
+        p = self.position_ned()
+        if at_ned is not None and math.isfinite(at_ned[0]) and math.isfinite(at_ned[1]):
+            p = (at_ned[0], at_ned[1], p[2])
+        self.mode = "land"
+        self._set_frame(p, (p[0], p[1], p[2] + 1.0), p, self.velocity_ned(), self.acceleration_ned())
+
+    def step(self, dt_s: float) -> PositionSetpoint:
+        lim = self.limits
+        caps = [self._axis_limits(axis) for axis in (self.u, self.e1, self.e2)]
+        cruise = self.speed_m_s if self.mode != "land" else min(lim.land_speed_m_s, lim.max_vel_down_m_s)
+        scale = 1.0
+        if any(self._p[1:] + self._v[1:] + self._a[1:]):  # moving across too: keep the vector norms in limits
+            scale = 1.0 / math.sqrt(3.0)
+        targets = (self.length_m if self.mode != "land" else self._p[0] + 1e6, 0.0, 0.0)
+        for i in range(3):
+            v_max, a_max, j_max = caps[i]
+            self._p[i], self._v[i], self._a[i], _ = jerk_limited_step(
+                self._p[i], self._v[i], self._a[i], targets[i], min(v_max, cruise), a_max * scale, j_max * scale,
+                dt_s)
+        pos = self.position_ned()
+        if self.mode == "land":
+            pos = (pos[0], pos[1], math.nan)
+        return PositionSetpoint(pos, self.velocity_ned(), self.acceleration_ned(), self.yaw_rad)
+
+    # --- frame -------------------------------------------------------------------------------
+    def _set_frame(self, start: Vec3, end: Vec3, p: Vec3, v: Vec3, a: Vec3) -> None:
+        self.origin, self.end_ned = start, end
+        delta = _sub(end, start)
+        self.length_m = math.sqrt(_dot(delta, delta))
+        self.u, self.e1, self.e2 = _leg_frame(delta)
+        rel = _sub(p, start)
+        self._p = [_dot(rel, self.u), _dot(rel, self.e1), _dot(rel, self.e2)]
+        self._v = [_dot(v, self.u), _dot(v, self.e1), _dot(v, self.e2)]
+        self._a = [_dot(a, self.u), _dot(a, self.e1), _dot(a, self.e2)]
+
+    def _to_ned(self, x, origin: Vec3, is_point: bool) -> Vec3:
+        u, e1, e2 = self.u, self.e1, self.e2
+        o = origin if is_point else (0.0, 0.0, 0.0)
+        return tuple(o[i] + x[0] * u[i] + x[1] * e1[i] + x[2] * e2[i] for i in range(3))
+
+    def _axis_limits(self, u: Vec3) -> tuple[float, float, float]:
+        """Speed and acceleration caps along unit u so that its vertical part obeys the up/down limits."""
+        lim = self.limits
+        h, z = math.hypot(u[0], u[1]), u[2]
+        v_z = lim.max_vel_up_m_s if z < 0.0 else lim.max_vel_down_m_s  # NED: z < 0 climbs
+        v_max = v_z / abs(z) if abs(z) > 1e-9 else math.inf
+        a_z = min(lim.acc_up_m_s2, lim.acc_down_m_s2)
+        a_max = min(lim.acc_xy_m_s2 / h if h > 1e-9 else math.inf, a_z / abs(z) if abs(z) > 1e-9 else math.inf)
+        return v_max, a_max, lim.jerk_m_s3

@@ -1,0 +1,317 @@
+"""The autopilot's flight stack with no I/O: estimators -> commander/navigator -> trajectory -> position
+control -> attitude control -> allocation, wired as PX4's modules are by their topics.
+
+The MAVLink loop (`loop.py`) feeds it the sim link's messages and sends what it returns; the in-process
+runner (`gcs_tools/scenario.py`) feeds it a `sim.World`. Rates: attitude 500 Hz (every step), position
+control and trajectory 100 Hz, commander and navigator 50 Hz, as PX4 runs them slower than the rate loop.
+
+Which set-point flies depends on the commander's mode: STABILIZED (and MANUAL, with no sticks) holds
+the attitude set-point of the SP_* parameters with THR_HOVER_N, as the paper's experiment does; ALTCTL,
+POSCTL and the AUTO modes fly the trajectory generator's set-points through the position cascade;
+OFFBOARD flies the latest SET_POSITION_TARGET_* or SET_ATTITUDE_TARGET. Whatever fails in the plant
+reaches this code only through the sensor messages (no diagnosis, DESIGN §1).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from .control import AttitudeSetpoint, CONTROLLERS, make_controller
+from .control.model import quat_to_rotation
+from .control.output import ControlOutput
+from .control.position import PositionController, PositionGains, PositionSetpoint
+from .control.profiles import Profile
+from .control.trajectory import Trajectory, TrajectoryLimits
+from .estimator import MahonyEstimator, TruthEstimator
+from .flight.commander import Commander, CommanderOutput, VehicleStatus
+from .flight.modes import FlightMode
+from .flight.navigator import NavTarget, StatusText, TargetKind
+from .flight.params import FlightParams
+from .geo import GeoPoint, ned_from_geodetic
+from .params import Settings
+from .position_estimator import GRAVITY_M_S2, PositionEstimator, PositionEstimatorParams, kinematic_acceleration_ned
+
+POSITION_DIVIDER = 5  # position control and trajectory every 5th 2 ms step: 100 Hz
+COMMANDER_DIVIDER = 10  # commander and navigator: 50 Hz
+ATTITUDE_MODES = (FlightMode.STABILIZED, FlightMode.MANUAL)
+NAN3 = (math.nan, math.nan, math.nan)
+ATTITUDE_SETTLE_S = 3.0  # the attitude filter's alignment (1 s) and gyro-bias settling before arming is allowed
+FLIGHT_ACCEL_WEIGHT = 0.1  # in position flight the accelerometer's 'up' is trusted less (PX4: ATT_W_ACC 0.2)
+GPS_ACCEL_TAU_S = 0.3  # low-pass of the GPS-velocity derivative that compensates the attitude filter
+
+
+@dataclass(frozen=True)
+class GpsFix:
+    """One HIL_GPS sample, in SI units."""
+
+    time_s: float
+    point: GeoPoint
+    velocity_ned_m_s: tuple[float, float, float]
+    eph_m: float
+    epv_m: float
+    fix_type: int
+    satellites: int
+
+
+@dataclass(frozen=True)
+class BatteryReading:
+    voltage_v: float
+    current_a: float
+    remaining_pct: float
+    consumed_mah: float
+
+
+@dataclass
+class Outbox:
+    """What happened since the loop last looked: STATUSTEXTs, mission events to send."""
+
+    texts: list[StatusText] = field(default_factory=list)
+    items_reached: list[int] = field(default_factory=list)
+    mission_current_changed: bool = False
+
+
+class FlightStack:
+    def __init__(self, profile: Profile, settings: Settings, flight_params: FlightParams | None = None,
+                 position_gains: PositionGains | None = None, limits: TrajectoryLimits | None = None,
+                 estimator_params: PositionEstimatorParams | None = None):
+        self.profile = profile
+        self.settings = settings
+        self.flight_params = flight_params or FlightParams()
+        self.commander = Commander(self.flight_params)
+        self.position_gains = position_gains or PositionGains()
+        self.limits = limits or TrajectoryLimits()
+        self.estimator_params = estimator_params or PositionEstimatorParams()
+        self.position_controller = PositionController(profile.airframe, self.position_gains)
+        self.mahony = MahonyEstimator()
+        self.truth = TruthEstimator()
+        self.outbox = Outbox()
+        self._controller_index = None
+        self.controller = None
+        self.reset()
+
+    def reset(self) -> None:
+        """A fresh start (sim time jumped back): estimators and loops, not the commander's mission."""
+        self.mahony.reset()
+        self.truth.reset()
+        self.position_estimator = PositionEstimator(self.estimator_params)
+        self.trajectory = Trajectory(self.limits)
+        self.position_controller.reset()
+        self._select_controller(force=True)
+        self.home: GeoPoint | None = None  # the local NED origin, set at the first 3D fix
+        self.gps: GpsFix | None = None
+        self.gps_accel_ned = (0.0, 0.0, 0.0)  # low-passed from GPS velocity: the attitude filter's compensation
+        self._gps_pending: GpsFix | None = None
+        self.battery: BatteryReading | None = None
+        self.truth_position_ned: tuple | None = None
+        self.truth_velocity_ned = (0.0, 0.0, 0.0)
+        self.eta = (0.0, 0.0, 0.0)
+        self.omega = (0.0, 0.0, 0.0)
+        self.position_ned = (0.0, 0.0, 0.0)
+        self.velocity_ned = (0.0, 0.0, 0.0)
+        self.attitude_setpoint = AttitudeSetpoint()
+        self.position_setpoint = PositionSetpoint()
+        self.output: ControlOutput | None = None
+        self.status: CommanderOutput | None = None
+        self.offboard_position: PositionSetpoint | None = None
+        self.offboard_attitude: AttitudeSetpoint | None = None
+        self.last_offboard_s: float | None = None
+        self.last_gcs_heartbeat_s: float | None = None
+        self.sensors_ok = True
+        self.time_s = 0.0
+        self._steps = 0
+        self._reading = None
+        self._baro_alt_m = math.nan
+        self._target: NavTarget | None = None
+        self._was_armed = False
+        self._mode = None
+
+    # --- inputs -------------------------------------------------------------------------------------
+    def on_sensors(self, time_s: float, gyro, accel, mag, baro_alt_m: float = math.nan) -> None:
+        """One HIL_SENSOR sample; `baro_alt_m` only when its field is fresh (else NaN)."""
+        self.time_s = time_s
+        self._reading = (gyro, accel, mag)
+        self._baro_alt_m = baro_alt_m
+
+    def on_gps(self, fix: GpsFix) -> None:
+        previous = self.gps
+        if previous is not None and fix.fix_type >= 3 and previous.fix_type >= 3 and fix.time_s > previous.time_s:
+            dt = fix.time_s - previous.time_s
+            k = min(1.0, dt / GPS_ACCEL_TAU_S)
+            self.gps_accel_ned = tuple(a + k * ((v1 - v0) / dt - a) for a, v0, v1 in
+                                       zip(self.gps_accel_ned, previous.velocity_ned_m_s, fix.velocity_ned_m_s))
+        elif fix.fix_type < 3:
+            self.gps_accel_ned = (0.0, 0.0, 0.0)
+        self._gps_pending = fix
+        self.gps = fix
+        if self.home is None and fix.fix_type >= 3:
+            self.home = fix.point
+
+    def on_truth(self, quaternion, omega, point: GeoPoint | None = None, velocity_ned=(0.0, 0.0, 0.0)) -> None:
+        """The sim's HIL_STATE_QUATERNION: the truth estimator's attitude, and position about the origin."""
+        self.truth.set_truth(quaternion, omega)
+        if point is not None:
+            if self.home is None:
+                self.home = point
+            self.truth_position_ned = ned_from_geodetic(point, self.home)
+            self.truth_velocity_ned = tuple(velocity_ned)
+
+    def on_battery(self, reading: BatteryReading) -> None:
+        self.battery = reading
+
+    @property
+    def mode(self) -> FlightMode:
+        return self.commander.mode
+
+    @property
+    def armed(self) -> bool:
+        return self.commander.armed
+
+    # --- the step -----------------------------------------------------------------------------------
+    def step(self, dt_s: float) -> ControlOutput | None:
+        """One 2 ms control step on the latest inputs; None while the motors must stay idle."""
+        if self._reading is None:
+            return None
+        self._steps += 1
+        self._select_controller()
+        self._estimate(dt_s)
+        if self._steps % COMMANDER_DIVIDER == 1:
+            self._command()
+        if not self.armed:
+            self._was_armed = False
+            self.output = None
+            return None
+        if not self._was_armed:  # just armed: every loop starts from rest where the vehicle is
+            self._was_armed = True
+            self._restart_loops()
+        if self.mode not in ATTITUDE_MODES and self._steps % POSITION_DIVIDER == 1:
+            self._position_step(dt_s * POSITION_DIVIDER)
+        sp = self._attitude_setpoint()
+        self.output = self.controller.step(self.eta, self.omega, sp, dt_s)
+        return self.output
+
+    def _select_controller(self, force: bool = False) -> None:
+        if force or self._controller_index != self.settings.controller:
+            self._controller_index = self.settings.controller
+            self.controller = make_controller(CONTROLLERS[self.settings.controller], self.profile)
+
+    def _estimate(self, dt_s: float) -> None:
+        gyro, accel, mag = self._reading
+        if self.settings.estimator == 0:
+            self.eta, self.omega = self.truth.update(gyro, accel, mag, dt_s)
+            if self.truth_position_ned is not None:
+                self.position_ned, self.velocity_ned = self.truth_position_ned, self.truth_velocity_ned
+            return
+        flying = self.armed and self.mode not in ATTITUDE_MODES
+        self.eta, self.omega = self.mahony.update(gyro, accel, mag, dt_s, self.gps_accel_ned,
+                                                  FLIGHT_ACCEL_WEIGHT if flying else 1.0)
+        pe = self.position_estimator
+        if self.mahony.q is not None:
+            pe.predict(kinematic_acceleration_ned(quat_to_rotation(self.mahony.q), accel), dt_s)
+        if math.isfinite(self._baro_alt_m):
+            pe.update_baro(self.time_s, self._baro_alt_m)
+        fix, self._gps_pending = self._gps_pending, None
+        if fix is not None and self.home is not None:
+            pe.update_gps(fix.time_s, ned_from_geodetic(fix.point, self.home), fix.velocity_ned_m_s, fix.eph_m,
+                          fix.epv_m, fix.fix_type)
+        self.position_ned, self.velocity_ned = pe.position_ned, pe.velocity_ned
+
+    def position_valid(self) -> bool:
+        if self.settings.estimator == 0:
+            return self.truth_position_ned is not None
+        pe = self.position_estimator
+        return pe.horizontal_valid and pe.vertical_valid
+
+    def _vehicle_status(self) -> VehicleStatus:
+        truth = self.settings.estimator == 0
+        pe = self.position_estimator
+        hover_n = self.profile.airframe.mass_kg * GRAVITY_M_S2
+        thrust = self.attitude_setpoint.thrust_n if self.armed else 0.0
+        return VehicleStatus(
+            self.time_s, self.position_ned, self.velocity_ned, self.position_valid(),
+            truth or pe.vertical_valid, self.gps.fix_type if self.gps else (3 if truth and self.home else 0),
+            self.home, self.battery.remaining_pct if self.battery else -1.0,
+            self.battery.voltage_v if self.battery else math.nan, self.last_gcs_heartbeat_s, self.last_offboard_s,
+            self._estimator_converged(), self.sensors_ok, thrust / hover_n)
+
+    def _estimator_converged(self) -> bool:
+        """An attitude estimate for every mode (the attitude experiments arm at once, as the paper's do);
+        where the mode needs a position, a settled attitude filter and a converged position estimate."""
+        if self.settings.estimator == 0:
+            return self.truth.q is not None
+        if self.mahony.q is None:
+            return False
+        if not self.mode.needs_position:
+            return True
+        return self.mahony.elapsed_s >= ATTITUDE_SETTLE_S and self.position_estimator.converged
+
+    def _command(self) -> None:
+        out = self.commander.step(self._vehicle_status())
+        self.status = out
+        self.outbox.texts.extend(out.texts)
+        self.outbox.items_reached.extend(out.items_reached)
+        self.outbox.mission_current_changed |= out.mission_current_changed
+        if out.mode != self._mode:
+            self._mode = out.mode
+            self._target = None
+            if self.armed and out.mode not in ATTITUDE_MODES:
+                self._restart_loops(keep_velocity=True)
+
+    def _restart_loops(self, keep_velocity: bool = False) -> None:
+        velocity = self.velocity_ned if keep_velocity else (0.0, 0.0, 0.0)
+        self.trajectory.reset(self.position_ned, velocity, self.eta[2])
+        self.position_controller.reset(self.eta[2])
+        self._target = None
+        if not keep_velocity:
+            self.controller.reset()
+
+    # --- position modes -----------------------------------------------------------------------------
+    def _position_step(self, dt_s: float) -> None:
+        mode = self.mode
+        if mode is FlightMode.OFFBOARD and self.offboard_position is not None:
+            sp = self.offboard_position
+        else:
+            target = self.status.target if self.status else None
+            if target != self._target:
+                self._follow(target)
+                self._target = target
+            sp = self.trajectory.step(dt_s)
+            if mode is FlightMode.ALTCTL:  # no sticks: hold altitude, zero horizontal velocity
+                sp = PositionSetpoint((math.nan, math.nan, sp.position_ned[2]), (0.0, 0.0, math.nan),
+                                      NAN3, sp.yaw_rad)
+        self.position_setpoint = sp
+        out = self.position_controller.step(self.position_ned, self.velocity_ned, sp, dt_s)
+        self.attitude_setpoint = out.attitude
+
+    def _follow(self, target: NavTarget | None) -> None:
+        """A new navigator target becomes a trajectory command."""
+        traj = self.trajectory
+        if target is None or target.kind is TargetKind.IDLE:
+            traj.hold()
+            return
+        speed = target.speed_m_s if math.isfinite(target.speed_m_s) else None
+        yaw = target.yaw_rad
+        if target.kind is TargetKind.LAND:
+            traj.land(speed, target.to_ned_m)
+        elif target.kind is TargetKind.HOLD and _distance(target.to_ned_m, traj.position_ned()) < 0.05:
+            traj.hold()
+        else:
+            start = target.from_ned_m if target.kind is TargetKind.LEG else None
+            if target.yaw_along_track and not math.isfinite(yaw):
+                frm = start or traj.position_ned()
+                if math.hypot(target.to_ned_m[0] - frm[0], target.to_ned_m[1] - frm[1]) > 0.5:
+                    yaw = math.atan2(target.to_ned_m[1] - frm[1], target.to_ned_m[0] - frm[0])
+            traj.start_leg(target.to_ned_m, speed, start, yaw)
+
+    def _attitude_setpoint(self) -> AttitudeSetpoint:
+        mode = self.mode
+        if mode in ATTITUDE_MODES:
+            d = self.settings.setpoint_deg
+            self.attitude_setpoint = AttitudeSetpoint((math.radians(d[0]), math.radians(d[1]), math.radians(d[2])),
+                                                      thrust_n=self.settings.hover_thrust_n)
+        elif mode is FlightMode.OFFBOARD and self.offboard_attitude is not None and self.offboard_position is None:
+            self.attitude_setpoint = self.offboard_attitude
+        return self.attitude_setpoint
+
+
+def _distance(a, b) -> float:
+    return math.sqrt(sum((x - y) ** 2 for x, y in zip(a, b)))

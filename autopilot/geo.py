@@ -1,0 +1,46 @@
+"""Local NED about a home point <-> WGS84 (DESIGN §10): flat earth, which is exact to millimetres
+over the few hundred metres a SITL flight covers.
+
+Shared by the simulator (GPS, HIL_STATE_QUATERNION) and the autopilot (mission items, telemetry).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+EARTH_RADIUS_M = 6378137.0  # WGS84 equatorial radius
+DEFAULT_HOME = (47.397742, 8.545594, 488.0)  # PX4's SITL home (Zürich), altitude AMSL in m
+
+
+@dataclass(frozen=True)
+class GeoPoint:
+    lat_deg: float
+    lon_deg: float
+    alt_m: float  # above mean sea level
+
+
+def parse_home(text: str) -> GeoPoint:
+    """`LAT,LON,ALT_M` (the `tri-sim --home` flag); a clear ValueError for anything else."""
+    parts = text.split(",")
+    try:
+        lat, lon, alt = (float(p) for p in parts)
+    except ValueError:
+        raise ValueError(f"--home must be LAT,LON,ALT_M (degrees, degrees, metres), got '{text}'") from None
+    if not (math.isfinite(lat) and math.isfinite(lon) and math.isfinite(alt)):
+        raise ValueError(f"--home values must be finite numbers, got '{text}'")
+    if not (-85.0 <= lat <= 85.0 and -180.0 <= lon <= 180.0 and -500.0 <= alt <= 9000.0):
+        raise ValueError(f"--home out of range (lat ±85°, lon ±180°, alt −500..9000 m), got '{text}'")
+    return GeoPoint(lat, lon, alt)
+
+
+def geodetic_from_ned(ned_m, home: GeoPoint) -> GeoPoint:
+    n, e, d = ned_m
+    lat = home.lat_deg + math.degrees(n / EARTH_RADIUS_M)
+    lon = home.lon_deg + math.degrees(e / (EARTH_RADIUS_M * math.cos(math.radians(home.lat_deg))))
+    return GeoPoint(lat, lon, home.alt_m - d)
+
+
+def ned_from_geodetic(point: GeoPoint, home: GeoPoint) -> tuple[float, float, float]:
+    n = math.radians(point.lat_deg - home.lat_deg) * EARTH_RADIUS_M
+    e = math.radians(point.lon_deg - home.lon_deg) * EARTH_RADIUS_M * math.cos(math.radians(home.lat_deg))
+    return n, e, home.alt_m - point.alt_m

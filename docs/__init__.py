@@ -1,0 +1,1 @@
+"""The physics and flight notes, shipped as package data (`tri_ftc_docs`) so every report can link them."""

@@ -1,0 +1,56 @@
+"""Wind over the vehicle, NED m/s: a mean vector plus seeded gusts.
+
+Each gust axis is an Ornstein–Uhlenbeck process (first-order Gauss–Markov, the low-order end of a
+Dryden spectrum) with standard deviation `gust_std_m_s` and correlation time `gust_corr_s`, advanced
+with its exact discretisation so that the statistics do not depend on the step. The unit process is
+scaled by the std at every step, so a live change of SIM_WIND_GUST rescales the same seeded series.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .sensors import normal_stream
+
+
+@dataclass
+class WindSpec:
+    """The scenario's `[wind]` table; SIM_WIND_N/E/D and SIM_WIND_GUST change it live."""
+
+    mean_ned_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    gust_std_m_s: float = 0.0
+    gust_corr_s: float = 2.0
+
+    def __post_init__(self):
+        if len(self.mean_ned_m_s) != 3 or not all(math.isfinite(v) for v in self.mean_ned_m_s):
+            raise ValueError(f"wind mean_ned_m_s must be 3 finite numbers, got {self.mean_ned_m_s!r}")
+        if not (math.isfinite(self.gust_std_m_s) and self.gust_std_m_s >= 0):
+            raise ValueError(f"wind gust_std_m_s must be ≥ 0, got {self.gust_std_m_s}")
+        if not (math.isfinite(self.gust_corr_s) and self.gust_corr_s > 0):
+            raise ValueError(f"wind gust_corr_s must be positive, got {self.gust_corr_s}")
+        self.mean_ned_m_s = tuple(float(v) for v in self.mean_ned_m_s)
+
+
+class Wind:
+    def __init__(self, spec: WindSpec | None = None, seed: int = 0):
+        self.spec = spec or WindSpec()
+        self._z = normal_stream(np.random.default_rng(seed + 104729), 3)
+        self._unit = [next(self._z), next(self._z), next(self._z)]  # stationary from the start
+        self.velocity_ned_m_s = self.spec.mean_ned_m_s
+
+    def advance(self, dt_s: float) -> tuple[float, float, float]:
+        """The wind for the next `dt_s` (held over it); call once per control period."""
+        spec = self.spec
+        s, m = spec.gust_std_m_s, spec.mean_ned_m_s
+        if s == 0.0:  # calm: the gust process waits (cheap, and still seeded when gusts start)
+            self.velocity_ned_m_s = m
+            return m
+        a = math.exp(-dt_s / spec.gust_corr_s)
+        b = math.sqrt(1.0 - a * a)
+        u = self._unit
+        for i in range(3):
+            u[i] = a * u[i] + b * next(self._z)
+        self.velocity_ned_m_s = (m[0] + s * u[0], m[1] + s * u[1], m[2] + s * u[2])
+        return self.velocity_ned_m_s

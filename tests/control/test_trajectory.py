@@ -1,0 +1,149 @@
+"""Jerk-limited leg set-points: on the line, within the limits, continuous, and stopping exactly at the end."""
+import math
+
+import numpy as np
+import pytest
+
+from autopilot.control.trajectory import Trajectory, TrajectoryLimits, braking_distance_rest, jerk_limited_step
+
+DT = 0.002
+TOL = 1e-6
+
+
+def _run(traj: Trajectory, max_s: float, until_arrived=True, on_step=None):
+    rows = []
+    for k in range(int(max_s / DT)):
+        if on_step:
+            on_step(k * DT, traj)
+        sp = traj.step(DT)
+        rows.append((*sp.position_ned, *sp.velocity_ned, *sp.acceleration_ned, traj.distance_to_go_m))
+        if until_arrived and traj.arrived:
+            break
+    return np.array(rows)
+
+
+def _check_limits(rows, v_max, a_max, j_max):
+    v, a = rows[:, 3:6], rows[:, 6:9]
+    assert np.linalg.norm(v, axis=1).max() <= v_max + TOL
+    assert np.linalg.norm(a, axis=1).max() <= a_max + TOL
+    jerk = np.linalg.norm(np.diff(a, axis=0), axis=1) / DT
+    assert jerk.max() <= j_max * (1 + 1e-6)
+    dv = np.linalg.norm(np.diff(v, axis=0), axis=1)
+    assert dv.max() <= a_max * DT + TOL  # no velocity jump
+
+
+def _cross_track(p, start, end):
+    start, end = np.asarray(start, float), np.asarray(end, float)
+    u = (end - start) / np.linalg.norm(end - start)
+    rel = p - start
+    return np.linalg.norm(rel - np.outer(rel @ u, u), axis=1)
+
+
+def test_rest_to_rest_leg_is_a_time_optimal_s_curve():
+    lim = TrajectoryLimits()
+    traj = Trajectory(lim, (0.0, 0.0, -10.0))
+    traj.start_leg((20.0, 0.0, -10.0), 3.0)
+    rows = _run(traj, 20.0)
+    assert traj.arrived and traj.distance_to_go_m == 0.0
+    assert rows[-1, :3].tolist() == [20.0, 0.0, -10.0] and not rows[-1, 3:9].any()  # exactly at the end, at rest
+    _check_limits(rows, 3.0, lim.acc_xy_m_s2, lim.jerk_m_s3)
+    assert np.abs(rows[:, 1]).max() == 0.0 and np.abs(rows[:, 2] + 10.0).max() == 0.0  # on the line
+    assert np.all(np.diff(rows[:, 0]) >= -1e-9)  # never backwards, no overshoot
+    assert np.all(np.diff(rows[:, 9]) <= 1e-9)
+    # 7-segment optimum: accelerate v/A + A/J each end, cruise the rest
+    t_ramp = 3.0 / lim.acc_xy_m_s2 + lim.acc_xy_m_s2 / lim.jerk_m_s3
+    t_opt = 2 * t_ramp + (20.0 - 3.0 * t_ramp) / 3.0
+    duration = len(rows) * DT
+    print(f"20 m leg at 3 m/s: {duration:.3f} s (time-optimal S-curve {t_opt:.3f} s)")
+    assert t_opt - DT <= duration <= t_opt + 0.02
+
+
+def test_braking_distance_matches_the_generator():
+    """From cruise at v the generator needs exactly braking_distance_rest(v) to stop."""
+    p, v, a = 0.0, 2.0, 0.0
+    while not (p == 5.0 and v == 0.0):
+        p, v, a, _ = jerk_limited_step(p, v, a, 5.0, 2.0, 3.0, 4.0, DT)
+    assert braking_distance_rest(2.0, 3.0, 4.0) == pytest.approx(2.0 * math.sqrt(2.0 / 4.0))
+
+
+@pytest.mark.parametrize("end, v_vertical", [((6.0, 8.0, -30.0), 3.0), ((3.0, -4.0, 20.0), 1.5)])
+def test_climbing_and_descending_legs_obey_vertical_limits(end, v_vertical):
+    lim = TrajectoryLimits()
+    traj = Trajectory(lim, (0.0, 0.0, 0.0))
+    traj.start_leg(end, 5.0)
+    rows = _run(traj, 60.0)
+    assert traj.arrived and rows[-1, :3].tolist() == pytest.approx(list(end), abs=1e-9)
+    assert np.abs(rows[:, 5]).max() <= v_vertical + TOL
+    assert np.abs(rows[:, 5]).max() >= v_vertical - 0.01  # the vertical limit is what binds
+    assert np.abs(rows[:, 8]).max() <= min(lim.acc_up_m_s2, lim.acc_down_m_s2) + TOL
+    assert _cross_track(rows[:, :3], (0, 0, 0), end).max() < 1e-9
+
+
+def test_speed_change_mid_leg():
+    lim = TrajectoryLimits()
+    traj = Trajectory(lim, (0.0, 0.0, -10.0))
+    traj.start_leg((0.0, 60.0, -10.0), 4.0)
+
+    def change(t, tr):
+        if abs(t - 6.0) < DT / 2:
+            tr.set_speed(1.0)  # DO_CHANGE_SPEED down
+        if abs(t - 16.0) < DT / 2:
+            tr.set_speed(5.0)  # and up again
+
+    rows = _run(traj, 60.0, on_step=change)
+    speed = np.linalg.norm(rows[:, 3:6], axis=1)
+    assert traj.arrived and rows[-1, :3].tolist() == [0.0, 60.0, -10.0]
+    _check_limits(rows, 5.0, lim.acc_xy_m_s2, lim.jerk_m_s3)
+    assert speed[int(5.9 / DT)] == pytest.approx(4.0, abs=1e-5)
+    assert speed[int(9.0 / DT)] == pytest.approx(1.0, abs=1e-5)  # slowed within 3 s
+    assert speed[int(19.0 / DT)] == pytest.approx(5.0, abs=1e-5)
+    assert _cross_track(rows[:, :3], (0, 0, -10), (0, 60, -10)).max() < 1e-9
+
+
+def test_new_leg_while_moving_is_continuous_and_converges_on_the_new_line():
+    """A reposition at 4 m/s to a line at right angles: no velocity jump, then exactly on the new line."""
+    lim = TrajectoryLimits()
+    traj = Trajectory(lim, (0.0, 0.0, -10.0))
+    traj.start_leg((30.0, 0.0, -10.0), 4.0)
+    first = _run(traj, 4.0, until_arrived=False)
+    start = traj.position_ned()
+    end = (start[0], 40.0, -10.0)
+    traj.start_leg(end, 3.0)
+    second = _run(traj, 40.0)
+    rows = np.vstack([first, second])
+    # speed is capped per leg axis: while the cross motion brakes and the along one builds up
+    # their sum may pass the old 4 m/s by a little (measured 4.016 m/s); a and jerk stay in the norms
+    _check_limits(rows, 4.05, lim.acc_xy_m_s2, lim.jerk_m_s3)
+    assert traj.arrived and second[-1, :3].tolist() == pytest.approx(list(end), abs=1e-9)
+    xt = _cross_track(second[:, :3], start, end)
+    braking = braking_distance_rest(4.0, lim.acc_xy_m_s2 / math.sqrt(3.0), lim.jerk_m_s3 / math.sqrt(3.0))
+    assert xt.max() == pytest.approx(braking, rel=0.01)  # it had to brake across the new line first
+    assert xt[-int(3.0 / DT):].max() < 1e-9  # and was back on it well before the end
+
+
+def test_hold_brakes_smoothly_and_stays():
+    lim = TrajectoryLimits()
+    traj = Trajectory(lim, (0.0, 0.0, -10.0))
+    traj.start_leg((50.0, 0.0, -10.0), 5.0)
+    moving = _run(traj, 6.0, until_arrived=False)
+    traj.hold()
+    held = _run(traj, 10.0, until_arrived=False)
+    rows = np.vstack([moving, held])
+    _check_limits(rows, 5.0, lim.acc_xy_m_s2, lim.jerk_m_s3)
+    assert traj.arrived
+    stop = held[-1, :3]
+    assert np.all(held[-int(3.0 / DT):, :3] == stop) and held[0, 0] < stop[0] < 50.0
+
+
+def test_land_descends_at_land_speed_with_the_horizontal_held():
+    lim = TrajectoryLimits()
+    traj = Trajectory(lim, (3.0, 4.0, -10.0))
+    traj.land()
+    sps = [traj.step(DT) for _ in range(int(5.0 / DT))]
+    assert all(math.isnan(sp.position_ned[2]) for sp in sps)  # vertical position not controlled
+    assert all(sp.position_ned[:2] == (3.0, 4.0) for sp in sps)
+    vz = np.array([sp.velocity_ned[2] for sp in sps])
+    az = np.array([sp.acceleration_ned[2] for sp in sps])
+    assert vz.max() <= lim.land_speed_m_s + TOL and vz[-1] == pytest.approx(lim.land_speed_m_s, abs=1e-5)
+    assert np.abs(np.diff(az)).max() <= lim.jerk_m_s3 * DT + TOL
+    assert not traj.arrived and traj.distance_to_go_m == math.inf
