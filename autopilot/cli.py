@@ -37,8 +37,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="MAVLink 2 signing key (64 hex digits): unsigned commands and parameter writes are refused")
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="set a parameter at start")
     p.add_argument("--storage", default=None, metavar="DIR",
-                   help="where parameters and missions persist across restarts (default: $TRI_FTC_STORAGE, else "
-                        "$XDG_STATE_HOME/tri-ftc, else ~/.local/state/tri-ftc)")
+                   help="where parameters and missions persist across restarts (default: AIRFRAME/ under "
+                        "$TRI_FTC_STORAGE, else $XDG_STATE_HOME/tri-ftc, else ~/.local/state/tri-ftc)")
     p.add_argument("--stats-json", default=None, metavar="FILE", help="write loop timing statistics here on exit")
     add_daemon_arguments(p)
     return p
@@ -64,7 +64,7 @@ def main(argv: list[str] | None = None) -> int:
         host, port = parse_hostport(args.sim)
         sim_link = UdpLink(EndpointSpec("udpout", host, port), 1, 1)
         gcs_links = [UdpLink(parse_endpoint(e), 1, 1) for e in (args.gcs or DEFAULT_GCS)]
-        storage = Storage(args.storage or default_storage_dir())
+        storage = Storage(args.storage or default_storage_dir() / profile.airframe.name)  # one set per airframe
         ap = Autopilot(profile, sim_link, gcs_links, controller=controller, lockstep=args.lockstep,
                        estimator=estimator, signing_key=key, log=log, spin_s=args.spin_us * 1e-6, storage=storage)
         for name, value in settings:

@@ -28,7 +28,7 @@ from .flight.modes import FlightMode
 from .flight.navigator import NavTarget, StatusText, TargetKind
 from .flight.params import FlightParams
 from .geo import GeoPoint, ned_from_geodetic
-from .params import Settings
+from .params import ParamRegistry, Settings
 from .position_estimator import GRAVITY_M_S2, PositionEstimator, PositionEstimatorParams, kinematic_acceleration_ned
 
 POSITION_DIVIDER = 5  # position control and trajectory every 5th 2 ms step: 100 Hz
@@ -88,6 +88,12 @@ class FlightStack:
         self._controller_index = None
         self.controller = None
         self.reset()
+
+    def make_registry(self) -> ParamRegistry:
+        """The MAVLink parameter registry bound to this stack's live objects (profile, settings, flight)."""
+        registry = ParamRegistry(self.profile, self.settings)
+        registry.bind_flight(self.flight_params, self.position_gains, self.limits)
+        return registry
 
     def reset(self) -> None:
         """A fresh start (sim time jumped back): estimators and loops, not the commander's mission."""
@@ -150,9 +156,10 @@ class FlightStack:
         """The sim's HIL_STATE_QUATERNION: the truth estimator's attitude, and position about the origin."""
         self.truth.set_truth(quaternion, omega)
         if point is not None:
-            if self.home is None:
+            if self.home is None and self.settings.estimator == 0:  # else home comes from the GPS, a sensor
                 self.home = point
-            self.truth_position_ned = ned_from_geodetic(point, self.home)
+            if self.home is not None:
+                self.truth_position_ned = ned_from_geodetic(point, self.home)
             self.truth_velocity_ned = tuple(velocity_ned)
 
     def on_battery(self, reading: BatteryReading) -> None:
@@ -288,7 +295,7 @@ class FlightStack:
         if target is None or target.kind is TargetKind.IDLE:
             traj.hold()
             return
-        speed = target.speed_m_s if math.isfinite(target.speed_m_s) else None
+        speed = min(target.speed_m_s, self.position_gains.max_vel_xy_m_s) if math.isfinite(target.speed_m_s) else None
         yaw = target.yaw_rad
         if target.kind is TargetKind.LAND:
             traj.land(speed, target.to_ned_m)

@@ -1,4 +1,4 @@
-"""The thin module that wires the sim link -> estimator -> controller -> actuators, and the GCS server.
+"""The thin module that wires the sim link -> flight stack (`flight_stack.py`) -> actuators, and the GCS server.
 
 Lockstep: one control step per HIL_SENSOR, answered with HIL_ACTUATOR_CONTROLS echoing its
 time. Real time: a 500 Hz timer steps the controller on the latest sensor sample.
@@ -22,7 +22,7 @@ from .flight_stack import BatteryReading, FlightStack, GpsFix
 from .geo import GeoPoint
 from .mavio import SIM_COMPONENT_ID, UdpLink, mav, wait_readable
 from .mavlink import GcsServer
-from .params import ParamRegistry, Settings
+from .params import Settings
 from .storage import Storage, apply_params, changed_params, param_values, preflight_storage, restore_missions
 
 DT_S = 0.002  # 500 Hz
@@ -66,8 +66,7 @@ class Autopilot:
                                  estimator=ESTIMATORS.index(estimator),
                                  hover_thrust_n=round(profile.airframe.mass_kg * GRAVITY_M_S2, 3))
         self.stack = FlightStack(profile, self.settings)
-        self.params = ParamRegistry(profile, self.settings)
-        self.params.bind_flight(self.stack.flight_params, self.stack.position_gains, self.stack.limits)
+        self.params = self.stack.make_registry()
         self.params.guards["CTL_MODE"] = lambda v: "disarm first to switch controllers" if self.armed else None
         self.sim = sim_link
         self.lockstep = lockstep

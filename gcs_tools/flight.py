@@ -63,10 +63,9 @@ def fly_mission_inprocess(sc: Scenario, controller: str) -> tuple[RunData, float
     """The mission with no processes: the same World and autopilot code as SITL, in one loop."""
     from .scenario import inprocess_setup
 
-    profile, registry, world = inprocess_setup(sc)
+    profile, registry, world, stack = inprocess_setup(sc)
     registry.settings.controller = CONTROLLERS.index(controller)
     registry.settings.estimator = ESTIMATORS.index(sc.estimator)
-    stack = FlightStack(profile, registry.settings)
     items = sc.mission_items()
     checked = stack.commander.upload(mav.MAV_MISSION_TYPE_MISSION, items)
     if not checked.ok:
@@ -88,6 +87,8 @@ def fly_mission_inprocess(sc: Scenario, controller: str) -> tuple[RunData, float
                 started = True
             elif world.t_s > ARM_TIMEOUT_S:
                 raise GcsError(f"{sc.name}: arming refused for {ARM_TIMEOUT_S:g} s: {_texts(armed)}")
+        if out is None or not out.finite:  # as the MAVLink loop: motors idle, never a NaN to the plant
+            out = None
         world.step(out.forces_n if out else (0.0, 0.0, 0.0), out.tilt_cmd_rad if out else 0.0)
         outbox = stack.outbox
         reached += [(world.t_s, seq) for seq in outbox.items_reached]

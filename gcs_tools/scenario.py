@@ -24,7 +24,8 @@ from autopilot.control import AttitudeSetpoint, load_profile, make_controller
 from autopilot.control.model import GRAVITY_M_S2
 from autopilot.daemon import DEFAULT_SPIN_US
 from autopilot.estimator import MahonyEstimator
-from autopilot.params import ParamRegistry, Settings
+from autopilot.flight_stack import FlightStack
+from autopilot.params import Settings
 from sim.faults import FaultSet
 from sim.inprocess import closed_loop
 from sim.scenario import Scenario, load_scenario
@@ -76,10 +77,10 @@ def _console_script(name: str) -> list[str]:
 class SitlProcesses:
     """A tri-sim + tri-autopilot pair in lockstep on free ports, talking to one udpin GCS port."""
 
-    airframe: str = "paper"
-    plant: str = "ideal"
-    controller: str = "ftc"
-    estimator: str = "truth"
+    airframe: str = "tri1"  # the daemons' own defaults
+    plant: str = "stand"
+    controller: str = "ftc_wls"
+    estimator: str = "mahony"
     scenario_path: Path | None = None
     seed: int = 0
     params: dict = field(default_factory=dict)
@@ -309,11 +310,13 @@ def _report_case(sc: Scenario, out_dir: Path, controllers: list[str], log, title
 
 def inprocess_setup(sc: Scenario):
     """What an in-process run is made of: the controller's profile, its parameter registry with [params]
-    applied, and the vehicle's World with the scenario's faults (injected ones at their times)."""
+    applied, the vehicle's World with the scenario's faults (injected ones at their times), and the
+    flight stack the registry is bound to."""
     profile = load_profile(sc.airframe)  # the controller's (parameters apply here) …
     plant = load_profile(sc.airframe).airframe  # … and the vehicle's own, as in SITL
     thrust = sc.thrust_n if sc.thrust_n is not None else round(plant.mass_kg * GRAVITY_M_S2, 3)
-    registry = ParamRegistry(profile, Settings(hover_thrust_n=thrust))
+    stack = FlightStack(profile, Settings(hover_thrust_n=thrust))
+    registry = stack.make_registry()
     for name, value in sc.params.items():
         if name in INJECTION_SIM_PARAMS:
             continue  # they shape a live MAV_CMD_INJECT_FAILURE; in-process faults carry their own angle/factor
@@ -329,7 +332,7 @@ def inprocess_setup(sc: Scenario):
                     earlier.end_s = f.t_s
         else:
             faults.add(f.to_fault())
-    return profile, registry, World(plant, sc.world_config(), sc.make_disturbance(), faults)
+    return profile, registry, World(plant, sc.world_config(), sc.make_disturbance(), faults), stack
 
 
 def fly_inprocess(sc: Scenario, controller: str) -> tuple[RunData, float]:
@@ -337,7 +340,7 @@ def fly_inprocess(sc: Scenario, controller: str) -> tuple[RunData, float]:
     A mission scenario flies the whole autopilot (gcs_tools.flight)."""
     if sc.has_mission:
         return fly_mission_inprocess(sc, controller)
-    profile, registry, world = inprocess_setup(sc)
+    profile, registry, world, _ = inprocess_setup(sc)
     measure = None
     if sc.estimator == "mahony":
         estimator = MahonyEstimator()

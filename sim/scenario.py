@@ -542,12 +542,13 @@ def _build(where: str, make):
 
 def _check_params(sc: Scenario, profile, source: str) -> None:
     """[params] through the same checks a PARAM_SET meets: the autopilot's registry and the sim's own list."""
-    from autopilot.params import ParamError, ParamRegistry, Settings
+    from autopilot.flight_stack import FlightStack
+    from autopilot.params import ParamError, Settings
 
     from .link import sim_parameters
     from .world import World
 
-    registry = ParamRegistry(profile, Settings(hover_thrust_n=profile.airframe.mass_kg * GRAVITY_M_S2))
+    registry = FlightStack(profile, Settings(hover_thrust_n=profile.airframe.mass_kg * GRAVITY_M_S2)).make_registry()
     sim_params = sim_parameters(World(profile.airframe, sc.world_config()))
     for name, value in sc.params.items():
         where = f"{source} [params] {name}"

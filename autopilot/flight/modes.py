@@ -1,8 +1,9 @@
 """Flight modes in PX4's encoding (DESIGN §10), because MAVSDK and QGC decode `custom_mode` as PX4
 for every autopilot that is not ArduPilot: `custom_mode = main_mode << 16 | sub_mode << 24`.
 
-Also the heartbeat `base_mode` bits, the MAVLink standard modes (AVAILABLE_MODES #435,
-CURRENT_MODE #436, MAV_CMD_DO_SET_STANDARD_MODE) and the decoding of DO_SET_MODE / SET_MODE.
+Also the heartbeat `base_mode` bits, the decoding of DO_SET_MODE / SET_MODE / DO_SET_STANDARD_MODE,
+and the MAVLink standard-modes entries (AVAILABLE_MODES #435, CURRENT_MODE #436), which the server does
+not send yet (pymavlink 2.4.50 lacks both messages: they would be hand-packed).
 pymavlink's ArduCopter trap (`set_mode('AUTO')` sends main 3 = POSCTL here) cannot be decoded
 away: the two number spaces collide, so every change is confirmed by a STATUSTEXT naming the mode.
 """

@@ -1,5 +1,5 @@
-"""Flight parameters: one mutable dataclass the lead can bind into the MAVLink parameter registry
-(the PX4 name each field maps to is in its comment). Units are in the field names."""
+"""Flight parameters: one mutable dataclass, bound into the MAVLink parameter registry under the PX4 name
+in each field's comment (`ParamRegistry.bind_flight`). Units are in the field names."""
 from __future__ import annotations
 
 import enum

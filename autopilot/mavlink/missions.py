@@ -8,6 +8,7 @@ navigator reports progress.
 """
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -103,8 +104,16 @@ class MissionProtocol:
 
     def _on_mission_item(self, g, msg) -> None:
         """Float MISSION_ITEM: stored in the integer form (deg × 1e7 for global frames)."""
+        if g.upload is None or msg.mission_type != g.upload.mission_type:
+            return
         scale = 1e7 if msg.frame in (mav.MAV_FRAME_GLOBAL, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT,
                                      mav.MAV_FRAME_GLOBAL_INT, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT) else 1e4
+        if not all(math.isfinite(v) and abs(v * scale) < 2**31 for v in (msg.x, msg.y)):  # int32 on the wire
+            g.upload = None
+            self.statustext(f"mission refused (item {msg.seq}): x/y is not a number in range; the stored one is kept",
+                            mav.MAV_SEVERITY_WARNING)
+            self._mission_ack(g, msg, mav.MAV_MISSION_INVALID_PARAM5_X, msg.mission_type)
+            return
         msg.x, msg.y = int(msg.x * scale), int(msg.y * scale)
         self._on_mission_item_int(g, msg)
 

@@ -170,7 +170,7 @@ class GcsServer(ParameterProtocol, CommandProtocol, MissionProtocol):
         self.ap.set_attitude_target(msg)
 
     def _on_set_position_target_local_ned(self, g: GcsLink, msg) -> None:
-        if msg.coordinate_frame not in (mav.MAV_FRAME_LOCAL_NED, mav.MAV_FRAME_LOCAL_OFFSET_NED):
+        if msg.coordinate_frame != mav.MAV_FRAME_LOCAL_NED:
             self.statustext(f"SET_POSITION_TARGET_LOCAL_NED: frame {msg.coordinate_frame} unsupported (use LOCAL_NED)",
                             mav.MAV_SEVERITY_WARNING)
             return
@@ -180,6 +180,11 @@ class GcsServer(ParameterProtocol, CommandProtocol, MissionProtocol):
         stack = self.ap.stack
         if stack.home is None:
             self.statustext("SET_POSITION_TARGET_GLOBAL_INT: no home yet", mav.MAV_SEVERITY_WARNING)
+            return
+        if msg.coordinate_frame not in (mav.MAV_FRAME_GLOBAL, mav.MAV_FRAME_GLOBAL_INT, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+                                        mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
+            self.statustext(f"SET_POSITION_TARGET_GLOBAL_INT: frame {msg.coordinate_frame} unsupported",
+                            mav.MAV_SEVERITY_WARNING)
             return
         alt = msg.alt + (stack.home.alt_m if msg.coordinate_frame in (
             mav.MAV_FRAME_GLOBAL_RELATIVE_ALT, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT) else 0.0)

@@ -364,4 +364,16 @@ def test_parameters_and_mission_survive_kill_9(spawn, private_storage):
         assert c.param_get("FTC_C2_P") == pytest.approx(2.64)
     finally:
         c.close()
-    assert (private_storage / "params.json").is_file()
+    assert "FTC_C2_P" not in (private_storage / "tri1" / "params.json").read_text()  # the reset reached the disk
+
+
+def test_a_float_mission_item_with_nan_coordinates_is_refused_and_the_vehicle_lives_on(vehicle):
+    start, state = vehicle
+    c = start()
+    c.mav.mission_count_send(1, 1, 1, 0)
+    assert c.wait_type("MISSION_REQUEST_INT", 2) is not None
+    c.mav.mission_item_send(1, 1, 0, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT, mav.MAV_CMD_NAV_WAYPOINT, 0, 1, 0, 0, 0, 0,
+                            math.nan, 8.5, 10.0, 0)
+    assert c.wait_type("MISSION_ACK", 2).type == mav.MAV_MISSION_INVALID_PARAM5_X
+    assert any("not a number" in t for t in c.statustexts)
+    assert c.param_get("FTC_C2_P") == pytest.approx(2.64) and state["ap"].p.poll() is None

@@ -192,3 +192,11 @@ def test_bad_plan_files_name_the_item(tmp_path, item, match):
     toml.write_text('name = "f"\nplant = "free"\nairframe = "tri1"\nmission_plan = "bad.plan"\n')
     with pytest.raises(ScenarioError, match=match):
         load_scenario(toml)
+
+
+def test_flight_parameters_are_known_to_scenarios():
+    """[params] meets the same registry the autopilot serves, flight parameters included."""
+    sc = scenario_from_dict({"name": "x", "params": {"RTL_RETURN_ALT": 8.0, "MPC_XY_CRUISE": 4.0}})
+    assert sc.params["RTL_RETURN_ALT"] == 8.0
+    with pytest.raises(ScenarioError, match=r"MPC_XY_CRUISE: 99 outside 0.1..30"):
+        scenario_from_dict({"name": "x", "params": {"MPC_XY_CRUISE": 99}})
