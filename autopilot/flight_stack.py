@@ -29,7 +29,7 @@ from .flight.navigator import NavTarget, StatusText, TargetKind
 from .flight.params import FlightParams
 from .geo import GeoPoint, ned_from_geodetic
 from .params import ParamRegistry, Settings
-from .position_estimator import GRAVITY_M_S2, PositionEstimator, PositionEstimatorParams, kinematic_acceleration_ned
+from .position_estimator import PositionEstimator, PositionEstimatorParams, kinematic_acceleration_ned
 
 POSITION_DIVIDER = 5  # position control and trajectory every 5th 2 ms step: 100 Hz
 COMMANDER_DIVIDER = 10  # commander and navigator: 50 Hz
@@ -68,6 +68,7 @@ class Outbox:
     texts: list[StatusText] = field(default_factory=list)
     items_reached: list[int] = field(default_factory=list)
     mission_current_changed: bool = False
+    state_changed: bool = False  # mode or arming: the heartbeat should go out now
 
 
 class FlightStack:
@@ -129,6 +130,7 @@ class FlightStack:
         self._baro_alt_m = math.nan
         self._target: NavTarget | None = None
         self._was_armed = False
+        self._last_armed = False
         self._mode = None
 
     # --- inputs -------------------------------------------------------------------------------------
@@ -231,7 +233,7 @@ class FlightStack:
     def _vehicle_status(self) -> VehicleStatus:
         truth = self.settings.estimator == 0
         pe = self.position_estimator
-        hover_n = self.profile.airframe.mass_kg * GRAVITY_M_S2
+        hover_n = self.profile.airframe.hover_thrust_n
         thrust = self.attitude_setpoint.thrust_n if self.armed else 0.0
         return VehicleStatus(
             self.time_s, self.position_ned, self.velocity_ned, self.position_valid(),
@@ -257,6 +259,8 @@ class FlightStack:
         self.outbox.texts.extend(out.texts)
         self.outbox.items_reached.extend(out.items_reached)
         self.outbox.mission_current_changed |= out.mission_current_changed
+        self.outbox.state_changed |= out.mode != self._mode or out.armed != self._last_armed
+        self._last_armed = out.armed
         if out.mode != self._mode:
             self._mode = out.mode
             self._target = None

@@ -13,7 +13,7 @@ import select
 import time
 
 from .control import CONTROLLERS, AttitudeSetpoint
-from .control.model import GRAVITY_M_S2, quat_to_euler
+from .control.model import quat_to_euler
 from .control.profiles import Profile
 from .daemon import DEFAULT_SPIN_US
 from .estimator import ESTIMATORS
@@ -64,7 +64,7 @@ class Autopilot:
         self.profile = profile
         self.settings = Settings(controller=CONTROLLERS.index(controller),
                                  estimator=ESTIMATORS.index(estimator),
-                                 hover_thrust_n=round(profile.airframe.mass_kg * GRAVITY_M_S2, 3))
+                                 hover_thrust_n=round(profile.airframe.hover_thrust_n, 3))
         self.stack = FlightStack(profile, self.settings)
         self.params = self.stack.make_registry()
         self.params.guards["CTL_MODE"] = lambda v: "disarm first to switch controllers" if self.armed else None

@@ -186,6 +186,11 @@ def statustext_messages(text: str, severity: int, text_id: int) -> list:
     return [mav.MAVLink_statustext_message(severity, chunk, text_id, seq) for seq, chunk in enumerate(chunks)]
 
 
+def clamp_int16(x: float) -> int:
+    """A scaled MAVLink int16 field (velocities in cm/s), saturated instead of overflowing the packer."""
+    return max(-32768, min(32767, int(round(x))))
+
+
 def safe_int(value: float, default: int = -1) -> int:
     """int() of a MAVLink float parameter; NaN, inf or absurd values become `default` instead of raising."""
     return int(value) if math.isfinite(value) and abs(value) < 2**31 else default

@@ -21,7 +21,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from autopilot.control import AttitudeSetpoint, load_profile, make_controller
-from autopilot.control.model import GRAVITY_M_S2
 from autopilot.daemon import DEFAULT_SPIN_US
 from autopilot.estimator import MahonyEstimator
 from autopilot.flight_stack import FlightStack
@@ -41,7 +40,8 @@ from .report import RunData, build_report, plan_from_items, report_runs
 # core keeps up with while the sim and the autopilot share the other (2-core CI machine).
 LOG_RATE_HZ = 100.0
 LOG_STREAMS = (mav.MAVLINK_MSG_ID_ATTITUDE, mav.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW, mav.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT,
-               mav.MAVLINK_MSG_ID_DEBUG_VECT, mav.MAVLINK_MSG_ID_ATTITUDE_TARGET, 115)
+               mav.MAVLINK_MSG_ID_DEBUG_VECT, mav.MAVLINK_MSG_ID_ATTITUDE_TARGET,
+               mav.MAVLINK_MSG_ID_HIL_STATE_QUATERNION)
 QUIET_STREAMS = (mav.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,)
 
 
@@ -314,7 +314,7 @@ def inprocess_setup(sc: Scenario):
     flight stack the registry is bound to."""
     profile = load_profile(sc.airframe)  # the controller's (parameters apply here) …
     plant = load_profile(sc.airframe).airframe  # … and the vehicle's own, as in SITL
-    thrust = sc.thrust_n if sc.thrust_n is not None else round(plant.mass_kg * GRAVITY_M_S2, 3)
+    thrust = sc.thrust_n if sc.thrust_n is not None else round(plant.hover_thrust_n, 3)
     stack = FlightStack(profile, Settings(hover_thrust_n=thrust))
     registry = stack.make_registry()
     for name, value in sc.params.items():

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 from autopilot.daemon import DEFAULT_SPIN_US
 from autopilot.geo import geodetic_from_ned
-from autopilot.mavio import UdpLink, mav, safe_int, statustext_messages, wait_readable
+from autopilot.mavio import UdpLink, clamp_int16, mav, safe_int, statustext_messages, wait_readable
 
 from .faults import Fault
 from .sensors import FIELDS_BARO, FIELDS_IMU_MAG
@@ -73,9 +73,6 @@ def _apply_sim_parameters(world: World, params: dict[str, SimParam]) -> None:
         world.battery.drain_factor = params["SIM_BAT_DRAIN"].value
 
 
-def _clamp16(x: float) -> int:
-    return max(-32768, min(32767, int(round(x))))
-
 
 def _gps_message(world: World, time_usec: int):
     g = world.read_gps()
@@ -86,8 +83,8 @@ def _gps_message(world: World, time_usec: int):
     return mav.MAVLink_hil_gps_message(
         time_usec, g.fix_type, int(round(g.lat_deg * 1e7)), int(round(g.lon_deg * 1e7)), int(round(g.alt_m * 1000)),
         min(UINT16_UNKNOWN - 1, int(round(g.eph_m * 100))), min(UINT16_UNKNOWN - 1, int(round(g.epv_m * 100))),
-        min(UINT16_UNKNOWN - 1, int(round(g.ground_speed_m_s * 100))), _clamp16(vn * 100), _clamp16(ve * 100),
-        _clamp16(vd * 100), int(round(g.course_deg * 100)) % 36000, g.satellites, 0, 0)
+        min(UINT16_UNKNOWN - 1, int(round(g.ground_speed_m_s * 100))), clamp_int16(vn * 100), clamp_int16(ve * 100),
+        clamp_int16(vd * 100), int(round(g.course_deg * 100)) % 36000, g.satellites, 0, 0)
 
 
 def _battery_message(world: World):
@@ -132,7 +129,7 @@ class SimServer:
             baro.pressure_alt_m, baro.temperature_c, fields, 0)
         state = mav.MAVLink_hil_state_quaternion_message(
             reading.time_usec, list(q), *omega, int(round(truth.lat_deg * 1e7)), int(round(truth.lon_deg * 1e7)),
-            int(round(truth.alt_m * 1000)), _clamp16(vn * 100), _clamp16(ve * 100), _clamp16(vd * 100),
+            int(round(truth.alt_m * 1000)), clamp_int16(vn * 100), clamp_int16(ve * 100), clamp_int16(vd * 100),
             0, 0, 0, 0, 0)
         data = sensor.pack(m) + state.pack(m)
         if w.gps_due():

@@ -95,7 +95,6 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 from autopilot.flight.mission import POSITION_COMMANDS, MissionItem, validate_mission
-from autopilot.control.model import GRAVITY_M_S2
 from autopilot.geo import GeoPoint, geodetic_from_ned, ned_from_geodetic
 from autopilot.mavio import mav
 
@@ -548,7 +547,7 @@ def _check_params(sc: Scenario, profile, source: str) -> None:
     from .link import sim_parameters
     from .world import World
 
-    registry = FlightStack(profile, Settings(hover_thrust_n=profile.airframe.mass_kg * GRAVITY_M_S2)).make_registry()
+    registry = FlightStack(profile, Settings(hover_thrust_n=profile.airframe.hover_thrust_n)).make_registry()
     sim_params = sim_parameters(World(profile.airframe, sc.world_config()))
     for name, value in sc.params.items():
         where = f"{source} [params] {name}"

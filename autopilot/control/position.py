@@ -213,7 +213,7 @@ class PositionController:
         if t_xy > t_xy_max:
             thrust[0], thrust[1] = thrust[0] / t_xy * t_xy_max, thrust[1] / t_xy * t_xy_max
         # anti-windup, horizontal: PX4's tracking on the acceleration the saturated thrust produces
-        hover_n = self.airframe.mass_kg * GRAVITY_M_S2
+        hover_n = self.airframe.hover_thrust_n
         produced = (thrust[0] * GRAVITY_M_S2 / hover_n, thrust[1] * GRAVITY_M_S2 / hover_n)
         if acc_sp[0] ** 2 + acc_sp[1] ** 2 > produced[0] ** 2 + produced[1] ** 2:
             limited = produced
@@ -244,7 +244,7 @@ class PositionController:
         norm = math.sqrt(specific[0] ** 2 + specific[1] ** 2 + specific[2] ** 2)
         body_z = (0.0, 0.0, 1.0) if norm < 1e-9 else (specific[0] / norm, specific[1] / norm, specific[2] / norm)
         body_z = limit_tilt(body_z, math.radians(g.tilt_max_deg))
-        hover_n = self.airframe.mass_kg * GRAVITY_M_S2
+        hover_n = self.airframe.hover_thrust_n
         collective = hover_n * (GRAVITY_M_S2 - acc_sp[2]) / GRAVITY_M_S2 / body_z[2]  # thrust that gives a_z
         collective = max(collective, self.thrust_limits_n()[0])
         return [-body_z[0] * collective, -body_z[1] * collective, -body_z[2] * collective]
@@ -262,7 +262,7 @@ class PositionController:
     def _safe_output(self) -> PositionOutput:
         """Level at the last yaw with hover thrust (within limits), state not advanced."""
         thr_min, thr_max, _ = self.thrust_limits_n()
-        hover = min(max(self.airframe.mass_kg * GRAVITY_M_S2, thr_min), thr_max)
+        hover = min(max(self.airframe.hover_thrust_n, thr_min), thr_max)
         if not math.isfinite(hover):
             hover = 0.0
         yaw = self.yaw_rad if math.isfinite(self.yaw_rad) else 0.0

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field, fields
 from importlib import resources
 from pathlib import Path
 
-from .model import hover_trim_tilt_rad
+from .model import GRAVITY_M_S2, hover_trim_tilt_rad
 
 
 class ProfileError(ValueError):
@@ -69,6 +69,11 @@ class Airframe:
     rotors: tuple[Rotor, ...] = field(default=(), metadata={"section": "rotors"})
     aero: Aero = field(default_factory=lambda: Aero(), metadata={"section": "aero"})
     battery: Battery | None = field(default=None, metadata={"section": "battery"})
+
+    @property
+    def hover_thrust_n(self) -> float:
+        """m g: the collective thrust that holds the vehicle's weight."""
+        return self.mass_kg * GRAVITY_M_S2
 
     @property
     def trim_tilt_rad(self) -> float:

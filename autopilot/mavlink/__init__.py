@@ -1,4 +1,4 @@
 """The autopilot's MAVLink side, one module per protocol (see `server.py`)."""
-from .server import GcsServer, MSG_HIL_STATE_QUATERNION
+from .server import GcsServer
 
-__all__ = ["GcsServer", "MSG_HIL_STATE_QUATERNION"]
+__all__ = ["GcsServer"]

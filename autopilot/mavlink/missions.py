@@ -147,7 +147,7 @@ class MissionProtocol:
     def flush_flight_events(self) -> None:
         """What the flight stack reported since the last step: texts, items reached, mission progress."""
         box = self.ap.stack.outbox
-        if not (box.texts or box.items_reached or box.mission_current_changed):
+        if not (box.texts or box.items_reached or box.mission_current_changed or box.state_changed):
             return
         for text in box.texts:
             self.statustext(text.text, text.severity)
@@ -155,7 +155,6 @@ class MissionProtocol:
             self.send_all(mav.MAVLink_mission_item_reached_message(seq))
         if box.mission_current_changed or box.items_reached:
             self.send_all(self._mission_current())
-        mode_changed = any(t.text.startswith("mode: ") or t.text.startswith("disarmed") for t in box.texts)
-        if mode_changed:
+        if box.state_changed:
             self.send_all(self.heartbeat())
-        box.texts, box.items_reached, box.mission_current_changed = [], [], False
+        box.texts, box.items_reached, box.mission_current_changed, box.state_changed = [], [], False, False

@@ -16,7 +16,7 @@ from . import telemetry
 from .commands import CommandProtocol
 from .missions import MissionProtocol
 from .parameters import ParameterProtocol
-from .telemetry import DEFAULT_STREAMS_HZ, MSG_HIL_STATE_QUATERNION
+from .telemetry import DEFAULT_STREAMS_HZ
 
 WALL_STREAMS_S = {mav.MAVLINK_MSG_ID_HEARTBEAT: 1.0, mav.MAVLINK_MSG_ID_SYS_STATUS: 1.0}
 CAPABILITIES = (mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mav.MAV_PROTOCOL_CAPABILITY_MISSION_INT
@@ -227,4 +227,3 @@ class GcsServer(ParameterProtocol, CommandProtocol, MissionProtocol):
                                                               list(reply)))
 
 
-__all__ = ["GcsServer", "GcsLink", "MSG_HIL_STATE_QUATERNION"]

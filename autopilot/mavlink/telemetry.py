@@ -10,9 +10,8 @@ import math
 
 from ..control.model import euler_to_quat
 from ..geo import geodetic_from_ned
-from ..mavio import mav
+from ..mavio import clamp_int16, mav
 
-MSG_HIL_STATE_QUATERNION = 115
 M = mav
 DEFAULT_STREAMS_HZ = {
     M.MAVLINK_MSG_ID_ATTITUDE: 50.0,
@@ -21,7 +20,7 @@ DEFAULT_STREAMS_HZ = {
     M.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT: 50.0,  # lambda1, lambda2, s_norm, tilt_cmd, sim_tilt
     M.MAVLINK_MSG_ID_DEBUG_VECT: 50.0,  # "forces_n": the controller's f1, f2, f3 (signed, N)
     M.MAVLINK_MSG_ID_ATTITUDE_TARGET: 0.0,
-    MSG_HIL_STATE_QUATERNION: 0.0,  # the sim's truth, relayed for logging
+    M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION: 0.0,  # the sim's truth, relayed for logging
     M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 10.0,
     M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 10.0,
     M.MAVLINK_MSG_ID_GPS_RAW_INT: 2.0,
@@ -46,10 +45,6 @@ FIX_NONE = 0
 
 def _i32(x: float) -> int:
     return max(-2**31, min(2**31 - 1, int(round(x))))
-
-
-def _i16(x: float) -> int:
-    return max(-32768, min(32767, int(round(x))))
 
 
 def sys_status(ap, fence_stored: bool):
@@ -186,7 +181,7 @@ def _global_position(ap):
     heading = int(round(math.degrees(s.eta[2]) % 360.0 * 100)) % 36000
     return M.MAVLink_global_position_int_message(_t_ms(ap), _i32(p.lat_deg * 1e7), _i32(p.lon_deg * 1e7),
                                                  _i32(p.alt_m * 1000), _i32(-s.position_ned[2] * 1000),
-                                                 _i16(v[0] * 100), _i16(v[1] * 100), _i16(v[2] * 100), heading)
+                                                 clamp_int16(v[0] * 100), clamp_int16(v[1] * 100), clamp_int16(v[2] * 100), heading)
 
 
 def _local_position(ap):
@@ -269,7 +264,7 @@ _BUILDERS = {
     M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: _servo_output_raw,
     M.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT: _named_values,
     M.MAVLINK_MSG_ID_DEBUG_VECT: _debug_vect,
-    MSG_HIL_STATE_QUATERNION: _truth,
+    M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION: _truth,
     M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: _global_position,
     M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: _local_position,
     M.MAVLINK_MSG_ID_GPS_RAW_INT: _gps_raw,
