@@ -17,21 +17,25 @@ def _step(link, sensor, controls=(0.05, 0.05, 0.1, 0.0)):
 
 
 def _fly(link, steps, controls_for=lambda k: (0.05 * (k % 7), 0.03, 0.1, 0.2)):
-    """Answer `steps` lockstep sensor packets; returns the truth states received."""
-    states = []
+    """Answer `steps` lockstep sensor packets; returns the truth states received, one per sim time.
+    A step the sim sends again (its reply came late: the sim re-sends after 0.1 s) is answered again."""
+    states: dict[int, tuple] = {}
     expected = None
     while len(states) < steps:
         msg = recv_until(link, lambda m: m.get_type() in ("HIL_SENSOR", "HIL_STATE_QUATERNION"), 5.0,
                          hello=HELLO if expected is None else None)
         assert msg is not None, f"no sensor packet after {len(states)} steps"
         if msg.get_type() == "HIL_STATE_QUATERNION":
-            states.append((msg.time_usec, tuple(msg.attitude_quaternion), msg.rollspeed, msg.pitchspeed,
-                           msg.yawspeed))
+            states[msg.time_usec] = (msg.time_usec, tuple(msg.attitude_quaternion), msg.rollspeed, msg.pitchspeed,
+                                     msg.yawspeed)
+            continue
+        if expected is not None and msg.time_usec == expected - 2000:
+            _step(link, msg, controls_for(len(states) - 1))  # the same step again: the same answer
             continue
         assert expected is None or msg.time_usec == expected, "lockstep: sim time advances one period per reply"
         _step(link, msg, controls_for(len(states)))
         expected = msg.time_usec + 2000
-    return states
+    return list(states.values())
 
 
 def test_lockstep_is_deterministic_over_udp(spawn, fake_autopilot, tmp_path):
