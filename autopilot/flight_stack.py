@@ -192,8 +192,12 @@ class FlightStack:
         if not self._was_armed:  # just armed: every loop starts from rest where the vehicle is
             self._was_armed = True
             self._restart_loops()
-        if self.mode not in ATTITUDE_MODES and self._steps % POSITION_DIVIDER == 1:
-            self._position_step(dt_s * POSITION_DIVIDER)
+        if self.mode not in ATTITUDE_MODES:
+            if self._steps % POSITION_DIVIDER == 1:
+                self._position_step(dt_s * POSITION_DIVIDER)
+            else:  # between position steps the set-point moves on at its feed-forward rate
+                sp = self.attitude_setpoint
+                sp.eta_rad = tuple(e + rate * dt_s for e, rate in zip(sp.eta_rad, sp.eta_dot_rad_s))
         sp = self._attitude_setpoint()
         self.output = self.controller.step(self.eta, self.omega, sp, dt_s)
         return self.output
@@ -285,12 +289,12 @@ class FlightStack:
             if target != self._target:
                 self._follow(target)
                 self._target = target
-            sp = self.trajectory.step(dt_s)
+            sp = self.trajectory.step(dt_s, -self.position_ned[2])  # height above home
             if mode is FlightMode.ALTCTL:  # no sticks: hold altitude, zero horizontal velocity
                 sp = PositionSetpoint((math.nan, math.nan, sp.position_ned[2]), (0.0, 0.0, math.nan),
                                       NAN3, sp.yaw_rad)
         self.position_setpoint = sp
-        out = self.position_controller.step(self.position_ned, self.velocity_ned, sp, dt_s)
+        out = self.position_controller.step(self.position_ned, self.velocity_ned, sp, dt_s, yaw_now_rad=self.eta[2])
         self.attitude_setpoint = out.attitude
 
     def _follow(self, target: NavTarget | None) -> None:

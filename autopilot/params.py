@@ -153,6 +153,13 @@ class ParamRegistry:
                           ("MPC_ACC_DOWN_MAX", "acc_down_m_s2"), ("MPC_JERK_AUTO", "jerk_m_s3"),
                           ("MPC_Z_V_AUTO_UP", "max_vel_up_m_s"), ("MPC_Z_V_AUTO_DN", "max_vel_down_m_s")):
             self._add(name, limits, key, 0.01, 100, doc="trajectory limits (PX4 MPC_*), SI units")
+        for name, key, doc in (("MPC_LAND_ALT1", "land_alt1_m", "landing: slow down below this height, m"),
+                               ("MPC_LAND_ALT2", "land_alt2_m", "landing: at the land speed below this height, m"),
+                               ("MPC_LAND_ALT3", "land_alt3_m", "landing: crawl below this height, m"),
+                               ("MPC_LAND_CRWL", "land_crawl_m_s", "landing: crawl speed to touchdown, m/s")):
+            self._add(name, limits, key, 0.0, 100, doc=doc)
+        self._add("MPC_YAWRAUTO_MAX", limits, "yaw_rate_max_deg_s", 1, 360,
+                  doc="auto modes: the yaw set-point's turn rate limit, deg/s")
 
     def _add(self, name, owner, key, lo, hi, integer=False, doc=""):
         assert len(name) <= 16 and name not in self.params, name

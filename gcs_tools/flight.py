@@ -21,7 +21,7 @@ from autopilot.control import CONTROLLERS
 from autopilot.estimator import ESTIMATORS
 from autopilot.flight.mission import MissionItem
 from autopilot.flight_stack import BatteryReading, FlightStack, GpsFix
-from autopilot.geo import GeoPoint, geodetic_from_ned
+from autopilot.geo import GeoPoint, geodetic_from_ned, ned_from_geodetic
 from sim.link import BATTERY_EVERY_STEPS
 from sim.scenario import Scenario
 from sim.world import World
@@ -53,6 +53,14 @@ def feed(world: World, stack: FlightStack) -> None:
     b = world.battery
     if b is not None and world.steps % BATTERY_EVERY_STEPS == 0:
         stack.on_battery(BatteryReading(b.voltage_v, b.current_a, b.remaining_pct, b.consumed_mah))
+
+
+def _estimate_in(stack: FlightStack, home: GeoPoint) -> tuple[float, float, float]:
+    """The autopilot's position about `home` (the plan's), through the geodetic point it would report
+    in GLOBAL_POSITION_INT: its own NED origin is its first GPS fix, not the sim's home."""
+    if stack.home is None:
+        return math.nan, math.nan, math.nan
+    return ned_from_geodetic(geodetic_from_ned(stack.position_ned, stack.home), home)
 
 
 def _texts(result) -> str:
@@ -101,7 +109,7 @@ def fly_mission_inprocess(sc: Scenario, controller: str) -> tuple[RunData, float
         if world.steps % RECORD_EVERY == 0:
             sp = stack.attitude_setpoint
             rows.append((world.t_s, *world.position_ned(), *world.quaternion(), *world.eta(), *sp.eta_rad,
-                         *stack.position_ned, *(out.forces_n if out else (0.0, 0.0, 0.0)),
+                         *_estimate_in(stack, world.config.home), *(out.forces_n if out else (0.0, 0.0, 0.0)),
                          math.degrees(out.tilt_cmd_rad) if out else 0.0, math.degrees(world.servo_rad)))
         if started and airborne and not stack.armed:
             break

@@ -95,7 +95,11 @@ class FlightTrace:
     items_reached: list[tuple[float, int]]  # (sim time, seq) of MISSION_ITEM_REACHED
     touchdown_speeds_m_s: list[float]
     completed: bool  # the last item reached, and the vehicle ended landed and disarmed
-    estimate: tuple[np.ndarray, np.ndarray] | None = None  # (t, (M, 3) NED) from the autopilot
+    estimate: tuple[np.ndarray, np.ndarray] | None = None  # (t, (M, 3) NED about the plan's home): the
+    # autopilot's own position, from its geodetic estimate (so the frame is the plan's, whatever home it chose)
+
+
+LEAVE_TAKEOFF_M = 1.0  # cruise begins once the vehicle is this far from the takeoff point
 
 
 def plan_from_items(items: list[MissionItem], home: GeoPoint) -> FlightPlan:
@@ -162,28 +166,67 @@ def cruise_window(plan: FlightPlan, items_reached: list[tuple[float, int]]) -> t
     return start, end
 
 
-def flight_metrics(trace: FlightTrace, plan: FlightPlan) -> dict:
-    """DESIGN §8's flight keys; None where the flight never reached the phase a number needs."""
+def flight_cruise_window(trace: FlightTrace, plan: FlightPlan) -> tuple[float, float] | None:
+    """`cruise_window`, begun when the vehicle has left the takeoff point (LEAVE_TAKEOFF_M along the first
+    leg): the takeoff item counts as reached NAV_MC_ALT_RAD below its height, and the climb's end is not cruise."""
     window = cruise_window(plan, trace.items_reached)
+    if window is None or not len(plan.path_ned_m):
+        return window
+    t, pos = trace.t_s, trace.position_ned_m
+    start = plan.path_ned_m[0, :2]
+    away = (t >= window[0]) & (t <= window[1]) & (np.hypot(pos[:, 0] - start[0], pos[:, 1] - start[1])
+                                                  >= LEAVE_TAKEOFF_M)
+    return (float(t[np.argmax(away)]), window[1]) if away.any() else window
+
+
+def flight_metrics(trace: FlightTrace, plan: FlightPlan) -> dict:
+    """DESIGN §8's flight keys, and the same seen from the autopilot's estimate: its cross-track (what the
+    control achieved) and the navigation error |estimate − truth| (what the sensors let it know); the true
+    cross-track is about their sum. None where the flight never reached the phase a number needs."""
+    window = flight_cruise_window(trace, plan)
     result = {"completed": bool(trace.completed), "cruise_window_s": list(window) if window else None,
-              "cross_track_rms_m": None, "cross_track_max_m": None, "altitude_error_max_m": None}
+              "cross_track_rms_m": None, "cross_track_max_m": None, "altitude_error_max_m": None,
+              "cross_track_estimate_rms_m": None, "cross_track_estimate_max_m": None,
+              "altitude_error_estimate_max_m": None, "navigation_error_rms_m": None,
+              "navigation_error_max_m": None}
     pos = trace.position_ned_m
     if window is not None:
         cruise = (trace.t_s >= window[0]) & (trace.t_s <= window[1])
         if cruise.any():
             dist, down = distance_to_polyline(pos[cruise, :2], plan.path_ned_m)
-            result["cross_track_rms_m"] = round(float(np.sqrt((dist ** 2).mean())), 4)
+            result["cross_track_rms_m"] = _rms(dist)
             result["cross_track_max_m"] = round(float(dist.max()), 4)
             result["altitude_error_max_m"] = round(float(np.abs(pos[cruise, 2] - down).max()), 4)
+        if trace.estimate is not None and len(trace.t_s) > 1:
+            t_est, est = trace.estimate
+            inside = (t_est >= window[0]) & (t_est <= window[1])
+            if inside.any():
+                dist, down = distance_to_polyline(est[inside, :2], plan.path_ned_m)
+                result["cross_track_estimate_rms_m"] = _rms(dist)
+                result["cross_track_estimate_max_m"] = round(float(dist.max()), 4)
+                result["altitude_error_estimate_max_m"] = round(float(np.abs(est[inside, 2] - down).max()), 4)
+                true_ne = np.column_stack([np.interp(t_est[inside], trace.t_s, pos[:, i]) for i in range(2)])
+                nav = np.hypot(*(est[inside, :2] - true_ne).T)
+                result["navigation_error_rms_m"] = _rms(nav)
+                result["navigation_error_max_m"] = round(float(nav.max()), 4)
     landing = None
     if plan.land_ne_m is not None and len(pos):
         landing = round(float(np.hypot(pos[-1, 0] - plan.land_ne_m[0], pos[-1, 1] - plan.land_ne_m[1])), 4)
     result["landing_error_m"] = landing
+    result["landing_error_estimate_m"] = None
+    if plan.land_ne_m is not None and trace.estimate is not None and len(trace.estimate[0]):
+        last = trace.estimate[1][-1]
+        result["landing_error_estimate_m"] = round(float(np.hypot(last[0] - plan.land_ne_m[0],
+                                                                  last[1] - plan.land_ne_m[1])), 4)
     speeds = trace.touchdown_speeds_m_s
     result["touchdown_speed_m_s"] = round(float(max(speeds)), 4) if speeds else None
     result["touchdowns"] = len(speeds)
     result["max_tilt_deg"] = round(float(trace.tilt_deg.max()), 4) if len(trace.tilt_deg) else None
     return result
+
+
+def _rms(x: np.ndarray) -> float:
+    return round(float(np.sqrt((np.asarray(x) ** 2).mean())), 4)
 
 
 def tilt_deg(quaternions) -> np.ndarray:
@@ -195,7 +238,7 @@ def tilt_deg(quaternions) -> np.ndarray:
 
 def flight_from_messages(msgs: dict, plan: FlightPlan, items_reached: list[tuple[float, int]]) -> FlightTrace:
     """A SITL flight from its log: truth from HIL_STATE_QUATERNION (lat/lon degE7, alt mm AMSL), the
-    estimate from LOCAL_POSITION_NED, touchdowns from the sim, the end state from HEARTBEAT and
+    estimate from GLOBAL_POSITION_INT, touchdowns from the sim, the end state from HEARTBEAT and
     EXTENDED_SYS_STATE. MISSION_ITEM_REACHED carries no time: the runner stamps it (`items_reached`)."""
     truth = msgs.get("HIL_STATE_QUATERNION", [])
     t = np.array([m["time_usec"] for m in truth], dtype=float) / 1e6
@@ -203,9 +246,10 @@ def flight_from_messages(msgs: dict, plan: FlightPlan, items_reached: list[tuple
                     for m in truth], dtype=float).reshape(-1, 3)
     tilt = tilt_deg([m["attitude_quaternion"] for m in truth])
     order = np.argsort(t, kind="stable")
-    local = msgs.get("LOCAL_POSITION_NED", [])
-    estimate = (np.array([m["time_boot_ms"] for m in local], dtype=float) / 1e3,
-                np.array([[m["x"], m["y"], m["z"]] for m in local], dtype=float)) if local else None
+    fused = msgs.get("GLOBAL_POSITION_INT", [])
+    estimate = (np.array([m["time_boot_ms"] for m in fused], dtype=float) / 1e3,
+                np.array([ned_from_geodetic(GeoPoint(m["lat"] * 1e-7, m["lon"] * 1e-7, m["alt"] * 1e-3), plan.home)
+                          for m in fused], dtype=float).reshape(-1, 3)) if fused else None
     speeds = [m["value"] for m in msgs.get("NAMED_VALUE_FLOAT", []) if m["name"] == "touchdown"]
     if not speeds:  # the sim's STATUSTEXT says the same where the autopilot does not relay the value
         speeds = [float(x.group(1)) for x in (_TOUCHDOWN_RE.search(m["text"]) for m in msgs.get("STATUSTEXT", []))
@@ -401,11 +445,11 @@ def _m(x, unit: str = "m") -> str:
 
 
 def flight_markdown(results: dict) -> str:
-    """The flight section: one line of numbers per run."""
+    """The flight section: one line of numbers per run, true and as the autopilot saw it."""
     lines = ["## Flight", "",
              "True position against the mission's plan. Cross-track = horizontal distance to the planned "
-             "polyline, altitude error = vertical distance to the leg's height, both in cruise (takeoff "
-             "item reached → land item started); landing error horizontal, at the end, to the planned land "
+             "polyline, altitude error = vertical distance to the leg's height, both in cruise (from leaving the "
+             "takeoff point to the land item's start); landing error horizontal, at the end, to the planned land "
              "point.", "",
              "| run | completed | cross-track RMS | cross-track max | altitude error max | landing error "
              "| touchdown speed | max tilt |", "|---|---|---|---|---|---|---|---|"]
@@ -414,6 +458,21 @@ def flight_markdown(results: dict) -> str:
         lines.append(f"| {name} | {'yes' if f['completed'] else 'no'} | {_m(f['cross_track_rms_m'])} | "
                      f"{_m(f['cross_track_max_m'])} | {_m(f['altitude_error_max_m'])} | {_m(f['landing_error_m'])} | "
                      f"{_m(f['touchdown_speed_m_s'], 'm/s')} | {_m(f['max_tilt_deg'], '°')} |")
+    if any(r["flight"].get("navigation_error_rms_m") is not None for r in results.values()):
+        lines += ["", "The same cruise split in two: the cross-track of the autopilot's own position estimate "
+                  "(what its control achieved) and the navigation error |estimate − truth| (what its sensors "
+                  "let it know: a GPS error no GPS-only autopilot can see). The true cross-track is about their "
+                  "sum.", "",
+                  "| run | cross-track RMS (estimate) | cross-track max (estimate) | altitude error max (estimate) "
+                  "| landing error (estimate) | navigation error RMS | navigation error max |",
+                  "|---|---|---|---|---|---|---|"]
+        for name, r in results.items():
+            f = r["flight"]
+            lines.append(f"| {name} | {_m(f.get('cross_track_estimate_rms_m'))} | "
+                         f"{_m(f.get('cross_track_estimate_max_m'))} | {_m(f.get('altitude_error_estimate_max_m'))} | "
+                         f"{_m(f.get('landing_error_estimate_m'))} | "
+                         f"{_m(f.get('navigation_error_rms_m'))} | "
+                         f"{_m(f.get('navigation_error_max_m'))} |")
     lines.append("")
     for name, r in results.items():
         f = r["flight"]
@@ -463,7 +522,7 @@ def flight_figures(runs: list[RunData], plan: FlightPlan, out_dir: Path) -> list
         if tr.estimate is not None:
             ax.plot(tr.estimate[0], -tr.estimate[1][:, 2], ":", color=line.get_color(), linewidth=0.9,
                     label=f"{run.name} (estimate)")
-        window = cruise_window(plan, tr.items_reached)
+        window = flight_cruise_window(tr, plan)
         if window:
             ax.axvspan(*window, color=line.get_color(), alpha=0.08, label=f"{run.name} cruise")
     ax.set_xlabel("sim time t (s)")

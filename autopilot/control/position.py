@@ -57,6 +57,8 @@ class PositionSetpoint:
     velocity_ned: Vec3 = NAN3
     acceleration_ned: Vec3 = NAN3
     yaw_rad: float = math.nan  # NaN: keep the last yaw commanded
+    jerk_ned: Vec3 = NAN3  # of the reference: feeds the attitude-rate feed-forward
+    yaw_rate_rad_s: float = math.nan
 
 
 @dataclass(slots=True)
@@ -134,11 +136,32 @@ def rotation_to_euler(r) -> Vec3:
     return phi, theta, psi
 
 
-def thrust_to_attitude(thrust_ned_n: Vec3, yaw_rad: float) -> AttitudeSetpoint:
-    """Thrust vector (N, NED) and yaw -> Euler attitude with body z = −thrust direction, thrust = |vector|."""
+def tilt_rate_feedforward(acc_ned: Vec3, jerk_ned: Vec3, yaw_rad: float, h_s: float = 0.01) -> tuple[float, float]:
+    """(φ̇, θ̇) of the attitude whose body z points along −(a − g) while a changes at `jerk_ned`: the
+    Euler rates an attitude law needs as η̇_d to follow the trajectory without lag (differential flatness,
+    by a forward difference of `h_s` on the noise-free reference jerk)."""
+    def tilt(a):
+        body_z = (-a[0], -a[1], GRAVITY_M_S2 - a[2])
+        roll, pitch, _ = rotation_to_euler(bodyz_to_rotation(body_z, yaw_rad))
+        return roll, pitch
+
+    r0, p0 = tilt(acc_ned)
+    r1, p1 = tilt(tuple(acc_ned[i] + jerk_ned[i] * h_s for i in range(3)))
+    return (r1 - r0) / h_s, (p1 - p0) / h_s
+
+
+def thrust_to_attitude(thrust_ned_n: Vec3, yaw_rad: float, tilt_yaw_rad: float = math.nan) -> AttitudeSetpoint:
+    """Thrust vector (N, NED) and yaw -> Euler attitude with body z = −thrust direction, thrust = |vector|.
+
+    With `tilt_yaw_rad` (the vehicle's yaw now), roll and pitch are those that point body z along the
+    thrust at that yaw, and yaw is the set-point: an Euler-angle attitude law then tilts the right way
+    while it is still turning to the yaw set-point (PX4's quaternion law gets this from its tilt priority)."""
     thrust = math.sqrt(thrust_ned_n[0] ** 2 + thrust_ned_n[1] ** 2 + thrust_ned_n[2] ** 2)
     body_z = (-thrust_ned_n[0], -thrust_ned_n[1], -thrust_ned_n[2])
-    return AttitudeSetpoint(rotation_to_euler(bodyz_to_rotation(body_z, yaw_rad)), thrust_n=thrust)
+    if not math.isfinite(tilt_yaw_rad):
+        return AttitudeSetpoint(rotation_to_euler(bodyz_to_rotation(body_z, yaw_rad)), thrust_n=thrust)
+    roll, pitch, _ = rotation_to_euler(bodyz_to_rotation(body_z, tilt_yaw_rad))
+    return AttitudeSetpoint((roll, pitch, yaw_rad), thrust_n=thrust)
 
 
 class PositionController:
@@ -162,9 +185,10 @@ class PositionController:
         return g.thrust_min_frac * full, g.thrust_max_frac * full, g.thrust_xy_margin_frac * full
 
     def step(self, position_ned: Vec3, velocity_ned: Vec3, sp: PositionSetpoint, dt_s: float,
-             accel_ned: Vec3 | None = None) -> PositionOutput:
+             accel_ned: Vec3 | None = None, yaw_now_rad: float = math.nan) -> PositionOutput:
         """One cascade step. `accel_ned` (an estimate of v̇) feeds the D term; without it v is
-        differentiated and low-passed at `vel_d_lp_hz` (PX4 MPC_VELD_LP)."""
+        differentiated and low-passed at `vel_d_lp_hz` (PX4 MPC_VELD_LP). `yaw_now_rad`, the vehicle's
+        yaw: roll and pitch are computed at it (`thrust_to_attitude`)."""
         if math.isfinite(sp.yaw_rad):
             yaw = sp.yaw_rad
         else:
@@ -223,7 +247,9 @@ class PositionController:
         for i in range(2):
             vel_err[i] -= arw_gain * (acc_sp[i] - limited[i])
 
-        attitude = thrust_to_attitude((thrust[0], thrust[1], thrust[2]), yaw)
+        attitude = thrust_to_attitude((thrust[0], thrust[1], thrust[2]), yaw, yaw_now_rad)
+        attitude.eta_dot_rad_s = self._rate_feedforward(acc_sp, thrust, sp, yaw_now_rad if math.isfinite(yaw_now_rad)
+                                                        else yaw)
         out = PositionOutput(attitude, (_nan_to_zero(vel_sp[0]), _nan_to_zero(vel_sp[1]), _nan_to_zero(vel_sp[2])),
                              (acc_sp[0], acc_sp[1], acc_sp[2]), (thrust[0], thrust[1], thrust[2]))
         values = (*attitude.eta_rad, attitude.thrust_n, *out.thrust_ned_n, *out.acceleration_sp_ned,
@@ -248,6 +274,19 @@ class PositionController:
         collective = hover_n * (GRAVITY_M_S2 - acc_sp[2]) / GRAVITY_M_S2 / body_z[2]  # thrust that gives a_z
         collective = max(collective, self.thrust_limits_n()[0])
         return [-body_z[0] * collective, -body_z[1] * collective, -body_z[2] * collective]
+
+    def _rate_feedforward(self, acc_sp, thrust, sp: PositionSetpoint, yaw_rad: float) -> Vec3:
+        """η̇_d from the reference's jerk while the thrust vector is the unsaturated one; yaw rate as set."""
+        yaw_rate = sp.yaw_rate_rad_s if math.isfinite(sp.yaw_rate_rad_s) else 0.0
+        jerk = sp.jerk_ned
+        if not all(math.isfinite(j) for j in jerk):
+            return 0.0, 0.0, yaw_rate
+        wanted = (acc_sp[0], acc_sp[1], acc_sp[2] - GRAVITY_M_S2)  # the direction of the unlimited thrust
+        norms = math.sqrt(sum(w * w for w in wanted)) * math.sqrt(sum(t * t for t in thrust))
+        if norms < 1e-9 or sum(w * t for w, t in zip(wanted, thrust)) / norms < math.cos(math.radians(1.0)):
+            return 0.0, 0.0, yaw_rate  # tilt or thrust limited: the reference is not what is flown
+        roll_rate, pitch_rate = tilt_rate_feedforward(tuple(acc_sp), jerk, yaw_rad)
+        return roll_rate, pitch_rate, yaw_rate
 
     def _velocity_derivative(self, velocity_ned: Vec3, dt_s: float) -> list[float]:
         prev = self._vel_prev

@@ -5,6 +5,9 @@ three coordinates is a 1-D jerk-limited generator (`jerk_limited_step`): the alo
 the leg's length and stops, the two cross-track ones go to 0. A leg started from rest on its line
 (or moving along it) has zero cross-track state, so the set-point stays exactly on the line; a leg
 started while moving across it brings the cross-track motion smoothly to zero instead of jumping.
+A leg that starts where the one being flown ends is queued: the current leg is flown to its end
+point and the next starts from rest there, so the set-point follows a polyline exactly and never
+cuts a corner (the acceptance radius only decides when the navigator plans the next leg).
 
 Each step applies a constant jerk over dt (exact integration), chosen as the largest of a few
 candidates after which a maximal braking manoeuvre still stops at the target and the speed can
@@ -21,6 +24,7 @@ from .position import PositionSetpoint
 
 SNAP_M = 1e-4  # closer than this to the target and (almost) at rest: the set-point is the target
 SNAP_M_S = 1e-3
+CHAIN_M = 1e-3  # a new leg starting this close to the current leg's end is flown after it
 
 
 @dataclass
@@ -35,6 +39,30 @@ class TrajectoryLimits:
     acc_down_m_s2: float = 3.0  # MPC_ACC_DOWN_MAX
     jerk_m_s3: float = 4.0  # MPC_JERK_AUTO
     land_speed_m_s: float = 0.7  # MPC_LAND_SPEED
+    yaw_rate_max_deg_s: float = 45.0  # MPC_YAWRAUTO_MAX: the yaw set-point turns at most this fast
+    land_alt1_m: float = 10.0  # MPC_LAND_ALT1: below this height the descent slows …
+    land_alt2_m: float = 5.0  # MPC_LAND_ALT2: … to the land speed at this height
+    land_alt3_m: float = 1.0  # MPC_LAND_ALT3: below this, the crawl speed to touchdown
+    land_crawl_m_s: float = 0.3  # MPC_LAND_CRWL
+
+
+def land_descent_speed(height_m: float, limits: TrajectoryLimits) -> float:
+    """PX4's landing speed schedule by height above the ground: MPC_Z_V_AUTO_DN above ALT1, linear down to
+    MPC_LAND_SPEED at ALT2, MPC_LAND_CRWL below ALT3. PX4 crawls only with a distance sensor; here the
+    height is above home (the field is taken to be at home's altitude), and an unknown height (NaN)
+    descends at the land speed."""
+    land = min(limits.land_speed_m_s, limits.max_vel_down_m_s)
+    if not math.isfinite(height_m):
+        return land
+    if height_m <= limits.land_alt3_m:
+        return min(land, limits.land_crawl_m_s)
+    fast = max(land, limits.max_vel_down_m_s)
+    if height_m >= limits.land_alt1_m:
+        return fast
+    if height_m <= limits.land_alt2_m or limits.land_alt1_m <= limits.land_alt2_m:
+        return land
+    k = (height_m - limits.land_alt2_m) / (limits.land_alt1_m - limits.land_alt2_m)
+    return land + k * (fast - land)
 
 
 def braking_distance_rest(v: float, a_max: float, j_max: float) -> float:
@@ -107,6 +135,11 @@ def _sub(a: Vec3, b: Vec3) -> Vec3:
     return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
 
 
+def _distance(a: Vec3, b: Vec3) -> float:
+    d = _sub(a, b)
+    return math.sqrt(_dot(d, d))
+
+
 def _dot(a: Vec3, b: Vec3) -> float:
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
@@ -131,7 +164,9 @@ class Trajectory:
         self.limits = limits or TrajectoryLimits()
         self.mode = "hold"
         self.speed_m_s = self.limits.cruise_m_s
-        self.yaw_rad = yaw_rad
+        self.yaw_rad = yaw_rad  # the yaw asked for (NaN: keep); the set-point turns to it at the yaw-rate limit
+        self.yaw_sp_rad = yaw_rad
+        self._next: tuple | None = None  # (end, speed, yaw) of the leg queued after the current one
         self._set_frame(position_ned, position_ned, position_ned, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
 
     # --- state -------------------------------------------------------------------------------
@@ -159,7 +194,13 @@ class Trajectory:
     def start_leg(self, end_ned: Vec3, speed_m_s: float | None = None, start_ned: Vec3 | None = None,
                   yaw_rad: float = math.nan) -> None:
         """Fly the line start -> end (start defaults to the current set-point) and stop at the end.
-        The set-point carries on from its current position, velocity and acceleration."""
+        The set-point carries on from its current position, velocity and acceleration; a leg that
+        starts at the end of the leg being flown waits until that end is reached."""
+        if (start_ned is not None and self.mode == "leg" and not self.arrived
+                and _distance(start_ned, self.end_ned) <= CHAIN_M):
+            self._next = (end_ned, speed_m_s, yaw_rad)
+            return
+        self._next = None
         if speed_m_s is not None:
             self.set_speed(speed_m_s)
         start = self.position_ned() if start_ned is None else start_ned
@@ -169,7 +210,7 @@ class Trajectory:
     def reset(self, position_ned: Vec3, velocity_ned: Vec3 = (0.0, 0.0, 0.0), yaw_rad: float = math.nan) -> None:
         """Start over from the vehicle's own state (arming, a switch into a position mode in flight):
         from its position and velocity, braking to a hold."""
-        self.mode, self.yaw_rad = "hold", yaw_rad
+        self.mode, self.yaw_rad, self.yaw_sp_rad, self._next = "hold", yaw_rad, yaw_rad, None
         self._set_frame(position_ned, position_ned, position_ned, velocity_ned, (0.0, 0.0, 0.0))
         if any(velocity_ned):
             self.hold()
@@ -178,6 +219,8 @@ class Trajectory:
         """DO_CHANGE_SPEED: the new cruise speed along the leg, effective on the next step."""
         if math.isfinite(speed_m_s) and speed_m_s > 0.0:
             self.speed_m_s = speed_m_s
+            if self._next is not None:
+                self._next = (self._next[0], speed_m_s, self._next[2])
 
     def hold(self) -> None:
         """Brake to rest (jerk-limited) along the current motion and hold where it stops."""
@@ -190,7 +233,7 @@ class Trajectory:
             along_a = max(-a_max, min(a_max, _dot(acc, u)))
             d = stopping_distance(speed, along_a, a_max, j_max)
             end = (p[0] + d * u[0], p[1] + d * u[1], p[2] + d * u[2])
-        self.mode = "hold"
+        self.mode, self._next = "hold", None
         self._set_frame(p, end, p, v, acc)
 
     def land(self, speed_m_s: float | None = None, at_ned: Vec3 | None = None) -> None:
@@ -201,26 +244,46 @@ class Trajectory:
         p = self.position_ned()
         if at_ned is not None and math.isfinite(at_ned[0]) and math.isfinite(at_ned[1]):
             p = (at_ned[0], at_ned[1], p[2])
-        self.mode = "land"
+        self.mode, self._next = "land", None
         self._set_frame(p, (p[0], p[1], p[2] + 1.0), p, self.velocity_ned(), self.acceleration_ned())
 
-    def step(self, dt_s: float) -> PositionSetpoint:
+    def step(self, dt_s: float, height_m: float = math.nan) -> PositionSetpoint:
+        """`height_m`: above the ground, for the landing speed schedule (`land_descent_speed`)."""
+        if self._next is not None and self.arrived:
+            end, speed, yaw = self._next
+            self.start_leg(end, speed, self.end_ned, yaw)
         lim = self.limits
         caps = [self._axis_limits(axis) for axis in (self.u, self.e1, self.e2)]
-        cruise = self.speed_m_s if self.mode != "land" else min(lim.land_speed_m_s, lim.max_vel_down_m_s)
+        cruise = self.speed_m_s if self.mode != "land" else land_descent_speed(height_m, lim)
         scale = 1.0
         if any(self._p[1:] + self._v[1:] + self._a[1:]):  # moving across too: keep the vector norms in limits
             scale = 1.0 / math.sqrt(3.0)
         targets = (self.length_m if self.mode != "land" else self._p[0] + 1e6, 0.0, 0.0)
+        jerk = [0.0, 0.0, 0.0]
         for i in range(3):
             v_max, a_max, j_max = caps[i]
-            self._p[i], self._v[i], self._a[i], _ = jerk_limited_step(
+            self._p[i], self._v[i], self._a[i], jerk[i] = jerk_limited_step(
                 self._p[i], self._v[i], self._a[i], targets[i], min(v_max, cruise), a_max * scale, j_max * scale,
                 dt_s)
         pos = self.position_ned()
         if self.mode == "land":
             pos = (pos[0], pos[1], math.nan)
-        return PositionSetpoint(pos, self.velocity_ned(), self.acceleration_ned(), self.yaw_rad)
+        yaw_rate = self._turn_yaw(dt_s)
+        return PositionSetpoint(pos, self.velocity_ned(), self.acceleration_ned(), self.yaw_sp_rad,
+                                self._to_ned(jerk, self.origin, False), yaw_rate)
+
+    def _turn_yaw(self, dt_s: float) -> float:
+        """Move the yaw set-point towards the asked yaw at MPC_YAWRAUTO_MAX; returns its rate."""
+        if not math.isfinite(self.yaw_rad):
+            return 0.0
+        if not math.isfinite(self.yaw_sp_rad):
+            self.yaw_sp_rad = self.yaw_rad
+            return 0.0
+        error = math.remainder(self.yaw_rad - self.yaw_sp_rad, 2.0 * math.pi)
+        step = max(0.0, math.radians(self.limits.yaw_rate_max_deg_s)) * dt_s
+        turn = max(-step, min(step, error))
+        self.yaw_sp_rad = math.remainder(self.yaw_sp_rad + turn, 2.0 * math.pi)
+        return turn / dt_s if dt_s > 0.0 else 0.0
 
     # --- frame -------------------------------------------------------------------------------
     def _set_frame(self, start: Vec3, end: Vec3, p: Vec3, v: Vec3, a: Vec3) -> None:

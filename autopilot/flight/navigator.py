@@ -114,6 +114,7 @@ class Navigator:
         self._replan = False
         self._takeoff_height_m: float | None = None
         self._reposition: tuple | None = None
+        self._last_point: tuple | None = None  # where the last leg or climb of this mode ended: the next leg's start
         self._out: NavOutput | None = None
 
     # --- inputs between steps ---
@@ -210,6 +211,7 @@ class Navigator:
     def _enter(self, mode: FlightMode, state: NavState) -> None:
         p = state.position_ned_m
         self._steps = []
+        self._last_point = None
         if mode is FlightMode.AUTO_LOITER:
             if self._reposition is not None:
                 self._steps = self._plan_reposition(state)
@@ -240,6 +242,8 @@ class Navigator:
             if not self._reached(step, state):
                 return
             self._steps.pop(0)
+            if step.target.kind in (TargetKind.LEG, TargetKind.TAKEOFF, TargetKind.HOLD):
+                self._last_point = step.target.to_ned_m
             if not self._steps:
                 self._steps_done(state)
 
@@ -314,7 +318,10 @@ class Navigator:
         self._steps = [] if state.landed else [_Step(self._hold(state.position_ned_m), math.inf)]
 
     def _plan_item(self, item: MissionItem, state: NavState) -> list[_Step]:
+        """A mission leg is the line from the previous item's point to this one's (PX4 flies the line
+        between waypoints), not from wherever the vehicle was when the previous one was accepted."""
         p, cmd = state.position_ned_m, item.command
+        start = self._last_point if self._last_point is not None and not state.landed else p
         if cmd == mav.MAV_CMD_NAV_TAKEOFF:
             return [self._climb(p, item_ned(item, self.home)[2])]
         if cmd == mav.MAV_CMD_NAV_RETURN_TO_LAUNCH:
@@ -326,8 +333,8 @@ class Navigator:
             if item.is_here:
                 return [self._land(p)]
             n, e, _ = item_ned(item, self.home)
-            return [self._leg(p, (n, e, p[2]), yaw_rad), self._land((n, e, p[2]))]
-        steps, start = [], p
+            return [self._leg(start, (n, e, start[2]), yaw_rad), self._land((n, e, start[2]))]
+        steps = []
         if state.landed:  # PX4 takes off first when a mission starts on the ground without a takeoff item
             steps.append(self._climb(p, -self.params.takeoff_alt_m))
             start = (p[0], p[1], -self.params.takeoff_alt_m)

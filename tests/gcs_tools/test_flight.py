@@ -58,13 +58,31 @@ def synthetic_square(offset_m=0.5, dz_m=0.2):
 
 def test_flight_metrics_count_cruise_only():
     m = flight_metrics(synthetic_square(), square_plan())
-    assert m["completed"] and m["cruise_window_s"] == [10.0, 29.5]
+    # cruise starts once the vehicle is 1 m from the takeoff point: |(t − 10, 0.5)| = 1 at t = 10 + √0.75
+    assert m["completed"] and m["cruise_window_s"] == pytest.approx([10.0 + math.sqrt(0.75), 29.5], abs=0.011)
     assert m["cross_track_max_m"] == pytest.approx(0.5, abs=0.01)
     assert m["cross_track_rms_m"] == pytest.approx(0.5, abs=0.01)
     assert m["altitude_error_max_m"] == pytest.approx(0.2, abs=0.01)
     assert m["landing_error_m"] == pytest.approx(0.3, abs=0.01)
     assert (m["touchdown_speed_m_s"], m["touchdowns"]) == (0.4, 2)
     assert m["max_tilt_deg"] == pytest.approx(20.0, abs=1e-6)
+
+
+def test_the_estimate_splits_the_true_cross_track_into_control_and_navigation_error():
+    """The autopilot believed itself 0.2 m further out than it was (a GPS error): its own cross-track
+    is 0.7 m, the navigation error 0.2 m, and it believed it landed 0.2 m east of where it did."""
+    trace = synthetic_square()
+    est = trace.position_ned_m.copy()
+    est[:, 1] -= 0.2
+    trace.estimate = (trace.t_s, est)
+    m = flight_metrics(trace, square_plan())
+    assert m["cross_track_max_m"] == pytest.approx(0.5, abs=0.01)
+    assert m["cross_track_estimate_rms_m"] == pytest.approx(0.7, abs=0.01)
+    assert m["navigation_error_rms_m"] == pytest.approx(0.2, abs=1e-6)
+    assert m["navigation_error_max_m"] == pytest.approx(0.2, abs=1e-6)
+    assert m["altitude_error_estimate_max_m"] == pytest.approx(0.2, abs=0.01)
+    assert m["landing_error_estimate_m"] == pytest.approx(math.hypot(0.3, 0.2), abs=0.01)
+    assert flight_metrics(synthetic_square(), square_plan())["navigation_error_rms_m"] is None  # no estimate
 
 
 def test_a_mission_that_never_reached_cruise_has_no_cruise_numbers():
@@ -159,8 +177,10 @@ def test_a_short_mission_flies_in_process_and_reports_its_flight(tmp_path):
     f = report["runs"]["ftc_wls"]["flight"]
     assert f["completed"], f
     assert f["cross_track_max_m"] <= 1.0  # the goal's bound for mission_square
-    assert f["touchdown_speed_m_s"] <= 0.75  # MPC_LAND_SPEED 0.7 m/s, and no bounce harder than that
-    assert f["landing_error_m"] <= 2.5  # loose: the estimate drifts in the descent (goal 0.5 m, not met yet)
+    assert f["cross_track_estimate_max_m"] <= 0.5  # what the control did: half that, on its own estimate
+    assert f["touchdown_speed_m_s"] <= 0.4  # MPC_LAND_CRWL 0.3 m/s below 1 m
+    assert f["landing_error_estimate_m"] <= 0.5  # where it believed it landed: the goal's bound
+    assert f["landing_error_m"] <= f["landing_error_estimate_m"] + f["navigation_error_max_m"] + 0.2
     assert f["max_tilt_deg"] <= 35.0
     saved = json.loads((tmp_path / "out" / "report.json").read_text())
     assert saved["runs"]["ftc_wls"]["flight"] == f
