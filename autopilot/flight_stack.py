@@ -69,6 +69,7 @@ class Outbox:
     items_reached: list[int] = field(default_factory=list)
     mission_current_changed: bool = False
     state_changed: bool = False  # mode or arming: the heartbeat should go out now
+    home_changed: bool = False  # HOME_POSITION should go out now
 
 
 class FlightStack:
@@ -182,6 +183,9 @@ class FlightStack:
             return None
         self._steps += 1
         self._select_controller()
+        if self.commander.home_request is not None:
+            self._move_home(self.commander.home_request)
+            self.commander.home_request = None
         self._estimate(dt_s)
         if self._steps % COMMANDER_DIVIDER == 1:
             self._command()
@@ -227,6 +231,20 @@ class FlightStack:
             pe.update_gps(fix.time_s, ned_from_geodetic(fix.point, self.home), fix.velocity_ned_m_s, fix.eph_m,
                           fix.epv_m, fix.fix_type)
         self.position_ned, self.velocity_ned = pe.position_ned, pe.velocity_ned
+
+    def _move_home(self, point: GeoPoint) -> None:
+        """DO_SET_HOME (the commander accepts it disarmed): home is the local frame's origin, so the
+        estimate moves with it."""
+        if self.home is None:
+            self.home = point
+            return
+        delta = ned_from_geodetic(point, self.home)
+        self.position_estimator.move_origin(delta)
+        self.home = point
+        if self.truth_position_ned is not None:
+            self.truth_position_ned = tuple(p - d for p, d in zip(self.truth_position_ned, delta))
+        self.position_ned = tuple(p - d for p, d in zip(self.position_ned, delta))
+        self.outbox.home_changed = True
 
     def position_valid(self) -> bool:
         if self.settings.estimator == 0:

@@ -269,6 +269,18 @@ class PositionEstimator:
             self._step(axis, 1, vel[axis] - x[1], prm.init_vel_sigma_m_s ** 2)
         self.reset_count += 1
 
+    def move_origin(self, delta_ned) -> None:
+        """The local frame's origin moved by `delta_ned` (m, in the old frame): positions, the GPS-delay
+        ring and the baro offset follow, covariances stay (a change of frame, not of knowledge)."""
+        delta = tuple(delta_ned)
+        if not all(map(math.isfinite, delta)):
+            self.ignored_count += 1
+            return
+        for axis in range(3):
+            self._x[axis][0] -= delta[axis]
+            self._shift[axis] -= delta[axis]  # the ring stores x − shift: its positions move with x
+        self._x[2][3] -= delta[2]  # h = −p_down + offset keeps its value
+
     # ---- internals -------------------------------------------------------------------------------------
 
     def _advance_clock(self, time_s: float) -> None:

@@ -148,6 +148,18 @@ class GcsClient:
                 return CommandResult(ack.result, "; ".join(self.statustexts[mark:]))
         raise GcsError(f"no COMMAND_ACK for command {command} after {retries + 1} tries")
 
+    def command_int(self, command: int, params=(0, 0, 0, 0), x: int = 0, y: int = 0, z: float = 0.0,
+                    frame: int = mavutil.mavlink.MAV_FRAME_GLOBAL, timeout_s: float = 2.0, retries: int = 2) -> CommandResult:
+        """COMMAND_INT (positions as degE7 x/y, z in the frame's sense), resent until its COMMAND_ACK."""
+        p = list(params) + [0] * (4 - len(params))
+        mark = len(self.statustexts)
+        for _ in range(retries + 1):
+            self.mav.command_int_send(self.target_system, self.target_component, frame, command, 0, 0, *p, x, y, z)
+            ack = self.wait_type("COMMAND_ACK", timeout_s, lambda m: m.command == command)
+            if ack is not None:
+                return CommandResult(ack.result, "; ".join(self.statustexts[mark:]))
+        raise GcsError(f"no COMMAND_ACK for command {command} after {retries + 1} tries")
+
     def set_message_rate(self, msg_id: int, hz: float) -> CommandResult:
         interval = -1 if hz <= 0 else 1e6 / hz
         return self.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, (msg_id, interval))

@@ -126,22 +126,22 @@ def fly_mission_inprocess(sc: Scenario, controller: str) -> tuple[RunData, float
     return run, speed_x
 
 
-def upload_mission(client: GcsClient, items: list[MissionItem], timeout_s: float = 2.0, retries: int = 2) -> None:
+def upload_mission(client: GcsClient, items: list[MissionItem], timeout_s: float = 2.0, retries: int = 2,
+                   mission_type: int = mav.MAV_MISSION_TYPE_MISSION) -> None:
     """The MAVLink mission upload, as QGroundControl does it: MISSION_COUNT, then each MISSION_REQUEST_INT
-    (or the older MISSION_REQUEST) answered with its MISSION_ITEM_INT, until MISSION_ACK."""
+    (or the older MISSION_REQUEST) answered with its MISSION_ITEM_INT, until MISSION_ACK. `mission_type`:
+    the mission, its geofence or its rally points (the same protocol)."""
     count_sent = 0
-    client.mav.mission_count_send(client.target_system, client.target_component, len(items),
-                                  mav.MAV_MISSION_TYPE_MISSION)
+    client.mav.mission_count_send(client.target_system, client.target_component, len(items), mission_type)
     mark = len(client.statustexts)
     while True:
         msg = client.wait(lambda m: m.get_type() in ("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK")
-                          and getattr(m, "mission_type", 0) == mav.MAV_MISSION_TYPE_MISSION, timeout_s)
+                          and getattr(m, "mission_type", 0) == mission_type, timeout_s)
         if msg is None:
             if count_sent >= retries:
                 raise GcsError(f"mission upload: no answer to MISSION_COUNT after {retries + 1} tries")
             count_sent += 1
-            client.mav.mission_count_send(client.target_system, client.target_component, len(items),
-                                          mav.MAV_MISSION_TYPE_MISSION)
+            client.mav.mission_count_send(client.target_system, client.target_component, len(items), mission_type)
             continue
         if msg.get_type() == "MISSION_ACK":
             if msg.type != mav.MAV_MISSION_ACCEPTED:
@@ -155,7 +155,7 @@ def upload_mission(client: GcsClient, items: list[MissionItem], timeout_s: float
         it = items[msg.seq]
         client.mav.mission_item_int_send(client.target_system, client.target_component, it.seq, it.frame, it.command,
                                          it.current, it.autocontinue, it.param1, it.param2, it.param3, it.param4,
-                                         it.x, it.y, it.z, mav.MAV_MISSION_TYPE_MISSION)
+                                         it.x, it.y, it.z, mission_type)
 
 
 def fly_mission(client: GcsClient, sc: Scenario, items_reached: list, progress=None,

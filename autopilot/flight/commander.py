@@ -8,7 +8,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from ..geo import GeoPoint, ned_from_geodetic
+from ..geo import GeoPoint, geodetic_from_ned, ned_from_geodetic
 from ..mavio import mav
 from .geofence import Geofence, MissionStore
 from .mission import GLOBAL_FRAMES, RELATIVE_FRAMES, MissionItem, Validation, validate_mission
@@ -98,6 +98,9 @@ class CommanderOutput:
     failsafe: str | None  # the last failsafe that fired, while it lasts
 
 
+MAX_HOME_MOVE_M = 10_000.0  # DO_SET_HOME further than this is refused: the local frame is flat
+
+
 def takeoff_height_m(altitude_m: float, home_alt_m: float, default_m: float, frame: int | None = None) -> float:
     """NAV_TAKEOFF p7 -> height above home. MAVSDK sends a height above home, QGroundControl an AMSL
     altitude: a COMMAND_INT frame decides when given; otherwise a value below the home altitude is a
@@ -142,6 +145,7 @@ class Commander:
         self._offboard_lost = False
         self._sensors_lost = False
         self._failsafe: str | None = None
+        self.home_request: GeoPoint | None = None  # DO_SET_HOME accepted: the flight stack moves home to it
 
     # --- uploads ---
     def upload(self, mission_type: int, items: list[MissionItem]) -> Validation:
@@ -162,6 +166,7 @@ class Commander:
             mav.MAV_CMD_DO_REPOSITION: self._cmd_reposition,
             mav.MAV_CMD_DO_CHANGE_SPEED: self._cmd_change_speed,
             mav.MAV_CMD_DO_SET_MISSION_CURRENT: lambda c: self.mission_set_current(c.param1),
+            mav.MAV_CMD_DO_SET_HOME: self._cmd_set_home,
         }.get(cmd.command)
         return handler(cmd) if handler else None
 
@@ -318,6 +323,33 @@ class Commander:
             self.navigator.set_speed(cmd.param1)
         self.navigator.request_reposition(target, cmd.param4)
         return self.set_mode(FlightMode.AUTO_LOITER)
+
+    def _cmd_set_home(self, cmd: Command) -> CommandResult:
+        """DO_SET_HOME: p1 = 1 here, else lat/lon with z AMSL (relative frames: above the current home).
+        Only while disarmed: home is also the origin of the local frame every loop flies in."""
+        s = self.status
+        if self.armed:
+            return CommandResult(mav.MAV_RESULT_DENIED,
+                                 [_text(mav.MAV_SEVERITY_WARNING, "set home refused: disarm first")])
+        if s.home is None or (cmd.param1 == 1 and not s.position_valid):
+            return CommandResult(mav.MAV_RESULT_TEMPORARILY_REJECTED,
+                                 [_text(mav.MAV_SEVERITY_WARNING, "set home refused: no position yet")])
+        if cmd.param1 == 1:
+            point = geodetic_from_ned(s.position_ned_m, s.home)
+        else:
+            lat, lon = cmd.lat_lon_deg
+            alt_m = cmd.z + s.home.alt_m if cmd.frame in RELATIVE_FRAMES else cmd.z
+            if not (math.isfinite(lat) and math.isfinite(lon) and math.isfinite(alt_m) and abs(lat) <= 90.0
+                    and abs(lon) <= 180.0 and -500.0 <= alt_m <= 10000.0):
+                return CommandResult(mav.MAV_RESULT_DENIED, [_text(
+                    mav.MAV_SEVERITY_WARNING, "set home refused: latitude, longitude or altitude out of range")])
+            point = GeoPoint(lat, lon, alt_m)
+            if math.hypot(*ned_from_geodetic(point, s.home)[:2]) > MAX_HOME_MOVE_M:
+                return CommandResult(mav.MAV_RESULT_DENIED, [_text(
+                    mav.MAV_SEVERITY_WARNING, f"set home refused: more than {MAX_HOME_MOVE_M / 1000:g} km away")])
+        self.home_request = point
+        return CommandResult(mav.MAV_RESULT_ACCEPTED, [_text(
+            mav.MAV_SEVERITY_INFO, f"home set: {point.lat_deg:.7f}, {point.lon_deg:.7f}, {point.alt_m:.1f} m")])
 
     def _cmd_change_speed(self, cmd: Command) -> CommandResult:
         """DO_CHANGE_SPEED p2 (MAVSDK set_current_speed): > 0 sets, -2 back to the cruise parameter."""

@@ -147,7 +147,8 @@ class MissionProtocol:
     def flush_flight_events(self) -> None:
         """What the flight stack reported since the last step: texts, items reached, mission progress."""
         box = self.ap.stack.outbox
-        if not (box.texts or box.items_reached or box.mission_current_changed or box.state_changed):
+        if not (box.texts or box.items_reached or box.mission_current_changed or box.state_changed
+                or box.home_changed):
             return
         for text in box.texts:
             self.statustext(text.text, text.severity)
@@ -157,4 +158,11 @@ class MissionProtocol:
             self.send_all(self._mission_current())
         if box.state_changed:
             self.send_all(self.heartbeat())
+        if box.home_changed:
+            from .telemetry import home_position
+
+            home = home_position(self.ap)
+            if home is not None:
+                self.send_all(home)
         box.texts, box.items_reached, box.mission_current_changed, box.state_changed = [], [], False, False
+        box.home_changed = False

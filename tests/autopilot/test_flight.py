@@ -122,3 +122,61 @@ def test_gps_loss_lands(flight, tmp_path):
     _run_until(client, lambda: any("position lost" in t for t in client.statustexts), 30, "position-loss failsafe")
     _run_until(client, lambda: any("mode: Land" in t for t in client.statustexts), 2, "mode: Land")
     _landed_and_disarmed(client)
+
+
+def _home(client):
+    client.set_message_rate(mav.MAVLINK_MSG_ID_HOME_POSITION, 5.0)
+    return client.wait_type("HOME_POSITION", 5)
+
+
+def _metres_from(client, lat_e7, lon_e7) -> float:
+    """Horizontal distance of the autopilot's position (GLOBAL_POSITION_INT) from a point, m."""
+    pos = client.latest["GLOBAL_POSITION_INT"]
+    north = (pos.lat - lat_e7) * 1e-7 * math.pi / 180 * 6378137
+    east = (pos.lon - lon_e7) * 1e-7 * math.pi / 180 * 6378137 * math.cos(math.radians(lat_e7 * 1e-7))
+    return math.hypot(north, east)
+
+
+def test_set_home_moves_home_and_return_lands_there(flight):
+    """DO_SET_HOME 4 m north of the start while disarmed: HOME_POSITION says so at once, the vehicle's
+    position does not jump, and RTL lands at the new home, not where it took off. In flight it is refused."""
+    client, _ = flight({"RTL_RETURN_ALT": 6, "RTL_DESCEND_ALT": 3})
+    first = _home(client)
+    lat_e7 = first.latitude + round(4.0 / 6378137 * 180 / math.pi * 1e7)
+    before = client.wait_type("GLOBAL_POSITION_INT", 5)
+    moved = client.command_int(mav.MAV_CMD_DO_SET_HOME, (0, 0, 0, 0), lat_e7, first.longitude, 0.0,
+                               frame=mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
+    assert moved.accepted, moved.describe()
+    home = client.wait(lambda m: m.get_type() == "HOME_POSITION" and m.latitude == lat_e7, 2)
+    assert home is not None and home.longitude == first.longitude and abs(home.altitude - first.altitude) < 2
+    after = client.wait_type("GLOBAL_POSITION_INT", 5)
+    assert abs(after.lat - before.lat) < 50 and after.relative_alt < 700  # < 0.6 m: the frame moved, not the vehicle
+    _take_off(client)
+    refused = client.command_int(mav.MAV_CMD_DO_SET_HOME, (1, 0, 0, 0), 0, 0, 0.0)
+    assert refused == mav.MAV_RESULT_DENIED and "disarm first" in refused.describe()
+    assert client.command(mav.MAV_CMD_NAV_RETURN_TO_LAUNCH).accepted
+    _landed_and_disarmed(client)
+    assert _metres_from(client, lat_e7, first.longitude) < 1.0
+    assert _metres_from(client, first.latitude, first.longitude) > 3.0
+
+
+def test_fence_breach_returns_and_lands_at_home(flight):
+    """Fly 8 m north, then upload a 4 m inclusion circle about home: the vehicle is outside, GF_ACTION
+    (RTL) brings it back, and it lands at home."""
+    from autopilot.flight.mission import MissionItem
+    from gcs_tools.flight import upload_mission
+
+    client, _ = flight({"GF_ACTION": 2, "RTL_RETURN_ALT": 6, "RTL_DESCEND_ALT": 3})
+    home = _home(client)
+    _take_off(client)
+    north_e7 = home.latitude + round(8.0 / 6378137 * 180 / math.pi * 1e7)
+    assert client.command_int(mav.MAV_CMD_DO_REPOSITION, (-1, 0, 0, math.nan), north_e7, home.longitude, 5.0,
+                              frame=mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT).accepted
+    _run_until(client, lambda: _metres_from(client, home.latitude, home.longitude) > 7.0, 30, "8 m north")
+    fence = [MissionItem(0, mav.MAV_FRAME_GLOBAL, mav.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, param1=4.0,
+                         x=home.latitude, y=home.longitude)]
+    upload_mission(client, fence, mission_type=mav.MAV_MISSION_TYPE_FENCE)
+    _run_until(client, lambda: any("geofence breached" in t for t in client.statustexts), 5, "fence-breach failsafe")
+    _run_until(client, lambda: any("mode: Return" in t for t in client.statustexts), 2, "mode: Return")
+    _landed_and_disarmed(client)
+    assert _metres_from(client, home.latitude, home.longitude) < 1.5

@@ -309,3 +309,25 @@ def test_landed_after_return_is_ready_to_arm_again_in_hold():
     assert not c.armed
     assert c.mode is M.AUTO_LOITER  # not stuck in Return, where arming is refused
     assert c.arm().accepted
+
+
+def test_do_set_home_here_and_at_a_point_only_while_disarmed():
+    c = commander(status=dataclasses.replace(READY, position_ned_m=(3.0, -4.0, 0.0)))
+    here = c.handle_command(Command(mav.MAV_CMD_DO_SET_HOME, 1))
+    assert here.accepted and "home set" in texts(here)
+    assert c.home_request.lat_deg > HOME.lat_deg and c.home_request.lon_deg < HOME.lon_deg  # 3 m N, 4 m W
+    assert c.home_request.alt_m == pytest.approx(HOME.alt_m)
+    c.home_request = None
+    there = c.handle_command(Command(mav.MAV_CMD_DO_SET_HOME, 0, x=HOME.lat_deg * 1e7 + 100, y=HOME.lon_deg * 1e7,
+                                     z=5.0, frame=mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT))
+    assert there.accepted and c.home_request.alt_m == pytest.approx(HOME.alt_m + 5.0)
+    c.home_request = None
+    for bad in (Command(mav.MAV_CMD_DO_SET_HOME, 0, x=math.nan, y=HOME.lon_deg, z=HOME.alt_m),
+                Command(mav.MAV_CMD_DO_SET_HOME, 0, x=91.0, y=HOME.lon_deg, z=HOME.alt_m),
+                Command(mav.MAV_CMD_DO_SET_HOME, 0, x=HOME.lat_deg + 1.0, y=HOME.lon_deg, z=HOME.alt_m)):
+        refused = c.handle_command(bad)
+        assert refused.result == mav.MAV_RESULT_DENIED and "set home refused" in texts(refused)
+    airborne(c)
+    flying = c.handle_command(Command(mav.MAV_CMD_DO_SET_HOME, 1))
+    assert flying.result == mav.MAV_RESULT_DENIED and "disarm first" in texts(flying)
+    assert c.home_request is None
