@@ -246,6 +246,14 @@ class FlightStack:
         self.position_ned = tuple(p - d for p, d in zip(self.position_ned, delta))
         self.outbox.home_changed = True
 
+    def set_sensors_ok(self, ok: bool) -> None:
+        """The loop's sensor timeout (motors idled) or its end: the commander judges by it at once, since
+        no step runs without sensor data (its failsafe text, the pre-arm check)."""
+        if ok != self.sensors_ok:
+            self.sensors_ok = ok
+            if self._reading is not None:
+                self._command()
+
     def position_valid(self) -> bool:
         if self.settings.estimator == 0:
             return self.truth_position_ned is not None
@@ -262,7 +270,14 @@ class FlightStack:
             truth or pe.vertical_valid, self.gps.fix_type if self.gps else (3 if truth and self.home else 0),
             self.home, self.battery.remaining_pct if self.battery else -1.0,
             self.battery.voltage_v if self.battery else math.nan, self.last_gcs_heartbeat_s, self.last_offboard_s,
-            self._estimator_converged(), self.sensors_ok, thrust / hover_n)
+            self._estimator_converged(), self.sensors_ok, thrust / hover_n, descent_sp_m_s=self._descent_sp_m_s())
+
+    def _descent_sp_m_s(self) -> float:
+        """The trajectory's sink rate while it lands (vertical position free), for the land detector."""
+        sp = self.position_setpoint
+        if self.armed and self.mode not in ATTITUDE_MODES and math.isnan(sp.position_ned[2]) and math.isfinite(sp.velocity_ned[2]):
+            return sp.velocity_ned[2]
+        return math.nan
 
     def _estimator_converged(self) -> bool:
         """An attitude estimate for every mode (the attitude experiments arm at once, as the paper's do);
@@ -312,8 +327,18 @@ class FlightStack:
                 sp = PositionSetpoint((math.nan, math.nan, sp.position_ned[2]), (0.0, 0.0, math.nan),
                                       NAN3, sp.yaw_rad)
         self.position_setpoint = sp
+        if self.status is not None and self.status.ground_contact:
+            self._let_go_of_the_ground()
+            return
         out = self.position_controller.step(self.position_ned, self.velocity_ned, sp, dt_s, yaw_now_rad=self.eta[2])
         self.attitude_setpoint = out.attitude
+
+    def _let_go_of_the_ground(self) -> None:
+        """On the ground while landing (PX4 mc_pos_control on ground contact): level at the current yaw,
+        minimum thrust, integrators reset — the vehicle stops pushing against the ground and winding up."""
+        pc = self.position_controller
+        pc.reset(self.eta[2])
+        self.attitude_setpoint = AttitudeSetpoint((0.0, 0.0, self.eta[2]), thrust_n=pc.thrust_limits_n()[0])
 
     def _follow(self, target: NavTarget | None) -> None:
         """A new navigator target becomes a trajectory command."""

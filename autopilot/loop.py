@@ -152,6 +152,8 @@ class Autopilot:
         t = msg.time_usec
         if self.failsafe:
             self.failsafe = False
+            self.stack.set_sensors_ok(True)
+            self.server.flush_flight_events()
             self.server.statustext("sim link restored", mav.MAV_SEVERITY_NOTICE)
             self.log("sim link restored")
         previous = self.sensor_time_usec
@@ -281,7 +283,8 @@ class Autopilot:
         if now_s - self.last_sensor_wall_s > self.settings.failsafe_timeout_ms * 1e-3:
             self.failsafe = True
             self.failsafe_count += 1
-            self.server.statustext("failsafe: no sensor data, motors idle", mav.MAV_SEVERITY_CRITICAL)
+            self.stack.set_sensors_ok(False)  # the commander says so, and refuses to arm until data is back
+            self.server.flush_flight_events()
             self.log("failsafe: no sensor data, motors idle")
             if not self.lockstep:
                 self.sim.send(mav.MAVLink_hil_actuator_controls_message(self.time_usec(), [0.0] * 16, 0, 0))

@@ -19,8 +19,6 @@ from pymavlink.generator.mavcrc import x25crc
 mav = mavlink2  # the `common` dialect, MAVLink 2
 
 SIM_COMPONENT_ID = 160  # tri-sim speaks as a peripheral of vehicle 1 on the sim link
-PROTOCOL_VERSION_ID = 300  # not in pymavlink 2.4.50's dialects (#300); crc_extra 217
-PROTOCOL_VERSION_CRC_EXTRA = 217
 
 
 class EndpointError(ValueError):
@@ -122,9 +120,13 @@ class UdpLink:
         return self.sock.fileno()
 
     def send(self, msg) -> None:
+        """Pack with this link's sequence number (counted up per message, as pymavlink's MAVLink.send does)
+        and its signing state: pymavlink's messages and the hand-packed `HandPacked` ones alike."""
         if self.peer is None:
             return
-        self.send_bytes(msg.pack(self.mav))
+        data = msg.pack(self.mav)
+        self.mav.seq = (self.mav.seq + 1) % 256
+        self.send_bytes(data)
 
     def send_bytes(self, data: bytes) -> None:
         if self.peer is None:
@@ -211,15 +213,136 @@ def wait_readable(socks: list, timeout_s: float, spin_s: float = 0.0) -> list:
     return select.select(socks, [], [], max(0.0, timeout_s))[0]
 
 
-def protocol_version_bytes(link: UdpLink, version: int = 200, min_version: int = 100,
-                           max_version: int = 200) -> bytes:
-    """PROTOCOL_VERSION (300) packed by hand: pymavlink 2.4.50 lacks it, QGroundControl asks for it."""
-    payload = struct.pack("<HHH8s8s", version, min_version, max_version, bytes(8), bytes(8))
-    payload = payload.rstrip(b"\x00") or b"\x00"  # MAVLink 2 payload truncation
-    m = link.mav
-    seq = m.seq
-    m.seq = (m.seq + 1) % 256
-    header = struct.pack("<BBBBBBBHB", 0xFD, len(payload), 0, 0, seq, m.srcSystem, m.srcComponent,
-                         PROTOCOL_VERSION_ID & 0xFFFF, PROTOCOL_VERSION_ID >> 16)
-    crc = x25crc(header[1:] + payload + bytes([PROTOCOL_VERSION_CRC_EXTRA]))
-    return header + payload + struct.pack("<H", crc.crc)
+# --- messages pymavlink 2.4.50's `common` dialect lacks, packed by hand -------------------------------
+_TYPES = {"char": ("c", 1), "uint8_t": ("B", 1), "int8_t": ("b", 1), "uint16_t": ("H", 2), "int16_t": ("h", 2),
+          "uint32_t": ("I", 4), "int32_t": ("i", 4), "float": ("f", 4), "uint64_t": ("Q", 8), "int64_t": ("q", 8),
+          "double": ("d", 8)}
+
+
+@dataclass(frozen=True)
+class Field:
+    """One <field> of a message definition: its base type, name, array length (0: not an array) and
+    whether it comes after <extensions/>."""
+
+    type: str
+    name: str
+    array_length: int = 0
+    extension: bool = False
+
+    @property
+    def code(self) -> str:
+        code, size = _TYPES[self.type]
+        if not self.array_length:
+            return code
+        return f"{self.array_length}s" if size == 1 else f"{self.array_length}{code}"  # byte arrays as bytes
+
+
+def crc_extra(name: str, wire_fields) -> int:
+    """pymavlink's generator (mavparse.message_checksum): x25 over "NAME " and, for each field before the
+    extensions in wire order, "type name " (+ the array length as one byte), folded to 8 bits."""
+    crc = x25crc()
+    crc.accumulate(name + " ")
+    for f in wire_fields:
+        if f.extension:
+            break
+        crc.accumulate(f.type + " ")
+        crc.accumulate(f.name + " ")
+        if f.array_length:
+            crc.accumulate(bytes([f.array_length]))
+    return (crc.crc & 0xFF) ^ (crc.crc >> 8)
+
+
+class MessageDef:
+    """A message definition as in the MAVLink XML (fields in XML order), laid out as the generator does:
+    wire order sorts the base fields by type size, largest first (stable), extensions follow unsorted."""
+
+    def __init__(self, msg_id: int, name: str, fields: list[Field]):
+        self.id = msg_id
+        self.name = name
+        self.fields = tuple(fields)
+        base = [f for f in fields if not f.extension]
+        self.wire_fields = tuple(sorted(base, key=lambda f: _TYPES[f.type][1], reverse=True)) + \
+            tuple(f for f in fields if f.extension)
+        self.crc_extra = crc_extra(name, self.wire_fields)
+        self.struct = struct.Struct("<" + "".join(f.code for f in self.wire_fields))
+
+    def payload(self, values: dict) -> bytes:
+        """The untruncated payload; missing fields are zero, strings are encoded."""
+        out = []
+        for f in self.wire_fields:
+            v = values.get(f.name, 0)
+            if f.array_length and _TYPES[f.type][1] == 1:
+                out.append(v.encode() if isinstance(v, str) else bytes(v or b""))
+            elif f.array_length:
+                out.extend(list(v or ()) + [0] * (f.array_length - len(v or ())))
+            else:
+                out.append(v)
+        return self.struct.pack(*out)
+
+    def unpack(self, payload: bytes) -> dict:
+        """Field values of a (possibly truncated) MAVLink 2 payload; char arrays as str up to the first NUL."""
+        data = bytes(payload[:self.struct.size]) + bytes(max(0, self.struct.size - len(payload)))
+        flat = list(self.struct.unpack(data))
+        values = {}
+        for f in self.wire_fields:
+            if f.array_length and _TYPES[f.type][1] == 1:
+                raw = flat.pop(0)
+                values[f.name] = raw.split(b"\0", 1)[0].decode("ascii", "replace") if f.type == "char" else raw
+            elif f.array_length:
+                values[f.name] = [flat.pop(0) for _ in range(f.array_length)]
+            else:
+                values[f.name] = flat.pop(0)
+        return values
+
+    def message(self, **values) -> HandPacked:
+        return HandPacked(self, values)
+
+    def decode_frame(self, frame: bytes) -> HandPacked:
+        """A received MAVLink 2 frame of this message (e.g. `get_msgbuf()` of pymavlink's UNKNOWN_<id>):
+        header and CRC checked, the signature (if any) left alone. ValueError when it is not one."""
+        frame = bytes(frame)
+        if len(frame) < 12 or frame[0] != 0xFD:
+            raise ValueError("not a MAVLink 2 frame")
+        length, incompat, compat, seq, sysid, compid = frame[1:7]
+        msg_id = frame[7] | frame[8] << 8 | frame[9] << 16
+        if msg_id != self.id:
+            raise ValueError(f"message id {msg_id}, not {self.id} ({self.name})")
+        signed = bool(incompat & mav.MAVLINK_IFLAG_SIGNED)
+        if len(frame) != 12 + length + (13 if signed else 0):
+            raise ValueError(f"frame of {len(frame)} bytes for a payload of {length}")
+        crc = x25crc(frame[1:10 + length] + bytes([self.crc_extra])).crc
+        if crc != struct.unpack("<H", frame[10 + length:12 + length])[0]:
+            raise ValueError(f"{self.name}: bad CRC (crc_extra {self.crc_extra})")
+        msg = HandPacked(self, self.unpack(frame[10:10 + length]))
+        msg._header = mav.MAVLink_header(msg_id, incompat_flags=incompat, compat_flags=compat, mlen=length,
+                                          seq=seq, srcSystem=sysid, srcComponent=compid)
+        msg._msgbuf = bytearray(frame)
+        msg._signed = signed
+        return msg
+
+
+class HandPacked(mav.MAVLink_message):
+    """A message of a `MessageDef`, framed by pymavlink's own `_pack`: the link's sequence number, MAVLink 2
+    payload truncation and signing apply as to every other message (send it with `UdpLink.send`)."""
+
+    def __init__(self, definition: MessageDef, values: dict):
+        super().__init__(definition.id, definition.name)
+        self.definition = definition
+        self._fieldnames = [f.name for f in definition.fields]
+        for f in definition.fields:
+            setattr(self, f.name, values.get(f.name, 0))
+
+    def pack(self, mav_, force_mavlink1: bool = False) -> bytes:
+        if force_mavlink1:
+            raise ValueError(f"{self.definition.name} (#{self.definition.id}) needs MAVLink 2")
+        values = {name: getattr(self, name) for name in self._fieldnames}
+        return self._pack(mav_, self.definition.crc_extra, self.definition.payload(values))
+
+
+PROTOCOL_VERSION = MessageDef(300, "PROTOCOL_VERSION", [  # QGroundControl asks for it; crc_extra 217
+    Field("uint16_t", "version"), Field("uint16_t", "min_version"), Field("uint16_t", "max_version"),
+    Field("uint8_t", "spec_version_hash", 8), Field("uint8_t", "library_version_hash", 8)])
+
+
+def protocol_version_message(version: int = 200, min_version: int = 100, max_version: int = 200) -> HandPacked:
+    return PROTOCOL_VERSION.message(version=version, min_version=min_version, max_version=max_version)

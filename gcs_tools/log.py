@@ -37,6 +37,8 @@ def _clean(value):
         return [_clean(v) for v in value]
     if isinstance(value, bytes):
         return value.decode(errors="replace")
+    if isinstance(value, bytearray):  # the payload of a message pymavlink does not know (UNKNOWN_n, BAD_DATA)
+        return list(value)
     return value
 
 

@@ -13,8 +13,9 @@ sim's touchdown speed and the largest tilt. Figures: the path seen from above an
 from __future__ import annotations
 
 import json
+import math
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 
@@ -30,6 +31,7 @@ from .log import read_mcap
 DIVERGE_DEG = 60.0
 PRE_FAULT_FROM_S = 10.0  # default start of the pre-fault window (a scenario's settle_s overrides it)
 HOLD_TOL_DEG = 5.0  # an axis is "held" while its |error| stays within this
+AIRBORNE_M = 0.3  # a flight's attitude counts from this true height above its start
 PHYSICS_NOTES = "physics.md"
 # Table 1 of Wang & Xian (2020), post-fault, degrees. The paper's signed "max deviation" is stored as
 # its magnitude, the max |error| of our one convention (its signs: ftc −, +, −; smc +, −, +).
@@ -83,6 +85,8 @@ class FlightPlan:
     takeoff_seq: int | None  # cruise starts when this item is reached …
     land_seq: int | None  # … and ends when this one starts (the item before it is reached)
     last_seq: int
+    holds: list[tuple[int, tuple[float, float], float]] = field(default_factory=list)  # (seq, north/east, s):
+    # the waypoints and LOITER_TIMEs that hold position, reached (MISSION_ITEM_REACHED) when the hold ends
 
 
 @dataclass
@@ -105,8 +109,11 @@ LEAVE_TAKEOFF_M = 1.0  # cruise begins once the vehicle is this far from the tak
 def plan_from_items(items: list[MissionItem], home: GeoPoint) -> FlightPlan:
     """The planned polyline of a mission that starts on the ground at home (the vehicle's start)."""
     here = (0.0, 0.0, 0.0)
-    path, takeoff_seq, land_seq, land = [], None, None, None
+    path, takeoff_seq, land_seq, land, holds = [], None, None, None, []
     for item in items:
+        hold_s = item.param1 if item.command in (mav.MAV_CMD_NAV_WAYPOINT, mav.MAV_CMD_NAV_LOITER_TIME) else 0.0
+        if hold_s > 0:
+            holds.append((item.seq, tuple(item_ned(item, home)[:2]), float(hold_s)))
         if item.command == mav.MAV_CMD_NAV_TAKEOFF:
             here = (here[0], here[1], item_ned(item, home)[2])
             takeoff_seq = item.seq if takeoff_seq is None else takeoff_seq
@@ -127,7 +134,7 @@ def plan_from_items(items: list[MissionItem], home: GeoPoint) -> FlightPlan:
         path.append(here)
     dedup = [p for i, p in enumerate(path) if i == 0 or p != path[i - 1]]
     return FlightPlan(home, np.array(dedup, dtype=float).reshape(-1, 3), land, takeoff_seq, land_seq,
-                      items[-1].seq if items else -1)
+                      items[-1].seq if items else -1, holds)
 
 
 def distance_to_polyline(points_ne: np.ndarray, polyline_ned: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -209,6 +216,7 @@ def flight_metrics(trace: FlightTrace, plan: FlightPlan) -> dict:
                 nav = np.hypot(*(est[inside, :2] - true_ne).T)
                 result["navigation_error_rms_m"] = _rms(nav)
                 result["navigation_error_max_m"] = round(float(nav.max()), 4)
+    result.update(hold_metrics(trace, plan))
     landing = None
     if plan.land_ne_m is not None and len(pos):
         landing = round(float(np.hypot(pos[-1, 0] - plan.land_ne_m[0], pos[-1, 1] - plan.land_ne_m[1])), 4)
@@ -223,6 +231,27 @@ def flight_metrics(trace: FlightTrace, plan: FlightPlan) -> dict:
     result["touchdowns"] = len(speeds)
     result["max_tilt_deg"] = round(float(trace.tilt_deg.max()), 4) if len(trace.tilt_deg) else None
     return result
+
+
+HOLD_SETTLE_S = 2.0  # a hold is judged from this long after it began (the arrival's own transient)
+
+
+def hold_metrics(trace: FlightTrace, plan: FlightPlan) -> dict:
+    """Position hold: the true horizontal distance from each holding item's point over its hold (the
+    hold_s before its MISSION_ITEM_REACHED, less HOLD_SETTLE_S); None without a hold flown."""
+    reached = {}
+    for t, seq in trace.items_reached:
+        reached.setdefault(seq, t)
+    errors = []
+    for seq, ne, hold_s in plan.holds:
+        if seq not in reached or not math.isfinite(hold_s):
+            continue
+        window = (trace.t_s >= reached[seq] - hold_s + HOLD_SETTLE_S) & (trace.t_s <= reached[seq])
+        errors.append(np.hypot(trace.position_ned_m[window, 0] - ne[0], trace.position_ned_m[window, 1] - ne[1]))
+    flat = np.concatenate(errors) if errors else np.array([])
+    if not len(flat):
+        return {"hold_error_rms_m": None, "hold_error_max_m": None}
+    return {"hold_error_rms_m": _rms(flat), "hold_error_max_m": round(float(flat.max()), 4)}
 
 
 def _rms(x: np.ndarray) -> float:
@@ -336,26 +365,45 @@ def metrics(run: RunData, fault_time_s: float | None, pre_fault_from_s: float | 
     t_f = fault_time_s if fault_time_s is not None else np.inf
     if pre_fault_from_s is None:
         pre_fault_from_s = min(PRE_FAULT_FROM_S, 0.5 * fault_time_s) if fault_time_s is not None else PRE_FAULT_FROM_S
-    pre = valid & (run.t_s >= pre_fault_from_s) & (run.t_s < t_f)
-    post = valid & (run.t_s >= t_f)
-    uncut = run.t_s >= t_f  # every post-fault sample: shows roll/pitch held while yaw spins away
+    in_air = airborne(run)
+    pre = valid & in_air & (run.t_s >= pre_fault_from_s) & (run.t_s < t_f)
+    post = valid & in_air & (run.t_s >= t_f)
+    uncut = in_air & (run.t_s >= t_f)  # every post-fault sample: shows roll/pitch held while yaw spins away
     end_s = float(run.t_s[-1]) if len(run.t_s) else 0.0
     result = {"diverged": diverged_at is not None, "diverged_at_s": diverged_at, "attitude_source": run.source,
               "windows_s": {"pre_fault": [pre_fault_from_s, min(t_f, end_s)],
                             "post_fault": [fault_time_s, end_s] if fault_time_s is not None else None},
               "pre_fault": _stats(err[pre]), "post_fault": _stats(err[post]), "post_fault_uncut": _stats(err[uncut]),
               "fault_detected_at_s": run.fault_time_s, "fault_angle_deg": run.fault_angle_deg,
-              "hold_tol_deg": hold_tol_deg}
-    settled = run.t_s >= pre_fault_from_s
+              "hold_tol_deg": hold_tol_deg, "in_flight": run.flight is not None}
+    settled = in_air & (run.t_s >= pre_fault_from_s)
     result["lost_at_s"] = _first_beyond(run.t_s[settled], err[settled], hold_tol_deg)
     result["outcome"] = _outcome(result, fault_time_s)
     return result
 
 
+def airborne(run: RunData) -> np.ndarray:
+    """Per sample, whether a flight is in the air (true height above its start > AIRBORNE_M); all True for
+    the attitude experiments. On the ground a flight's attitude set-point means nothing."""
+    if run.flight is None or not len(run.flight.t_s):
+        return np.ones(len(run.t_s), bool)
+    down = run.flight.position_ned_m[:, 2]
+    return np.interp(run.t_s, run.flight.t_s, down[0] - down) > AIRBORNE_M
+
+
 def _outcome(r: dict, fault_time_s: float | None) -> str:
-    """One line a reader can trust: held / lost at t = … / never held, per axis where they differ."""
+    """One line a reader can trust: held / lost at t = … / never held, per axis where they differ. A flight
+    with no fault manoeuvres by design: its line reports the tracking in the air, with no verdict."""
     tol = r["hold_tol_deg"]
     pre = r["pre_fault"]
+    if r["in_flight"] and fault_time_s is None:
+        if r["diverged"]:
+            return f"attitude lost in flight at t = {r['diverged_at_s']:.2f} s (beyond ±{DIVERGE_DEG:g}°)"
+        if not pre["samples"]:
+            return "never in the air"
+        return ("in the air, the attitude followed the position loop's set-points within max |error| "
+                + ", ".join(f"{AXES[i]} {pre['max_abs_deg'][i]:.1f}°" for i in range(3)) + " (RMS "
+                + ", ".join(f"{pre['rms_deg'][i]:.2f}°" for i in range(3)) + ")")
     if pre["samples"] and max(pre["max_abs_deg"]) > tol:
         worst = int(np.argmax(pre["max_abs_deg"]))
         return (f"never held: {AXES[worst]} error reached {pre['max_abs_deg'][worst]:.1f}° before the fault "
@@ -408,7 +456,9 @@ def markdown_table(name: str, results: dict, fault_time_s: float | None, sim_spe
     lines += ["", "## What happened", ""]
     for c, r in results.items():
         lines.append(f"- **{c}**: {r['outcome']}.")
-    lines += ["", "## Post-fault error" if fault_time_s is not None else "## Error", ""]
+    flight = all(r["in_flight"] for r in results.values())
+    lines += ["", "## Post-fault error" if fault_time_s is not None else
+              "## Attitude error in the air" if flight else "## Error", ""]
     paper = PAPER_TABLE1 if reference == "paper_table1" else {}
     controllers = list(results)
     head = "| | " + " | ".join(f"{c} (ours) | {c} (paper)" if c in paper else c for c in controllers) + " |"
@@ -428,7 +478,8 @@ def markdown_table(name: str, results: dict, fault_time_s: float | None, sim_spe
     for c in controllers:
         r = results[c]
         pre = r["pre_fault"]["max_abs_deg"]
-        lines.append(f"- **{c}**: pre-fault max |error| {', '.join(_fmt(v) for v in pre)} (roll, pitch, yaw); "
+        when = "in the air" if r["in_flight"] and fault_time_s is None else "pre-fault"
+        lines.append(f"- **{c}**: {when} max |error| {', '.join(_fmt(v) for v in pre)} (roll, pitch, yaw); "
                      f"attitude from {r['attitude_source']}.")
         if r["diverged"]:
             full = r["post_fault_uncut"]["max_abs_deg"]
@@ -478,8 +529,10 @@ def flight_markdown(results: dict) -> str:
         f = r["flight"]
         window = f["cruise_window_s"]
         cruise = f"cruise {window[0]:.1f}–{window[1]:.1f} s" if window else "never reached cruise"
+        hold = "" if f.get("hold_error_max_m") is None else (
+            f"; position hold within {f['hold_error_max_m']:.2f} m (RMS {f['hold_error_rms_m']:.2f} m, true)")
         lines.append(f"- **{name}**: {'mission completed: landed and disarmed' if f['completed'] else 'mission not completed'}"
-                     f"; {cruise}; {f['touchdowns']} touchdown(s).")
+                     f"; {cruise}{hold}; {f['touchdowns']} touchdown(s).")
     return "\n".join(lines) + "\n"
 
 

@@ -7,7 +7,9 @@ the leg's length and stops, the two cross-track ones go to 0. A leg started from
 started while moving across it brings the cross-track motion smoothly to zero instead of jumping.
 A leg that starts where the one being flown ends is queued: the current leg is flown to its end
 point and the next starts from rest there, so the set-point follows a polyline exactly and never
-cuts a corner (the acceptance radius only decides when the navigator plans the next leg).
+cuts a corner (the acceptance radius only decides when the navigator plans the next leg). A landing
+is queued the same way: the set-point first reaches the land point at its height and stops, then
+descends (as PX4 flies to a land item before it descends), so it never overshoots the land point.
 
 Each step applies a constant jerk over dt (exact integration), chosen as the largest of a few
 candidates after which a maximal braking manoeuvre still stops at the target and the speed can
@@ -25,6 +27,7 @@ from .position import PositionSetpoint
 SNAP_M = 1e-4  # closer than this to the target and (almost) at rest: the set-point is the target
 SNAP_M_S = 1e-3
 CHAIN_M = 1e-3  # a new leg starting this close to the current leg's end is flown after it
+LAND_AT_M = 0.05  # a set-point farther than this from the land point flies there before it descends
 
 
 @dataclass
@@ -166,7 +169,7 @@ class Trajectory:
         self.speed_m_s = self.limits.cruise_m_s
         self.yaw_rad = yaw_rad  # the yaw asked for (NaN: keep); the set-point turns to it at the yaw-rate limit
         self.yaw_sp_rad = yaw_rad
-        self._next: tuple | None = None  # (end, speed, yaw) of the leg queued after the current one
+        self._next: tuple | None = None  # ("leg", end, speed, yaw) or ("land", speed, at): after the current leg
         self._set_frame(position_ned, position_ned, position_ned, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
 
     # --- state -------------------------------------------------------------------------------
@@ -198,7 +201,7 @@ class Trajectory:
         starts at the end of the leg being flown waits until that end is reached."""
         if (start_ned is not None and self.mode == "leg" and not self.arrived
                 and _distance(start_ned, self.end_ned) <= CHAIN_M):
-            self._next = (end_ned, speed_m_s, yaw_rad)
+            self._next = ("leg", end_ned, speed_m_s, yaw_rad)
             return
         self._next = None
         if speed_m_s is not None:
@@ -219,8 +222,8 @@ class Trajectory:
         """DO_CHANGE_SPEED: the new cruise speed along the leg, effective on the next step."""
         if math.isfinite(speed_m_s) and speed_m_s > 0.0:
             self.speed_m_s = speed_m_s
-            if self._next is not None:
-                self._next = (self._next[0], speed_m_s, self._next[2])
+            if self._next is not None and self._next[0] == "leg":
+                self._next = ("leg", self._next[1], speed_m_s, self._next[3])
 
     def hold(self) -> None:
         """Brake to rest (jerk-limited) along the current motion and hold where it stops."""
@@ -238,11 +241,26 @@ class Trajectory:
 
     def land(self, speed_m_s: float | None = None, at_ned: Vec3 | None = None) -> None:
         """Descend at the land speed (vertical position not controlled), horizontally at `at_ned`'s north
-        and east (the land point; default: where the set-point is)."""
+        and east (the land point; default: where the set-point stops). A set-point still moving, or away
+        from the land point, first flies there at its height and stops; the descent starts from rest."""
         if speed_m_s is not None and speed_m_s > 0.0:
             self.limits.land_speed_m_s = speed_m_s
         p = self.position_ned()
-        if at_ned is not None and math.isfinite(at_ned[0]) and math.isfinite(at_ned[1]):
+        if at_ned is None or not (math.isfinite(at_ned[0]) and math.isfinite(at_ned[1])):
+            at_ned = None
+        if self.mode != "land" and not self.arrived:
+            to_its_end = self.mode == "leg" and at_ned is not None and math.hypot(
+                at_ned[0] - self.end_ned[0], at_ned[1] - self.end_ned[1]) <= CHAIN_M
+            if at_ned is None or to_its_end:
+                if at_ned is None and self.mode == "leg":
+                    self.hold()  # land where it stops; a leg to the land point is flown to its end
+                self._next = ("land", speed_m_s, at_ned)
+                return
+        if at_ned is not None and math.hypot(at_ned[0] - p[0], at_ned[1] - p[1]) > LAND_AT_M:
+            self.start_leg((at_ned[0], at_ned[1], p[2]))
+            self._next = ("land", speed_m_s, at_ned)
+            return
+        if at_ned is not None:
             p = (at_ned[0], at_ned[1], p[2])
         self.mode, self._next = "land", None
         self._set_frame(p, (p[0], p[1], p[2] + 1.0), p, self.velocity_ned(), self.acceleration_ned())
@@ -250,8 +268,12 @@ class Trajectory:
     def step(self, dt_s: float, height_m: float = math.nan) -> PositionSetpoint:
         """`height_m`: above the ground, for the landing speed schedule (`land_descent_speed`)."""
         if self._next is not None and self.arrived:
-            end, speed, yaw = self._next
-            self.start_leg(end, speed, self.end_ned, yaw)
+            kind, *args = self._next
+            if kind == "leg":
+                end, speed, yaw = args
+                self.start_leg(end, speed, self.end_ned, yaw)
+            else:
+                self.land(*args)
         lim = self.limits
         caps = [self._axis_limits(axis) for axis in (self.u, self.e1, self.e2)]
         cruise = self.speed_m_s if self.mode != "land" else land_descent_speed(height_m, lim)

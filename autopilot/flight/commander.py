@@ -44,6 +44,7 @@ class VehicleStatus:
     sensors_ok: bool = True  # False: the loop's sensor timeout has idled the motors
     thrust_of_hover: float = NAN  # collective thrust / hover thrust; NaN unknown
     on_ground_hint: bool | None = None  # a plant that knows (the stand) overrides the detector
+    descent_sp_m_s: float = NAN  # the commanded sink rate while landing (down +), NaN otherwise
 
 
 @dataclass(frozen=True)
@@ -96,8 +97,11 @@ class CommanderOutput:
     mission_complete: bool
     texts: list[StatusText]
     failsafe: str | None  # the last failsafe that fired, while it lasts
+    ground_contact: bool = False  # landing and no longer sinking: the position loop lets go (PX4's land detector)
 
 
+GROUND_CONTACT_S = 0.35  # PX4's ground-contact hysteresis
+GROUND_CONTACT_SINK_FRACTION = 0.5  # sinking slower than this share of the commanded rate: on the ground
 MAX_HOME_MOVE_M = 10_000.0  # DO_SET_HOME further than this is refused: the local frame is flat
 
 
@@ -135,6 +139,8 @@ class Commander:
         self._fence_key = None
         self._ground_down_m = 0.0
         self._still_since_s: float | None = None
+        self._contact_since_s: float | None = None
+        self.ground_contact = False
         self._landed_since_s: float | None = None
         self._armed_since_s = 0.0
         self._airborne_since_arming = False
@@ -167,6 +173,7 @@ class Commander:
             mav.MAV_CMD_DO_CHANGE_SPEED: self._cmd_change_speed,
             mav.MAV_CMD_DO_SET_MISSION_CURRENT: lambda c: self.mission_set_current(c.param1),
             mav.MAV_CMD_DO_SET_HOME: self._cmd_set_home,
+            mav.MAV_CMD_DO_PAUSE_CONTINUE: self._cmd_pause_continue,
         }.get(cmd.command)
         return handler(cmd) if handler else None
 
@@ -299,6 +306,17 @@ class Commander:
             self.navigator.set_current(int(first_seq))
         return self.set_mode(FlightMode.AUTO_MISSION)
 
+    def _cmd_pause_continue(self, cmd: Command) -> CommandResult:
+        """DO_PAUSE_CONTINUE (MAVProxy's pause / resume): p1 = 0 holds where the mission is (Hold), 1 carries
+        on with it from the current item."""
+        if cmd.param1 == 0 and self.mode is FlightMode.AUTO_MISSION:
+            return self.set_mode(FlightMode.AUTO_LOITER)
+        if cmd.param1 == 1 and self.mode is FlightMode.AUTO_LOITER:
+            return self.mission_start()
+        why = {0: "pause refused: no mission flying", 1: "continue refused: not holding"}.get(
+            cmd.param1, f"DO_PAUSE_CONTINUE p1 = {cmd.param1:g}: 0 pauses, 1 continues")
+        return CommandResult(mav.MAV_RESULT_DENIED, [_text(mav.MAV_SEVERITY_WARNING, why)])
+
     def mission_set_current(self, seq: float) -> CommandResult:
         if not (math.isfinite(seq) and self.navigator.set_current(int(seq))):
             return CommandResult(mav.MAV_RESULT_DENIED,
@@ -372,7 +390,7 @@ class Commander:
             self._switch(FlightMode.AUTO_LOITER)  # PX4: takeoff ends in Hold
         return CommanderOutput(self.mode, self.armed, self._landed_state(nav.target), nav.target, nav.mission_current,
                                nav.mission_current_changed, nav.items_reached, nav.mission_complete, self._take_texts(),
-                               self._failsafe)
+                               self._failsafe, self.ground_contact)
 
     def _take_texts(self) -> list[StatusText]:
         texts, self._texts = self._texts, []
@@ -393,9 +411,12 @@ class Commander:
 
     def _detect_landed(self, s: VehicleStatus) -> None:
         """Airborne once risen takeoff_detect_height_m above where it landed; landed again after
-        land_detect_s of small velocities with thrust under land_thrust_of_hover (PX4's land detector)."""
+        land_detect_s of small velocities with thrust under land_thrust_of_hover (PX4's land detector).
+        Before that, ground contact: commanded to sink, no longer sinking, for GROUND_CONTACT_S — the
+        position loop then cuts the thrust, which lets the landed test pass (PX4's ground_contact stage)."""
         p = self.params
         down_m = s.position_ned_m[2]
+        self._detect_ground_contact(s)
         if not self.armed:
             self.landed, self._ground_down_m = True, down_m
             return
@@ -420,6 +441,19 @@ class Commander:
             self._texts.append(_text(mav.MAV_SEVERITY_INFO, "takeoff detected"))
         self.landed = landed
 
+    def _detect_ground_contact(self, s: VehicleStatus) -> None:
+        """While the descent is commanded: stopped sinking for GROUND_CONTACT_S, or landed already."""
+        vn, ve, vd = s.velocity_ned_m_s
+        sinking_asked = self.armed and s.descent_sp_m_s > 0.0
+        contact = sinking_asked and vd < GROUND_CONTACT_SINK_FRACTION * s.descent_sp_m_s \
+            and math.hypot(vn, ve) < self.params.land_vxy_max_m_s
+        if not contact:
+            self._contact_since_s = None
+        elif self._contact_since_s is None:
+            self._contact_since_s = s.time_s
+        self.ground_contact = sinking_asked and (
+            self.landed or (contact and s.time_s - self._contact_since_s >= GROUND_CONTACT_S))
+
     def _auto_disarm(self, s: VehicleStatus) -> None:
         """COM_DISARM_LAND after a landing; COM_DISARM_PRFLT when armed and never taken off."""
         p = self.params
@@ -439,7 +473,7 @@ class Commander:
     def _check_failsafes(self, s: VehicleStatus) -> None:
         p = self.params
         if not s.sensors_ok and not self._sensors_lost:
-            self._texts.append(_text(mav.MAV_SEVERITY_CRITICAL, "failsafe: sensors lost, motors idle"))
+            self._texts.append(_text(mav.MAV_SEVERITY_CRITICAL, "failsafe: no sensor data, motors idle"))
         self._sensors_lost = not s.sensors_ok
         lost = s.last_gcs_heartbeat_s is not None and s.time_s - s.last_gcs_heartbeat_s > p.gcs_loss_timeout_s
         if lost and not self._gcs_lost:

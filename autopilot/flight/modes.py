@@ -2,8 +2,8 @@
 for every autopilot that is not ArduPilot: `custom_mode = main_mode << 16 | sub_mode << 24`.
 
 Also the heartbeat `base_mode` bits, the decoding of DO_SET_MODE / SET_MODE / DO_SET_STANDARD_MODE,
-and the MAVLink standard-modes entries (AVAILABLE_MODES #435, CURRENT_MODE #436), which the server does
-not send yet (pymavlink 2.4.50 lacks both messages: they would be hand-packed).
+and the MAVLink standard-modes entries (AVAILABLE_MODES #435, CURRENT_MODE #436), which the server sends
+hand-packed (pymavlink 2.4.50's `common` dialect lacks both messages): see `mavlink/standard_modes.py`.
 pymavlink's ArduCopter trap (`set_mode('AUTO')` sends main 3 = POSCTL here) cannot be decoded
 away: the two number spaces collide, so every change is confirmed by a STATUSTEXT naming the mode.
 """
@@ -111,7 +111,8 @@ def mode_from_standard(standard: int) -> FlightMode | None:
 
 @dataclass(frozen=True)
 class AvailableMode:
-    """One AVAILABLE_MODES (#435) entry, hand-packed by the server (pymavlink 2.4.50 lacks the message)."""
+    """One AVAILABLE_MODES (#435) entry; `mavlink/standard_modes.py` packs it (without the name when the
+    mode has a standard mode, as the spec asks)."""
 
     index: int  # 1-based, as the message's mode_index
     standard_mode: int

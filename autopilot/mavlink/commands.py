@@ -7,8 +7,9 @@ from __future__ import annotations
 import math
 import time
 
-from ..mavio import mav, safe_int, protocol_version_bytes
 from ..flight.commander import Command
+from ..mavio import PROTOCOL_VERSION, mav, protocol_version_message, safe_int
+from .standard_modes import AVAILABLE_MODES
 from .telemetry import DEFAULT_STREAMS_HZ
 
 MAX_STREAM_HZ = 500.0
@@ -56,6 +57,7 @@ class CommandProtocol:
             for text in flight.texts:
                 self.statustext(text.text, text.severity)
             self.send_all(self.heartbeat())  # ground stations see a new mode or arming state at once
+            self.announce_mode(by_user=True)  # CURRENT_MODE, when the mode changed
             return flight.result
         if command == mav.MAV_CMD_SET_MESSAGE_INTERVAL:
             return self._set_interval(g, safe_int(p[0]), p[1])
@@ -71,12 +73,14 @@ class CommandProtocol:
             if command == mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
                 msg_id = mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION
             elif command == mav.MAV_CMD_REQUEST_PROTOCOL_VERSION:
-                msg_id = 300
+                msg_id = PROTOCOL_VERSION.id
             else:
                 msg_id = safe_int(p[0])
-            if msg_id == 300:
-                g.link.send_bytes(protocol_version_bytes(g.link))
+            if msg_id == PROTOCOL_VERSION.id:
+                g.link.send(protocol_version_message())
                 return mav.MAV_RESULT_ACCEPTED
+            if msg_id == AVAILABLE_MODES.id:  # p2: 0 every mode, i the i-th (standard_modes.py)
+                return self.send_available_modes(g, p[1])
             reply = self.message_by_id(msg_id)
             if reply is None:
                 return mav.MAV_RESULT_UNSUPPORTED

@@ -158,6 +158,7 @@ class MissionProtocol:
             self.send_all(self._mission_current())
         if box.state_changed:
             self.send_all(self.heartbeat())
+        self.announce_mode()  # CURRENT_MODE on a change; sees every failsafe (each comes with a text)
         if box.home_changed:
             from .telemetry import home_position
 

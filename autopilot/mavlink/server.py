@@ -2,8 +2,8 @@
 
 What QGroundControl, MAVProxy and MAVSDK need to connect and fly (DESIGN §6, §10). Each protocol lives
 in its own module and is mixed in here: parameters (`parameters.py`), commands (`commands.py`),
-missions (`missions.py`); the messages streams send are built in `telemetry.py`. It holds no control
-state: it reads and writes the `Autopilot` it serves and its `FlightStack`.
+missions (`missions.py`), standard modes (`standard_modes.py`); the messages streams send are built in
+`telemetry.py`. It holds no control state: it reads and writes the `Autopilot` it serves and its `FlightStack`.
 """
 from __future__ import annotations
 
@@ -16,6 +16,7 @@ from . import telemetry
 from .commands import CommandProtocol
 from .missions import MissionProtocol
 from .parameters import ParameterProtocol
+from .standard_modes import StandardModesProtocol
 from .telemetry import DEFAULT_STREAMS_HZ
 
 WALL_STREAMS_S = {mav.MAVLINK_MSG_ID_HEARTBEAT: 1.0, mav.MAVLINK_MSG_ID_SYS_STATUS: 1.0}
@@ -45,7 +46,7 @@ class GcsLink:
         self.upload = None
 
 
-class GcsServer(ParameterProtocol, CommandProtocol, MissionProtocol):
+class GcsServer(ParameterProtocol, CommandProtocol, MissionProtocol, StandardModesProtocol):
     def __init__(self, autopilot, links: list[UdpLink], signing_key: bytes | None = None):
         self.ap = autopilot
         self.links = [GcsLink(link) for link in links]
@@ -53,6 +54,7 @@ class GcsServer(ParameterProtocol, CommandProtocol, MissionProtocol):
         self.recent_commands: dict[tuple, tuple[float, int]] = {}
         self.pending_relay: dict[int, tuple[GcsLink, object, float]] = {}
         self._text_id = 0
+        self._init_standard_modes()
         if signing_key:
             for link in links:
                 link.enable_signing(signing_key)
@@ -164,6 +166,7 @@ class GcsServer(ParameterProtocol, CommandProtocol, MissionProtocol):
         for text in result.texts:
             self.statustext(text.text, text.severity)
         self.send_all(self.heartbeat())
+        self.announce_mode(by_user=True)
 
     # offboard and attitude set-points
     def _on_set_attitude_target(self, g: GcsLink, msg) -> None:

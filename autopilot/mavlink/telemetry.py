@@ -11,6 +11,7 @@ import math
 from ..control.model import euler_to_quat
 from ..geo import geodetic_from_ned
 from ..mavio import clamp_int16, mav
+from .standard_modes import CURRENT_MODE, CURRENT_MODE_HZ
 
 M = mav
 DEFAULT_STREAMS_HZ = {
@@ -32,6 +33,7 @@ DEFAULT_STREAMS_HZ = {
     M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: 0.0,
     M.MAVLINK_MSG_ID_ESTIMATOR_STATUS: 1.0,
     M.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
+    CURRENT_MODE.id: CURRENT_MODE_HZ,  # hand-packed (standard_modes.py); also sent on every mode change
 }
 SENSORS = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL | M.MAV_SYS_STATUS_SENSOR_3D_MAG
            | M.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL | M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
@@ -276,4 +278,5 @@ _BUILDERS = {
     M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: _position_target,
     M.MAVLINK_MSG_ID_ESTIMATOR_STATUS: _estimator_status,
     M.MAVLINK_MSG_ID_MISSION_CURRENT: mission_current,
+    CURRENT_MODE.id: lambda ap: ap.server.current_mode(),
 }

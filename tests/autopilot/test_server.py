@@ -294,6 +294,9 @@ def test_sim_link_loss_triggers_and_clears_the_failsafe(vehicle, spawn):
     assert not status.onboard_control_sensors_health & mav.MAV_SYS_STATUS_SENSOR_3D_GYRO
     hb = c.wait_type("HEARTBEAT", 3)
     assert hb.system_status == mav.MAV_STATE_CRITICAL
+    assert c.arm(False) == mav.MAV_RESULT_ACCEPTED
+    refused = c.arm(True)  # no arming without sensor data
+    assert refused == mav.MAV_RESULT_TEMPORARILY_REJECTED and "no sensor data" in refused.describe(), refused.describe()
     spawn("tri-sim", "--bind", f"127.0.0.1:{state['sim_port']}", "--realtime", "--quiet")
     assert c.wait(lambda m: m.get_type() == "STATUSTEXT" and "restored" in m.text, 5) is not None
     status = c.wait(lambda m: m.get_type() == "SYS_STATUS"

@@ -147,3 +147,32 @@ def test_land_descends_at_land_speed_with_the_horizontal_held():
     assert vz.max() <= lim.land_speed_m_s + TOL and vz[-1] == pytest.approx(lim.land_speed_m_s, abs=1e-5)
     assert np.abs(np.diff(az)).max() <= lim.jerk_m_s3 * DT + TOL
     assert not traj.arrived and traj.distance_to_go_m == math.inf
+
+
+def test_land_called_while_arriving_reaches_the_land_point_first_then_descends():
+    """The navigator starts a land item when the previous waypoint is within its acceptance radius: the
+    set-point must still stop at the land point (no jump, no overshoot), then descend from rest."""
+    lim = TrajectoryLimits()
+    traj = Trajectory(lim, (0.0, 0.0, -10.0))
+    traj.start_leg((0.0, 20.0, -10.0), 3.0)
+    sps = []
+    while traj.position_ned()[1] < 19.0:
+        sps.append(traj.step(DT))
+    traj.land(None, (0.0, 20.0, -10.0))
+    sps += [traj.step(DT) for _ in range(int(15.0 / DT))]
+    east = np.array([sp.position_ned[1] for sp in sps])
+    assert east.max() <= 20.0 + TOL and east[-1] == pytest.approx(20.0, abs=1e-9)
+    assert np.abs(np.diff(east)).max() <= 3.0 * DT + TOL  # no jump
+    descending = [sp for sp in sps if math.isnan(sp.position_ned[2])]
+    assert descending and all(abs(sp.velocity_ned[1]) < 1e-9 for sp in descending)
+    assert descending[-1].velocity_ned[2] == pytest.approx(lim.land_speed_m_s, abs=1e-5)
+
+
+def test_land_away_from_the_land_point_flies_there_at_its_height_first():
+    traj = Trajectory(TrajectoryLimits(), (0.0, 0.0, -10.0))
+    traj.land(None, (6.0, 0.0, 0.0))
+    sps = [traj.step(DT) for _ in range(int(20.0 / DT))]
+    first_descent = next(i for i, sp in enumerate(sps) if math.isnan(sp.position_ned[2]))
+    assert all(sp.position_ned[2] == pytest.approx(-10.0) for sp in sps[:first_descent])
+    assert sps[first_descent].position_ned[:2] == pytest.approx((6.0, 0.0), abs=1e-9)
+    assert sps[-1].position_ned[:2] == pytest.approx((6.0, 0.0), abs=1e-9)

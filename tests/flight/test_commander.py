@@ -113,6 +113,20 @@ def test_mission_needs_a_valid_mission_and_mission_start_sets_the_first_item():
     assert c.mission_set_current(7).result == mav.MAV_RESULT_DENIED
 
 
+def test_pause_holds_and_continue_resumes_the_mission_at_its_item():
+    """DO_PAUSE_CONTINUE, which MAVProxy's pause / resume send: Hold, then Mission again from the same item."""
+    c = commander(M.AUTO_LOITER)
+    assert c.upload(0, renumber([wp(0, 10, 0, 10), wp(0, 20, 0, 10), wp(0, 30, 0, 10)])).ok
+    c.step(READY)
+    refused = c.handle_command(Command(mav.MAV_CMD_DO_PAUSE_CONTINUE, 0))
+    assert refused.result == mav.MAV_RESULT_DENIED and "no mission flying" in texts(refused)
+    assert c.handle_command(Command(mav.MAV_CMD_MISSION_START, 1, 0)).accepted
+    assert c.handle_command(Command(mav.MAV_CMD_DO_PAUSE_CONTINUE, 0)).accepted and c.mode is M.AUTO_LOITER
+    assert c.handle_command(Command(mav.MAV_CMD_DO_PAUSE_CONTINUE, 1)).accepted and c.mode is M.AUTO_MISSION
+    assert c.navigator.current_seq == 1
+    assert c.handle_command(Command(mav.MAV_CMD_DO_PAUSE_CONTINUE, 2)).result == mav.MAV_RESULT_DENIED
+
+
 def test_full_mission_through_the_commander_with_auto_disarm():
     c = commander(M.AUTO_LOITER, disarm_land_s=2.0)
     c.upload(0, renumber([at(0, mav.MAV_CMD_NAV_TAKEOFF, alt_m=10.0), wp(0, 20, 0, 10), at(0, mav.MAV_CMD_NAV_LAND)]))
@@ -150,6 +164,26 @@ def test_landed_detection_needs_low_thrust_for_a_while():
     assert not c.landed
     out = c.step(dataclasses.replace(low, time_s=6.0))
     assert c.landed and out.landed_state == mav.MAV_LANDED_STATE_ON_GROUND
+
+
+def test_ground_contact_when_a_commanded_descent_stops_and_while_landed_after_it():
+    """PX4's ground-contact stage: asked to sink at 0.3 m/s and not sinking for 0.35 s; the position loop
+    then cuts the thrust, so the landed test passes; a descent in progress or no descent asked is no contact."""
+    c = commander(land_detect_s=1.0)
+    airborne(c)
+    sinking = dataclasses.replace(READY, position_ned_m=(0, 0, -0.5), velocity_ned_m_s=(0, 0, 0.3),
+                                  thrust_of_hover=0.9, descent_sp_m_s=0.3)
+    assert not any(c.step(dataclasses.replace(sinking, time_s=t)).ground_contact for t in (2.0, 2.2, 2.4, 2.6))
+    stopped = dataclasses.replace(sinking, velocity_ned_m_s=(0, 0, 0.05))
+    assert not c.step(dataclasses.replace(stopped, time_s=3.0)).ground_contact
+    assert not c.step(dataclasses.replace(stopped, time_s=3.3)).ground_contact
+    assert c.step(dataclasses.replace(stopped, time_s=3.4)).ground_contact
+    hovering = dataclasses.replace(stopped, descent_sp_m_s=math.nan)
+    assert not c.step(dataclasses.replace(hovering, time_s=3.5)).ground_contact
+    cut = dataclasses.replace(stopped, thrust_of_hover=0.1)
+    for t in (3.6, 4.0, 4.4, 4.8, 5.0):
+        out = c.step(dataclasses.replace(cut, time_s=t))
+    assert c.landed and out.ground_contact  # stays let go while landed and the descent is still asked
 
 
 @pytest.mark.parametrize("altitude_m,frame,height_m", [
@@ -295,8 +329,8 @@ def test_rtl_to_a_rally_point_through_the_commander():
 def test_sensor_loss_is_reported_once():
     c = commander(M.STABILIZED)
     out = c.step(dataclasses.replace(READY, time_s=1.0, sensors_ok=False))
-    assert "sensors lost" in texts(out)
-    assert "sensors lost" not in texts(c.step(dataclasses.replace(READY, time_s=2.0, sensors_ok=False)))
+    assert "no sensor data" in texts(out)
+    assert "no sensor data" not in texts(c.step(dataclasses.replace(READY, time_s=2.0, sensors_ok=False)))
 
 
 def test_landed_after_return_is_ready_to_arm_again_in_hold():

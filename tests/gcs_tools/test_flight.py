@@ -68,6 +68,23 @@ def test_flight_metrics_count_cruise_only():
     assert m["max_tilt_deg"] == pytest.approx(20.0, abs=1e-6)
 
 
+def test_hold_error_is_the_distance_from_the_hold_point_over_the_hold_after_its_settling():
+    """A 30 s hold at (0, 0) flown 0.4 m off, with a 3 m arrival swing in its first second (settling,
+    not counted); the square (no hold) has no hold numbers."""
+    sc = scenario_from_dict({**SQUARE, "mission": [{"kind": "waypoint", "north_m": 0, "east_m": 0, "hold_s": 30.0}]})
+    plan = plan_from_items(sc.mission_items(), sc.world_config().home)
+    assert [(seq, hold_s) for seq, _, hold_s in plan.holds] == [(2, 30.0)]
+    t = np.arange(0.0, 60.0, 0.01)
+    pos = np.zeros((len(t), 3))
+    pos[:, 2] = -10.0
+    pos[(t >= 10) & (t < 40), 1] = 0.4
+    pos[(t >= 10) & (t < 11), 1] = 3.0
+    trace = FlightTrace(t, pos, np.zeros(len(t)), [(5.0, 0), (40.0, 2)], [], True)
+    m = flight_metrics(trace, plan)
+    assert m["hold_error_max_m"] == pytest.approx(0.4) and m["hold_error_rms_m"] == pytest.approx(0.4, abs=0.01)
+    assert flight_metrics(synthetic_square(), square_plan())["hold_error_max_m"] is None
+
+
 def test_the_estimate_splits_the_true_cross_track_into_control_and_navigation_error():
     """The autopilot believed itself 0.2 m further out than it was (a GPS error): its own cross-track
     is 0.7 m, the navigation error 0.2 m, and it believed it landed 0.2 m east of where it did."""

@@ -119,3 +119,23 @@ def test_pre_fault_window_follows_an_early_fault():
     m = metrics(_run(err, t), 5.0)
     assert m["windows_s"]["pre_fault"] == [2.5, 5.0] and m["pre_fault"]["samples"] == 250
     assert m["pre_fault"]["max_abs_deg"][0] == 0.3
+
+
+def test_a_flight_is_judged_in_the_air_and_without_a_hold_verdict():
+    """On the ground a flight's set-point means nothing (here a 40° error before take-off and after
+    landing); in the air, a 6° manoeuvre is reported as tracking, not as 'never held'."""
+    from gcs_tools.report import FlightTrace
+
+    t = np.arange(0, 30, 0.01)
+    height = np.clip(np.minimum(t - 5.0, 25.0 - t), 0.0, 5.0)  # up at 5 s, down at 25 s
+    err = np.zeros((len(t), 3))
+    err[height <= 0.0, 0] = 40.0
+    err[(t > 12) & (t < 13), 1] = 6.0
+    run = _run(err, t)
+    run.flight = FlightTrace(t, np.column_stack([0 * t, 0 * t, -height]), 0 * t, [], [], True)
+    m = metrics(run, None)
+    assert m["pre_fault"]["max_abs_deg"] == [0.0, 6.0, 0.0]
+    assert m["outcome"].startswith("in the air, the attitude followed the position loop's set-points within "
+                                   "max |error| roll 0.0°, pitch 6.0°")
+    run.eta_deg[(t > 14) & (t < 15), 0] = 70.0
+    assert metrics(run, None)["outcome"] == "attitude lost in flight at t = 14.01 s (beyond ±60°)"
