@@ -73,7 +73,7 @@ def test_no_vehicle_is_a_clear_error():
     (["inject", "servo-stuck", "--angle", "nan"], "must be a finite number"),
     (["report", "no_such.mcap", "--out", "x"], "log file not found: no_such.mcap"),
     (["scenario", "run", "no_such.toml", "--out", "x"], "scenario file not found: no_such.toml"),
-    (["scenario", "run", "no_such", "--out", "x"], "no shipped scenario of that name (shipped: mission_square"),
+    (["scenario", "run", "no_such", "--out", "x"], "no shipped scenario of that name (shipped: hold_wind, mission_square"),
 ])
 def test_bad_input_is_one_clear_line(tmp_path, args, message):
     done = subprocess.run([sys.executable, "-m", "gcs_tools.cli", *args], capture_output=True, text=True,
