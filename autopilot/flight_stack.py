@@ -17,7 +17,6 @@ import math
 from dataclasses import dataclass, field
 
 from .control import AttitudeSetpoint, CONTROLLERS, make_controller
-from .control.model import quat_to_rotation
 from .control.output import ControlOutput
 from .control.position import PositionController, PositionGains, PositionSetpoint
 from .control.profiles import Profile
@@ -29,7 +28,7 @@ from .flight.navigator import NavTarget, StatusText, TargetKind
 from .flight.params import FlightParams
 from .geo import GeoPoint, ned_from_geodetic
 from .params import ParamRegistry, Settings
-from .position_estimator import PositionEstimator, PositionEstimatorParams, kinematic_acceleration_ned
+from .position_estimator import PositionEstimator, PositionEstimatorParams
 
 POSITION_DIVIDER = 5  # position control and trajectory every 5th 2 ms step: 100 Hz
 COMMANDER_DIVIDER = 10  # commander and navigator: 50 Hz
@@ -223,7 +222,7 @@ class FlightStack:
                                                   FLIGHT_ACCEL_WEIGHT if flying else 1.0)
         pe = self.position_estimator
         if self.mahony.q is not None:
-            pe.predict(kinematic_acceleration_ned(quat_to_rotation(self.mahony.q), accel), dt_s)
+            pe.predict_attitude(self.mahony.q, accel, dt_s)
         if math.isfinite(self._baro_alt_m):
             pe.update_baro(self.time_s, self._baro_alt_m)
         fix, self._gps_pending = self._gps_pending, None

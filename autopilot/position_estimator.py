@@ -1,9 +1,10 @@
-"""Position, velocity and altitude estimation: a Kalman filter over plain floats, pure and clock-free.
+"""Position, velocity and altitude estimation: a Kalman filter, compiled, pure and clock-free.
 
 Inputs, all in local NED about home (DESIGN §10), SI units:
 
 * `predict(accel_ned_m_s2, dt_s)` every control step: the *kinematic* acceleration R·f_body + g, from the
-  attitude estimate and the accelerometer (`kinematic_acceleration_ned` computes it).
+  attitude estimate and the accelerometer (`kinematic_acceleration_ned` computes it). Or
+  `predict_attitude(q, specific_force_body, dt_s)` from the attitude quaternion, the same in one call.
 * `update_gps(time_s, position_ned_m, velocity_ned_m_s, eph_m, epv_m, fix_type)` at the GPS rate (the caller
   converts lat/lon/alt with `autopilot.geo.ned_from_geodetic`); fix_type < 3 is no measurement.
 * `update_baro(time_s, altitude_m)`: altitude above the start point, up positive, with an unknown offset
@@ -22,9 +23,10 @@ Design:
 * States per NED axis: [position, velocity, accelerometer bias], plus the barometer offset on the down
   axis. With the acceleration already in NED and the bias modelled in NED, the 10-state filter has
   block-diagonal F, Q, H and R, so three small filters *are* that filter, not an approximation of it, at
-  a fraction of the cost (3×3 and 4×4 covariances in plain floats: a few µs per 500 Hz step). What the
-  NED bias gives up is the body-frame bias: after a yaw change the bias is re-learned through its random
-  walk (`accel_bias_noise_m_s3_rt_hz`), as it also absorbs the slow tilt error of the attitude estimate.
+  a fraction of the cost (3×3 and 4×4 covariances: about 150 ns of compiled arithmetic per 500 Hz step,
+  the rest of a call is Numba's argument handling). What the NED bias gives up is the body-frame bias:
+  after a yaw change the bias is re-learned through its random walk (`accel_bias_noise_m_s3_rt_hz`), as it
+  also absorbs the slow tilt error of the attitude estimate.
 * Model: p' = p + v·dt + (a − b)·dt²/2, v' = v + (a − b)·dt, b and the baro offset random walks. Q has the
   exact white-acceleration terms (q·dt³/3, q·dt²/2, q·dt); the bias walk enters the bias only (its dt⁴ and
   dt⁵ couplings into v and p are below 1e-12 at 500 Hz).
@@ -52,20 +54,23 @@ Design:
   measurement stamp, so the caller's clock needs no common origin with it. Timers run on that clock.
 * Never NaN: a non-finite acceleration is replaced by the last finite one (a dropped sample); any other
   non-finite input is ignored; both are counted in `ignored_count`.
+
+Implementation: the filter's math is compiled, in `estimator_kernels` (`predict`, `update_gps`,
+`update_baro`, `reset`, `move_origin`: one call each); this class holds the state in one float64 array
+(layout `estimator_kernels.S_*`, `X`, `COV`, `SHIFT`, `RING`), packs the parameters at every call, and keeps
+the position and velocity each call returns as tuples of Python floats, so reading them costs nothing.
 """
 from __future__ import annotations
 
 import math
-from collections import deque
 from dataclasses import dataclass
-from operator import mul
 
-from .control.model import GRAVITY_M_S2, matvec
-HISTORY_LEN = 250  # past states kept for the GPS delay: 0.5 s at 500 Hz
-_H_POSITION = (1.0, 0.0, 0.0, 0.0)  # measurement rows over [p, v, b, offset], cut to an axis' states
-_H_VELOCITY = (0.0, 1.0, 0.0, 0.0)
-_H_BARO = (-1.0, 0.0, 0.0, 1.0)  # altitude up = −p_down + offset
-_NEVER_S = -math.inf
+import numpy as np
+
+from . import estimator_kernels as _k
+from .control.model import GRAVITY_M_S2
+
+HISTORY_LEN = _k.HISTORY_LEN  # past states kept for the GPS delay: 0.5 s at 500 Hz
 
 
 @dataclass
@@ -96,28 +101,16 @@ class PositionEstimatorParams:
 
 def kinematic_acceleration_ned(rotation_body_to_ned, specific_force_body_m_s2):
     """R·f + g: what `predict` wants, from the attitude (body->NED matrix) and the accelerometer."""
-    f = matvec(rotation_body_to_ned, specific_force_body_m_s2)
-    return f[0], f[1], f[2] + GRAVITY_M_S2
+    try:
+        return _k.kinematic_acceleration_ned(rotation_body_to_ned, specific_force_body_m_s2, GRAVITY_M_S2)
+    except TypeError:  # not tuples of floats (lists, arrays): the kernel's signature wants tuples
+        rot = tuple(tuple(float(c) for c in row) for row in rotation_body_to_ned)
+        return _k.kinematic_acceleration_ned(rot, _vec3(specific_force_body_m_s2), GRAVITY_M_S2)
 
 
-def _propagate(x, P, accel, dt, half_dt2, q_pp, q_pv, q_vv, q_bb) -> None:
-    """x ← F x + B a, P ← F P Fᵀ + Q on [p, v, b]; F = [[1, dt, −dt²/2], [0, 1, −dt], [0, 0, 1]]."""
-    a = accel - x[2]
-    v = x[1]
-    x[0] += v * dt + a * half_dt2
-    x[1] = v + a * dt
-    r0, r1, r2 = P[0], P[1], P[2]
-    pp, pv, pb, vv, vb, bb = r0[0], r0[1], r0[2], r1[1], r1[2], r2[2]
-    a00 = pp + dt * pv - half_dt2 * pb  # rows of F P
-    a01 = pv + dt * vv - half_dt2 * vb
-    a02 = pb + dt * vb - half_dt2 * bb
-    a12 = vb - dt * bb
-    r0[0] = a00 + dt * a01 - half_dt2 * a02 + q_pp
-    r0[1] = r1[0] = a01 - dt * a02 + q_pv
-    r0[2] = r2[0] = a02
-    r1[1] = vv - dt * vb - dt * a12 + q_vv
-    r1[2] = r2[1] = a12
-    r2[2] = bb + q_bb
+def _vec3(v) -> tuple[float, float, float]:
+    a, b, c = v
+    return float(a), float(b), float(c)
 
 
 class PositionEstimator:
@@ -126,58 +119,45 @@ class PositionEstimator:
     def __init__(self, params: PositionEstimatorParams | None = None):
         self.params = params if params is not None else PositionEstimatorParams()
         p = self.params
-        self._x = [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0]]
-        diag = (p.init_pos_sigma_m ** 2, p.init_vel_sigma_m_s ** 2, p.init_accel_bias_sigma_m_s2 ** 2, 0.0)
-        self._P = [[[diag[i] if i == j else 0.0 for j in range(len(x))] for i in range(len(x))] for x in self._x]
-        self._shift = [0.0] * 6  # corrections since start, pn pe pd vn ve vd: the ring holds state − shift
-        self._history: deque = deque(maxlen=HISTORY_LEN)
-        self._time_s = 0.0
-        self._dt_s = 0.0
-        self._last_accel = (0.0, 0.0, 0.0)
-        self._baro_initialised = False
-        self._last_gps_pos_s = self._last_horiz_aid_s = self._last_vert_aid_s = _NEVER_S
-        self._failing_since_s: dict[str, float | None] = dict.fromkeys(("gps_horizontal", "gps_vertical", "baro"))
-        self._ratio_horiz = self._ratio_gps_vert = self._ratio_baro = self._ratio_vel = 0.0
-        self.gps_rejected_count = 0
-        self.baro_rejected_count = 0
-        self.ignored_count = 0
-        self.reset_count = 0
+        self._buf = _k.new_position_state(p.init_pos_sigma_m, p.init_vel_sigma_m_s, p.init_accel_bias_sigma_m_s2)
+        self._x = self._buf[_k.X:_k.COV].reshape(3, 4)  # views for the read-outs
+        self._P = self._buf[_k.COV:_k.SHIFT].reshape(3, 4, 4)
+        self._prm = np.zeros(_k.K_SIZE)
+        self._position = self._velocity = (0.0, 0.0, 0.0)
+
+    def _packed_params(self) -> np.ndarray:
+        """The parameters the measurement kernels read (K_*), as they are now."""
+        p, k = self.params, self._prm
+        k[_k.K_GPS_POS_NOISE], k[_k.K_GPS_ALT_NOISE], k[_k.K_GPS_VEL_NOISE] = (
+            p.gps_pos_noise_m, p.gps_alt_noise_m, p.gps_vel_noise_m_s)
+        k[_k.K_BARO_NOISE] = p.baro_noise_m
+        k[_k.K_GPS_POS_GATE], k[_k.K_GPS_VEL_GATE], k[_k.K_BARO_GATE] = (
+            p.gps_pos_gate_sigma, p.gps_vel_gate_sigma, p.baro_gate_sigma)
+        k[_k.K_GPS_DELAY], k[_k.K_DEAD_RECKONING], k[_k.K_REJECT_RESET] = (
+            p.gps_delay_s, p.dead_reckoning_s, p.reject_reset_s)
+        k[_k.K_INIT_POS_SIGMA], k[_k.K_INIT_VEL_SIGMA] = p.init_pos_sigma_m, p.init_vel_sigma_m_s
+        return k
 
     # ---- prediction ------------------------------------------------------------------------------------
 
     def predict(self, accel_ned_m_s2, dt_s: float) -> None:
         a0, a1, a2 = accel_ned_m_s2
-        total = a0 + a1 + a2
-        if total - total != 0.0:  # a NaN or ±inf in any component survives the sum
-            self.ignored_count += 1
-            a0, a1, a2 = self._last_accel
-        else:
-            self._last_accel = (a0, a1, a2)
-        if not 0.0 < dt_s < math.inf:
-            self.ignored_count += 1
-            return
-        prm = self.params
-        dt = dt_s
-        half_dt2 = 0.5 * dt * dt
-        q_vv = prm.accel_noise_m_s2_rt_hz * prm.accel_noise_m_s2_rt_hz * dt
-        q_pv = q_vv * dt * 0.5
-        q_pp = q_pv * dt * (2.0 / 3.0)
-        q_bb = prm.accel_bias_noise_m_s3_rt_hz * prm.accel_bias_noise_m_s3_rt_hz * dt
-        xn, xe, xd = self._x
-        Pn, Pe, Pd = self._P
-        _propagate(xn, Pn, a0, dt, half_dt2, q_pp, q_pv, q_vv, q_bb)
-        _propagate(xe, Pe, a1, dt, half_dt2, q_pp, q_pv, q_vv, q_bb)
-        r0, r1, r2, r3 = Pd
-        vo, bo = r1[3], r2[3]  # the offset column goes through F too: c ← F c
-        r0[3] = r3[0] = r0[3] + dt * vo - half_dt2 * bo
-        r1[3] = r3[1] = vo - dt * bo
-        r3[3] += prm.baro_offset_noise_m_rt_s * prm.baro_offset_noise_m_rt_s * dt
-        _propagate(xd, Pd, a2, dt, half_dt2, q_pp, q_pv, q_vv, q_bb)
-        self._time_s += dt
-        self._dt_s = dt
-        s = self._shift
-        self._history.append((self._time_s, xn[0] - s[0], xe[0] - s[1], xd[0] - s[2],
-                              xn[1] - s[3], xe[1] - s[4], xd[1] - s[5]))
+        p = self.params
+        self._position, self._velocity = _k.predict(self._buf, a0, a1, a2, dt_s, p.accel_noise_m_s2_rt_hz,
+                                                    p.accel_bias_noise_m_s3_rt_hz, p.baro_offset_noise_m_rt_s)
+
+    def predict_attitude(self, q, specific_force_body_m_s2, dt_s: float) -> None:
+        """`predict(kinematic_acceleration_ned(quat_to_rotation(q), f), dt_s)` in one compiled call, from the
+        attitude quaternion q (w, x, y, z) body->NED and the accelerometer's specific force f (body)."""
+        p = self.params
+        try:
+            self._position, self._velocity = _k.predict_attitude(
+                self._buf, q, specific_force_body_m_s2, GRAVITY_M_S2, dt_s, p.accel_noise_m_s2_rt_hz,
+                p.accel_bias_noise_m_s3_rt_hz, p.baro_offset_noise_m_rt_s)
+        except TypeError:  # not tuples of floats (lists, arrays): the kernel's signature wants tuples
+            self._position, self._velocity = _k.predict_attitude(
+                self._buf, tuple(map(float, q)), _vec3(specific_force_body_m_s2), GRAVITY_M_S2, dt_s,
+                p.accel_noise_m_s2_rt_hz, p.accel_bias_noise_m_s3_rt_hz, p.baro_offset_noise_m_rt_s)
 
     # ---- measurements ----------------------------------------------------------------------------------
 
@@ -186,247 +166,108 @@ class PositionEstimator:
         """Fuse one GPS sample (`gps_delay_s` old); True when any part of it was used."""
         if fix_type < 3:
             return False
-        z_pos, z_vel = tuple(position_ned_m), tuple(velocity_ned_m_s)
-        if not all(map(math.isfinite, (time_s, eph_m, epv_m, *z_pos, *z_vel))):
-            self.ignored_count += 1
-            return False
-        self._advance_clock(time_s)
-        prm = self.params
-        var_h = max(prm.gps_pos_noise_m, eph_m) ** 2
-        var_pos = (var_h, var_h, max(prm.gps_alt_noise_m, epv_m) ** 2)
-        var_vel = prm.gps_vel_noise_m_s ** 2
-        past = self._past_state(time_s - prm.gps_delay_s)
-        shift = self._shift
-        restart = not self.horizontal_valid  # the first fix, or aiding lost for longer than dead reckoning
-        if restart:
-            self._reset_to_gps(past, z_pos, z_vel, var_pos, var_vel, (0, 1))
-        nu_pos = [z_pos[i] - (past[i] + shift[i]) for i in range(3)]
-        nu_vel = [z_vel[i] - (past[3 + i] + shift[3 + i]) for i in range(3)]
-        gate_pos2, gate_vel2 = prm.gps_pos_gate_sigma ** 2, prm.gps_vel_gate_sigma ** 2
-        norm_pos = [nu_pos[i] ** 2 / (self._P[i][0][0] + var_pos[i]) / gate_pos2 for i in range(3)]
-        norm_vel = [nu_vel[i] ** 2 / (self._P[i][1][1] + var_vel) / gate_vel2 for i in range(3)]
-        self._ratio_horiz = max(norm_pos[0], norm_pos[1])
-        self._ratio_gps_vert = norm_pos[2]
-        self._ratio_vel = max(norm_vel)
-        ratio_horiz_vel = max(norm_vel[0], norm_vel[1])
-        use_pos = (self._ratio_horiz <= 1.0, self._ratio_horiz <= 1.0, norm_pos[2] <= 1.0)
-        use_vel = (ratio_horiz_vel <= 1.0, ratio_horiz_vel <= 1.0, norm_vel[2] <= 1.0)
-        for axis in (2,) if restart else range(3):  # a reset sample is not fused a second time
-            if use_pos[axis]:
-                self._correct(axis, _H_POSITION, z_pos[axis] - (past[axis] + shift[axis]), var_pos[axis])
-            if use_vel[axis]:
-                self._correct(axis, _H_VELOCITY, z_vel[axis] - (past[3 + axis] + shift[3 + axis]), var_vel)
-        now = self._time_s
-        if use_pos[0]:
-            self._last_gps_pos_s = now
-        if use_pos[0] or use_vel[0]:
-            self._last_horiz_aid_s = now
-        if use_pos[2]:
-            self._last_vert_aid_s = now
-        horizontal_ok, vertical_ok = use_pos[0] and use_vel[0], use_pos[2] and use_vel[2]
-        if not (horizontal_ok and vertical_ok):
-            self.gps_rejected_count += 1
-        if self._rejected_too_long("gps_horizontal", horizontal_ok):
-            self._reset_to_gps(past, z_pos, z_vel, var_pos, var_vel, (0, 1))
-        if self._rejected_too_long("gps_vertical", vertical_ok):
-            self._reset_to_gps(past, z_pos, z_vel, var_pos, var_vel, (2,))
-        return any(use_pos) or any(use_vel)
+        used, self._position, self._velocity = _k.update_gps(
+            self._buf, self._packed_params(), time_s, _vec3(position_ned_m), _vec3(velocity_ned_m_s), eph_m, epv_m)
+        return used
 
     def update_baro(self, time_s: float, altitude_m: float) -> bool:
         """Fuse one barometric altitude (up, above the start point, offset unknown); True when used."""
-        if not (math.isfinite(time_s) and math.isfinite(altitude_m)):
-            self.ignored_count += 1
-            return False
-        self._advance_clock(time_s)
-        prm = self.params
-        var = prm.baro_noise_m ** 2
-        x, P = self._x[2], self._P[2]
-        if not self._baro_initialised:
-            self._init_baro_offset(altitude_m)
-            return True
-        nu = altitude_m - (x[3] - x[0])
-        self._ratio_baro = nu * nu / (P[0][0] + P[3][3] - 2.0 * P[0][3] + var) / prm.baro_gate_sigma ** 2
-        if self._ratio_baro <= 1.0:
-            self._correct(2, _H_BARO, nu, var)
-            self._last_vert_aid_s = self._time_s
-            self._rejected_too_long("baro", True)
-            return True
-        self.baro_rejected_count += 1
-        if self._rejected_too_long("baro", False):
-            self._init_baro_offset(altitude_m)
-        return False
+        used, self._position, self._velocity = _k.update_baro(self._buf, self._packed_params(), time_s, altitude_m)
+        return used
 
     def reset(self, position_ned, velocity_ned) -> None:
         """Put the estimate at a known position and velocity with the initial uncertainty (bias kept)."""
-        pos, vel = tuple(position_ned), tuple(velocity_ned)
-        if not all(map(math.isfinite, (*pos, *vel))):
-            self.ignored_count += 1
-            return
-        prm = self.params
-        for axis in range(3):
-            x = self._x[axis]
-            self._step(axis, 0, pos[axis] - x[0], prm.init_pos_sigma_m ** 2)
-            self._step(axis, 1, vel[axis] - x[1], prm.init_vel_sigma_m_s ** 2)
-        self.reset_count += 1
+        self._position, self._velocity = _k.reset(self._buf, self._packed_params(), _vec3(position_ned),
+                                                  _vec3(velocity_ned))
 
     def move_origin(self, delta_ned) -> None:
         """The local frame's origin moved by `delta_ned` (m, in the old frame): positions, the GPS-delay
         ring and the baro offset follow, covariances stay (a change of frame, not of knowledge)."""
-        delta = tuple(delta_ned)
-        if not all(map(math.isfinite, delta)):
-            self.ignored_count += 1
-            return
-        for axis in range(3):
-            self._x[axis][0] -= delta[axis]
-            self._shift[axis] -= delta[axis]  # the ring stores x − shift: its positions move with x
-        self._x[2][3] -= delta[2]  # h = −p_down + offset keeps its value
-
-    # ---- internals -------------------------------------------------------------------------------------
-
-    def _advance_clock(self, time_s: float) -> None:
-        if time_s > self._time_s:
-            self._time_s = time_s
-
-    def _past_state(self, time_s: float) -> list[float]:
-        """Ring entry (pn pe pd vn ve vd, minus the shift) nearest `time_s`: the newest not after it."""
-        history = self._history
-        if not history:
-            s = self._shift
-            return [self._x[i][0] - s[i] for i in range(3)] + [self._x[i][1] - s[3 + i] for i in range(3)]
-        limit = time_s + 0.5 * self._dt_s
-        for entry in reversed(history):
-            if entry[0] <= limit:
-                return list(entry[1:])
-        return list(history[0][1:])  # older than the ring: the oldest is the best there is
-
-    def _correct(self, axis: int, h, innovation: float, variance: float) -> None:
-        """Scalar Kalman update of one axis; the history moves with the position and velocity."""
-        x, P = self._x[axis], self._P[axis]
-        n = len(x)
-        ph = [sum(map(mul, row, h)) for row in P]  # map stops at the shorter: h is cut to n
-        s = sum(map(mul, ph, h)) + variance
-        gain = [v / s for v in ph]
-        for i in range(n):
-            g = gain[i]
-            x[i] += g * innovation
-            row = P[i]
-            for j in range(i, n):
-                row[j] = P[j][i] = row[j] - g * ph[j]
-        self._shift[axis] += gain[0] * innovation
-        self._shift[3 + axis] += gain[1] * innovation
-
-    def _rejected_too_long(self, sensor: str, accepted: bool) -> bool:
-        """Update the failure timer of `sensor`; True once all its samples failed their gate for `reject_reset_s`."""
-        since = self._failing_since_s[sensor]
-        if accepted or since is None:
-            self._failing_since_s[sensor] = None if accepted else self._time_s
-            return False
-        if self._time_s - since < self.params.reject_reset_s:
-            return False
-        self._failing_since_s[sensor] = None
-        return True
-
-    def _step(self, axis: int, index: int, delta: float, variance: float) -> None:
-        """Step the position (index 0) or velocity (1) of an axis, and the history; restart its variance."""
-        x, P = self._x[axis], self._P[axis]
-        x[index] += delta
-        self._shift[3 * index + axis] += delta
-        for j in range(len(x)):
-            P[index][j] = P[j][index] = 0.0
-        P[index][index] = variance
-        if axis == 2 and index == 0:
-            x[3] += delta  # baro altitude −p + offset unchanged: the baro agrees with the new height,
-            self._correlate_baro_offset()  # but no longer claims to know the absolute height
-
-    def _reset_to_gps(self, past, z_pos, z_vel, var_pos, var_vel: float, axes) -> None:
-        """Move `axes` so that they match the GPS at the measurement time, carried to now."""
-        shift = self._shift
-        for axis in axes:
-            self._step(axis, 0, z_pos[axis] - (past[axis] + shift[axis]), var_pos[axis])
-            self._step(axis, 1, z_vel[axis] - (past[3 + axis] + shift[3 + axis]), var_vel)
-        now = self._time_s
-        if 0 in axes:
-            self._last_gps_pos_s = self._last_horiz_aid_s = now
-        if 2 in axes:
-            self._last_vert_aid_s = now
-        self.reset_count += 1
-
-    def _correlate_baro_offset(self) -> None:
-        """offset = h + p_down: its covariance follows the height's, so the baro alone fixes no height."""
-        P = self._P[2]
-        for j in range(3):
-            P[3][j] = P[j][3] = P[0][j]
-        P[3][3] = P[0][0] + self.params.baro_noise_m ** 2
-
-    def _init_baro_offset(self, altitude_m: float) -> None:
-        self._x[2][3] = altitude_m + self._x[2][0]
-        self._correlate_baro_offset()
-        self._baro_initialised = True
-        self._failing_since_s["baro"] = None
-        self._ratio_baro = 0.0
-        self._last_vert_aid_s = self._time_s
+        self._position, self._velocity = _k.move_origin(self._buf, _vec3(delta_ned))
 
     # ---- read-outs -------------------------------------------------------------------------------------
 
     @property
     def time_s(self) -> float:
-        return self._time_s
+        return self._buf.item(_k.S_TIME)
 
     @property
     def position_ned(self) -> tuple[float, float, float]:
-        return self._x[0][0], self._x[1][0], self._x[2][0]
+        return self._position
 
     @property
     def velocity_ned(self) -> tuple[float, float, float]:
-        return self._x[0][1], self._x[1][1], self._x[2][1]
+        return self._velocity
 
     @property
     def accel_bias_ned(self) -> tuple[float, float, float]:
-        return self._x[0][2], self._x[1][2], self._x[2][2]
+        return tuple(self._x[:, 2].tolist())
 
     @property
     def baro_offset_m(self) -> float:
-        return self._x[2][3]
+        return self._x.item(2, 3)
 
     @property
     def eph_m(self) -> float:
-        return math.sqrt(max(0.0, self._P[0][0][0]) + max(0.0, self._P[1][0][0]))
+        return math.sqrt(max(0.0, self._P.item(0, 0, 0)) + max(0.0, self._P.item(1, 0, 0)))
 
     @property
     def epv_m(self) -> float:
-        return math.sqrt(max(0.0, self._P[2][0][0]))
+        return math.sqrt(max(0.0, self._P.item(2, 0, 0)))
 
     def axis_state(self, axis: int) -> tuple[tuple[float, ...], tuple[tuple[float, ...], ...]]:
         """(state, covariance) of axis 0 N, 1 E, 2 D ([p, v, b] and, for D, the baro offset): for logs."""
-        return tuple(self._x[axis]), tuple(tuple(row) for row in self._P[axis])
+        n = 4 if axis == 2 else 3
+        return tuple(self._x[axis, :n].tolist()), tuple(map(tuple, self._P[axis, :n, :n].tolist()))
 
     @property
     def gps_ok(self) -> bool:
-        return self._time_s - self._last_gps_pos_s <= self.params.gps_timeout_s
+        return _k.aided_within(self._buf, _k.S_LAST_GPS_POS, self.params.gps_timeout_s)
 
     @property
     def horizontal_valid(self) -> bool:
-        return self._time_s - self._last_horiz_aid_s <= self.params.dead_reckoning_s
+        return _k.aided_within(self._buf, _k.S_LAST_HORIZ_AID, self.params.dead_reckoning_s)
 
     @property
     def vertical_valid(self) -> bool:
-        return self._time_s - self._last_vert_aid_s <= self.params.dead_reckoning_s
+        return _k.aided_within(self._buf, _k.S_LAST_VERT_AID, self.params.dead_reckoning_s)
 
     @property
     def converged(self) -> bool:
         prm = self.params
-        bias_sigma = math.sqrt(max(self._P[axis][2][2] for axis in range(3)))
+        bias_sigma = math.sqrt(max(self._P.item(axis, 2, 2) for axis in range(3)))
         return (self.gps_ok and self.horizontal_valid and self.vertical_valid and self.eph_m <= prm.converged_eph_m
                 and self.epv_m <= prm.converged_epv_m and bias_sigma <= prm.converged_accel_bias_sigma_m_s2)
 
     @property
     def pos_horiz_ratio(self) -> float:
-        return self._ratio_horiz
+        return self._buf.item(_k.S_RATIO + _k.R_HORIZ)
 
     @property
     def pos_vert_ratio(self) -> float:
-        return max(self._ratio_gps_vert, self._ratio_baro)
+        return max(self._buf.item(_k.S_RATIO + _k.R_GPS_VERT), self._buf.item(_k.S_RATIO + _k.R_BARO))
 
     @property
     def vel_ratio(self) -> float:
-        return self._ratio_vel
+        return self._buf.item(_k.S_RATIO + _k.R_VEL)
+
+    def _count(self, index: int) -> int:
+        return int(self._buf.item(_k.S_COUNT + index))
+
+    @property
+    def gps_rejected_count(self) -> int:
+        return self._count(_k.C_GPS_REJECTED)
+
+    @property
+    def baro_rejected_count(self) -> int:
+        return self._count(_k.C_BARO_REJECTED)
+
+    @property
+    def ignored_count(self) -> int:
+        """Non-finite inputs (a non-finite acceleration is replaced by the last finite one)."""
+        return self._count(_k.C_IGNORED)
+
+    @property
+    def reset_count(self) -> int:
+        """Position/velocity jumps a position controller must absorb (GPS resets and `reset`)."""
+        return self._count(_k.C_RESETS)

@@ -71,8 +71,13 @@ def measure_flight(spin_us: float = DEFAULT_SPIN_US) -> float:
 def main() -> None:
     import tempfile
 
-    emit("sitl_lockstep_speed_x_free_flight_all_loops", measure_flight(), "x real time", wall_s=WALL_S,
+    flight = measure_flight()
+    emit("sitl_lockstep_speed_x_free_flight_all_loops", flight, "x real time", wall_s=WALL_S,
          note="tri1, free plant, hovering in Hold: estimators + commander + trajectory + position + attitude")
+    with tempfile.TemporaryDirectory() as tmp:
+        attitude_only = measure("ftc", "mahony", 0.0, tmp)
+    emit("sitl_free_flight_fraction_of_attitude_only", flight / attitude_only, "ratio",
+         note="goal (issue 10): ≥ 0.75, i.e. flight within 25 % of the attitude-only lockstep speed")
     with tempfile.TemporaryDirectory() as tmp:
         for spin_us in (DEFAULT_SPIN_US, 0.0, 1000.0):
             tag = "" if spin_us == DEFAULT_SPIN_US else f"_spin{spin_us:.0f}us"

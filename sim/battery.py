@@ -3,60 +3,63 @@
 Rotor power from momentum theory, P = T^1.5 / sqrt(2 ρ A), divided by an overall efficiency, plus a
 constant avionics current. The terminal voltage is the open-circuit voltage of the state of charge
 minus R·I; with the load given as a power, V solves V² − (E − R I_av) V + R P = 0 (the larger root).
+The math is compiled in `sim.physics` (`World.step` drains the pack inside the physics step);
+`BatteryModel` holds one pack's state in the array it reads.
 """
 from __future__ import annotations
 
 import math
-from bisect import bisect_right
+
+import numpy as np
 
 from autopilot.control.profiles import Battery
 
-# Resting LiPo cell voltage vs state of charge (typical discharge curve at low C).
-LIPO_OCV_V = ((0.0, 3.27), (0.05, 3.61), (0.1, 3.69), (0.2, 3.73), (0.3, 3.77), (0.4, 3.79), (0.5, 3.82),
-              (0.6, 3.87), (0.7, 3.92), (0.8, 3.97), (0.9, 4.06), (1.0, 4.20))
-_SOC = tuple(s for s, _ in LIPO_OCV_V)
+from . import physics
+from .physics import LIPO_OCV_V, cell_ocv_v, rotor_power_w  # noqa: F401  (the battery's public functions)
 
 
-def cell_ocv_v(soc: float) -> float:
-    """Open-circuit cell voltage, linear between the table's points (clamped to 0..1)."""
-    soc = min(max(soc, 0.0), 1.0)
-    i = min(bisect_right(_SOC, soc), len(_SOC) - 1)
-    (s0, v0), (s1, v1) = LIPO_OCV_V[i - 1], LIPO_OCV_V[i]
-    return v0 + (v1 - v0) * (soc - s0) / (s1 - s0)
+class _Field:
+    """A float attribute stored in BatteryModel.state at `index`."""
 
+    def __init__(self, index: int):
+        self.index = index
 
-def rotor_power_w(thrust_n: float, disk_area_m2: float, air_density_kg_m3: float) -> float:
-    """Ideal induced power of a hovering rotor (momentum theory)."""
-    t = abs(thrust_n)
-    return t * math.sqrt(t) / math.sqrt(2.0 * air_density_kg_m3 * disk_area_m2)
+    def __get__(self, obj, objtype=None):
+        return obj.state.item(self.index)
+
+    def __set__(self, obj, value):
+        obj.state[self.index] = value
 
 
 class BatteryModel:
     """State of one pack; `step` once per control period with the rotors' ideal power."""
 
+    consumed_mah = _Field(physics.BAT_CONSUMED)
+    current_a = _Field(physics.BAT_CURRENT)
+    voltage_v = _Field(physics.BAT_VOLTAGE)
+    drain_factor = _Field(physics.BAT_DRAIN)  # SIM_BAT_DRAIN: charge is used this many times faster
+
     def __init__(self, spec: Battery, drain_factor: float = 1.0):
         self.spec = spec
-        self.drain_factor = drain_factor  # SIM_BAT_DRAIN: charge is used this many times faster
-        self.consumed_mah = 0.0
+        self.state = np.zeros(physics.BAT_SIZE)  # physics.BAT_*: the state, then the spec (read at creation)
+        b = self.state
+        b[physics.BAT_CAPACITY], b[physics.BAT_CELLS] = spec.capacity_mah, spec.cells
+        b[physics.BAT_RESISTANCE], b[physics.BAT_AVIONICS] = spec.internal_resistance_ohm, spec.avionics_current_a
+        b[physics.BAT_EFFICIENCY] = spec.efficiency
+        self.drain_factor = drain_factor
         self.current_a = spec.avionics_current_a
         self.voltage_v = self.open_circuit_v()
 
     @property
     def soc(self) -> float:
-        return max(0.0, 1.0 - self.consumed_mah / self.spec.capacity_mah)
+        return physics.battery_soc(self.state)
 
     @property
     def remaining_pct(self) -> int:
         return int(math.floor(100.0 * self.soc))
 
     def open_circuit_v(self) -> float:
-        return self.spec.cells * cell_ocv_v(self.soc)
+        return physics.open_circuit_v(self.state)
 
     def step(self, dt_s: float, rotor_power_w_total: float) -> None:
-        b = self.spec
-        p_elec = rotor_power_w_total / b.efficiency
-        e = self.open_circuit_v() - b.internal_resistance_ohm * b.avionics_current_a
-        disc = e * e - 4.0 * b.internal_resistance_ohm * p_elec
-        self.voltage_v = 0.5 * (e + math.sqrt(disc)) if disc > 0 else 0.5 * e  # past it the pack collapses
-        self.current_a = b.avionics_current_a + p_elec / self.voltage_v
-        self.consumed_mah += self.current_a * dt_s * self.drain_factor / 3.6
+        physics.battery_step(self.state, dt_s, rotor_power_w_total)

@@ -10,6 +10,9 @@ import math
 from dataclasses import dataclass
 
 KINDS = ("servo_stuck", "servo_drift", "servo_oscillation", "motor_loss", "motor_off", "gps_loss")
+SERVO_KINDS = ("servo_stuck", "servo_drift", "servo_oscillation")
+MOVING_SERVO_KINDS = ("servo_drift", "servo_oscillation")  # the held angle changes with time
+MOTOR_KINDS = ("motor_loss", "motor_off")
 
 
 @dataclass
@@ -60,6 +63,7 @@ class FaultSet:
 
     def __init__(self, faults: list[Fault] | None = None):
         self.faults: list[Fault] = list(faults or [])
+        self._written = None  # what `schedule` last wrote where, to skip rewriting the same rows
 
     def add(self, fault: Fault) -> None:
         self.faults.append(fault)
@@ -72,30 +76,82 @@ class FaultSet:
                 if f.start_s > t_s:
                     f.start_s = t_s
 
-    def servo_angle(self, t_s: float, servo_now_rad: float) -> float | None:
-        """The angle a faulty servo is held at, or None while it follows its command."""
+    def _servo_fault(self, t_s: float) -> Fault | None:
+        """The servo fault in charge at t_s (the first active one)."""
         for f in self.faults:
-            if not f.kind.startswith("servo") or not f.active(t_s):
-                continue
-            if f._anchor_rad is None:
-                f._anchor_rad = servo_now_rad if f.angle_deg is None else math.radians(f.angle_deg)
-            elapsed = t_s - f.start_s
-            if f.kind == "servo_drift":
-                return f._anchor_rad + math.radians(f.rate_deg_s) * elapsed
-            if f.kind == "servo_oscillation":
-                return f._anchor_rad + math.radians(f.amplitude_deg) * math.sin(2 * math.pi * f.freq_hz * elapsed)
-            return f._anchor_rad
+            if f.kind in SERVO_KINDS and f.active(t_s):
+                return f
         return None
 
-    def motor_factor(self, index: int, t_s: float) -> float:
-        factor = 1.0
+    def servo_angle(self, t_s: float, servo_now_rad: float) -> float | None:
+        """The angle a faulty servo is held at, or None while it follows its command. A fault without an
+        angle takes the servo's position at its first call as its anchor."""
+        f = self._servo_fault(t_s)
+        if f is None:
+            return None
+        if f._anchor_rad is None:
+            f._anchor_rad = servo_now_rad if f.angle_deg is None else math.radians(f.angle_deg)
+        elapsed = t_s - f.start_s
+        if f.kind == "servo_drift":
+            return f._anchor_rad + math.radians(f.rate_deg_s) * elapsed
+        if f.kind == "servo_oscillation":
+            return f._anchor_rad + math.radians(f.amplitude_deg) * math.sin(2 * math.pi * f.freq_hz * elapsed)
+        return f._anchor_rad
+
+    def motor_factors(self, t_s: float) -> tuple[float, float, float]:
+        """Each motor's remaining effectiveness at t_s: × factor per motor_loss, 0 while motor_off."""
+        factors = [1.0, 1.0, 1.0]
         for f in self.faults:
-            if f.instance == index + 1 and f.active(t_s):
-                if f.kind == "motor_off":
-                    factor = 0.0
-                elif f.kind == "motor_loss":
-                    factor *= f.factor
-        return factor
+            if f.kind in MOTOR_KINDS and f.active(t_s):
+                i = f.instance - 1
+                factors[i] = 0.0 if f.kind == "motor_off" else factors[i] * f.factor
+        return factors[0], factors[1], factors[2]
+
+    def motor_factor(self, index: int, t_s: float) -> float:
+        return self.motor_factors(t_s)[index]
+
+    def affects_actuators(self, t_first_s: float, t_last_s: float) -> bool:
+        """Whether a motor or servo fault may be active at some time in [t_first_s, t_last_s]."""
+        for f in self.faults:
+            if f.kind != "gps_loss" and f.start_s <= t_last_s and (f.end_s is None or f.end_s > t_first_s):
+                return True
+        return False
+
+    def schedule(self, t0_s: float, dt_s: float, k_from: int, n: int, servo_now_rad: float, out) -> int:
+        """Resolve the actuator faults at the sub-steps k_from..n−1 (at t0_s + k dt_s) into rows of `out`
+        (`sim.physics.S_*`: motor factors, servo held, held angle) for the compiled step.
+
+        Returns where the step has to pause: the first sub-step after k_from at which a servo fault without
+        an angle starts, as its anchor is the servo's position there (n: nowhere). Rows are resolved one by
+        one only while a fault starts or ends within the span or the held angle moves (drift, oscillation);
+        otherwise one row serves the span (and is not even rewritten while it stays the same)."""
+        t_first, t_last = t0_s + k_from * dt_s, t0_s + (n - 1) * dt_s
+        constant = True
+        for f in self.faults:
+            if (t_first < f.start_s <= t_last or (f.end_s is not None and t_first < f.end_s <= t_last)
+                    or (f.kind in MOVING_SERVO_KINDS and f.active(t_first))):
+                constant = False
+                break
+        if constant:  # the same faults act all through the span, and hold still
+            row = self._row(t_first, servo_now_rad)
+            last = self._written  # (the array itself, not its id: a new array may reuse a freed one's id)
+            if last is None or last[0] is not out or last[1:] != (k_from, n, row):
+                out[k_from:n] = row
+                self._written = (out, k_from, n, row)
+            return n
+        self._written = None
+        for k in range(k_from, n):
+            t = t0_s + k * dt_s
+            if k > k_from:
+                f = self._servo_fault(t)
+                if f is not None and f._anchor_rad is None and f.angle_deg is None:
+                    return k
+            out[k] = self._row(t, servo_now_rad)
+        return n
+
+    def _row(self, t_s: float, servo_now_rad: float) -> tuple[float, float, float, float, float]:
+        held = self.servo_angle(t_s, servo_now_rad)
+        return (*self.motor_factors(t_s), 0.0 if held is None else 1.0, 0.0 if held is None else held)
 
     def gps_lost(self, t_s: float) -> bool:
         return any(f.kind == "gps_loss" and f.active(t_s) for f in self.faults)

@@ -1,13 +1,16 @@
-"""Classical fourth-order Runge–Kutta on lists of floats."""
+"""Classical fourth-order Runge–Kutta: the compiled `sim.physics.rk4_step`, callable on plain sequences."""
 from __future__ import annotations
 
+import numpy as np
 
-def rk4_step(deriv, x, dt, *args):
-    """One RK4 step of x' = deriv(x, *args) with the inputs held constant over dt."""
-    h = 0.5 * dt
-    k1 = deriv(x, *args)
-    k2 = deriv([a + h * b for a, b in zip(x, k1)], *args)
-    k3 = deriv([a + h * b for a, b in zip(x, k2)], *args)
-    k4 = deriv([a + dt * b for a, b in zip(x, k3)], *args)
-    s = dt / 6.0
-    return [a + s * (b + 2.0 * (c + d) + e) for a, b, c, d, e in zip(x, k1, k2, k3, k4)]
+from . import physics
+from .dynamics import pack_inputs
+
+
+def rk4_step(deriv, x, dt, inputs, rho, params):
+    """One RK4 step of x' = deriv(x, inputs, rho, params) with the inputs held constant over dt.
+    `deriv` is one of the plant derivatives of `sim.dynamics` (its `.plant` names the compiled one)."""
+    state = np.array(x, dtype=np.float64)
+    work = np.empty((5, state.shape[0]))
+    physics.rk4_step(deriv.plant, state, dt, pack_inputs(inputs, rho), params.packed(), work)
+    return state.tolist()

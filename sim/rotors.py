@@ -1,43 +1,39 @@
-"""The free plant's rotor wrench from the airframe's `[[rotors]]` table, not from eq (9).
+"""The free plant's rotor table, from the airframe's `[[rotors]]`, not from eq (9).
 
-Each rotor i pushes Fᵢ = Tᵢ uᵢ(α) at rᵢ and twists the body by −spinᵢ kᵢ Tᵢ uᵢ (the reaction to the
-drag torque on the propeller); the body wrench is τ = Σ rᵢ × Fᵢ − spinᵢ kᵢ Tᵢ uᵢ, F = Σ Fᵢ. A tilting
-rotor's axis turns by α about its tilt axis t ⟂ u₀ (Rodrigues): u(α) = cosα u₀ + sinα (t × u₀).
-Plain floats so that a later compiled version is a transliteration.
+`rotor_geometry` precomputes, once per airframe, what the compiled wrench (`sim.physics.rotor_wrench`:
+τ = Σ rᵢ × Fᵢ − spinᵢ kᵢ Tᵢ uᵢ, F = Σ Fᵢ, a tilting rotor's axis turned by Rodrigues) reads per rotor:
+position, zero-tilt axis u₀, t × u₀ for the tilt axis t, −spin·k, whether it tilts, and its disk area
+(the battery's load).
 """
 from __future__ import annotations
 
-import math
+import numpy as np
 
 from autopilot.control.profiles import Rotor
 
-# Per rotor: position, zero-tilt axis u₀, t × u₀, −spin·k, whether it tilts.
-RotorGeometry = tuple[tuple[float, ...], ...]
+from . import physics
+
+RotorGeometry = np.ndarray  # one row per rotor, columns physics.R_*
 
 
 def rotor_geometry(rotors: tuple[Rotor, ...]) -> RotorGeometry:
     """Precompute what `rotor_wrench` needs, once per airframe."""
-    rows = []
-    for r in rotors:
+    rows = np.zeros((len(rotors), physics.R_SIZE))
+    for row, r in zip(rows, rotors):
         ux, uy, uz = r.thrust_axis
         tx, ty, tz = r.tilt_axis or (0.0, 0.0, 0.0)
-        sx, sy, sz = ty * uz - tz * uy, tz * ux - tx * uz, tx * uy - ty * ux
-        rows.append((*r.position_m, ux, uy, uz, sx, sy, sz, -r.spin * r.torque_coeff_m, r.tilt_axis is not None))
-    return tuple(rows)
+        row[physics.R_POS:physics.R_POS + 3] = r.position_m
+        row[physics.R_AXIS:physics.R_AXIS + 3] = ux, uy, uz
+        row[physics.R_SWING:physics.R_SWING + 3] = ty * uz - tz * uy, tz * ux - tx * uz, tx * uy - ty * ux
+        row[physics.R_REACT] = -r.spin * r.torque_coeff_m
+        row[physics.R_TILTS] = 1.0 if r.tilt_axis is not None else 0.0
+        row[physics.R_DISK_AREA] = r.disk_area_m2
+    return rows
 
 
 def rotor_wrench(geometry: RotorGeometry, forces_n, alpha_rad: float):
     """(body torque N·m, body force N) of thrusts `forces_n` with the tilting rotors at `alpha_rad`."""
-    ca, sa = math.cos(alpha_rad), math.sin(alpha_rad)
-    tx = ty = tz = fx = fy = fz = 0.0
-    for (px, py, pz, ux, uy, uz, sx, sy, sz, react, tilts), t in zip(geometry, forces_n):
-        if tilts:
-            ux, uy, uz = ca * ux + sa * sx, ca * uy + sa * sy, ca * uz + sa * sz
-        gx, gy, gz = t * ux, t * uy, t * uz
-        fx += gx
-        fy += gy
-        fz += gz
-        tx += py * gz - pz * gy + react * gx
-        ty += pz * gx - px * gz + react * gy
-        tz += px * gy - py * gx + react * gz
-    return (tx, ty, tz), (fx, fy, fz)
+    out = np.empty(6)
+    f1, f2, f3 = forces_n
+    physics.rotor_wrench(geometry, f1, f2, f3, alpha_rad, out)
+    return tuple(out[0:3].tolist()), tuple(out[3:6].tolist())

@@ -89,11 +89,12 @@ class Imu:
         z = self._nine()
         acc = matTvec(rot_body_to_ned, specific_force_ned)
         mag = matTvec(rot_body_to_ned, EARTH_MAG_NED_GAUSS)
-        reading = SensorReading(
+        bias, sg, sa, sm = n.gyro_bias_rad_s, n.gyro_rad_s, n.accel_m_s2, n.mag_gauss
+        reading = SensorReading(  # written out, not as generators: this runs every period
             time_usec,
-            tuple(omega[i] + n.gyro_bias_rad_s[i] + n.gyro_rad_s * z[i] for i in range(3)),
-            tuple(acc[i] + n.accel_m_s2 * z[3 + i] for i in range(3)),
-            tuple(mag[i] + n.mag_gauss * z[6 + i] for i in range(3)),
+            (omega[0] + bias[0] + sg * z[0], omega[1] + bias[1] + sg * z[1], omega[2] + bias[2] + sg * z[2]),
+            (acc[0] + sa * z[3], acc[1] + sa * z[4], acc[2] + sa * z[5]),
+            (mag[0] + sm * z[6], mag[1] + sm * z[7], mag[2] + sm * z[8]),
         )
         self._queue.append(reading)
         if len(self._queue) > n.delay_steps:

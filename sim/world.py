@@ -2,27 +2,28 @@
 sockets, no clock.
 
 `World.step` advances one control period with the actuator commands held (zero-order
-hold), in RK4 sub-steps (4 per 2 ms = 2 kHz by default). The free plant stands on flat ground
-at pd = 0 about a geodetic home point.
+hold), in RK4 sub-steps (4 per 2 ms = 2 kHz by default), all in one call of the compiled
+`physics.physics_step`; faults are resolved before it, in Python. The free plant stands on flat
+ground at pd = 0 about a geodetic home point.
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from autopilot.control.model import euler_to_quat, quat_to_euler, quat_to_rotation
 from autopilot.control.profiles import Airframe
 from autopilot.geo import DEFAULT_HOME, GeoPoint
 
-from .battery import BatteryModel, rotor_power_w
+from . import physics
+from .battery import BatteryModel
 from .disturbances import Disturbance
-from .dynamics import DERIVATIVES, GRAVITY_M_S2, PLANTS, PlantParams, plant_wrench
+from .dynamics import PLANTS, PlantParams, plant_code
 from .faults import FaultSet, check_servo_angle
-from .integrate import rk4_step
 from .sensors import BARO_RATE_HZ, GPS_RATE_HZ, Baro, BaroReading, Gps, GpsReading, Imu, SensorNoise, SensorReading
 from .wind import Wind, WindSpec
-
-AIRBORNE_M = 0.05  # above this height a return to the ground counts as a touchdown
 
 
 @dataclass
@@ -69,124 +70,119 @@ class World:
         self.wind = Wind(cfg.wind, cfg.seed)
         self._baro_every = max(1, round(1.0 / (BARO_RATE_HZ * cfg.dt_s)))
         self._gps_every = max(1, round(1.0 / (GPS_RATE_HZ * cfg.dt_s)))
-        self._deriv = DERIVATIVES[cfg.plant]
+        self._plant = plant_code(cfg.plant)
+        self._healthy = physics.healthy_schedule(cfg.substeps)  # no actuator fault: the kernel's fast path
+        self._schedule = self._healthy.copy()  # faults resolved per sub-step (FaultSet.schedule)
+        self._no_battery = np.zeros(0)
         self.reset()
 
     def reset(self) -> None:
         eta = tuple(math.radians(a) for a in self.config.initial_eta_deg)
         if self.config.plant == "free":
-            self.state = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, *euler_to_quat(eta), 0.0, 0.0, 0.0]
+            state = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, *euler_to_quat(eta), 0.0, 0.0, 0.0]
         else:
-            self.state = [*eta, 0.0, 0.0, 0.0]
+            state = [*eta, 0.0, 0.0, 0.0]
+        # What the compiled step changes, in one array (physics.B_*): motors, servo, ground contact, state.
+        self._buf = np.zeros(physics.B_STATE + len(state))
+        self._buf[physics.B_TOUCHDOWN] = math.nan
+        self._x = self._buf[physics.B_STATE:]
+        self._x[:] = state
         self.t_s = 0.0
         self.steps = 0
-        self.motor_force_n = [0.0, 0.0, 0.0]
-        self.servo_rad = 0.0
         self.rho = (0.0, 0.0, 0.0)
-        self.last_touchdown_speed_m_s: float | None = None
-        self._touchdown_unreported = False
-        self._airborne = False
         self._baro_last: BaroReading | None = None
         self._baro_step = -1
         af = self.airframe
         self.battery = BatteryModel(af.battery) if af.battery is not None and af.rotors else None
         self.gps.record(self.position_ned(), self.velocity_ned())
 
-    # --- state accessors -------------------------------------------------------------
+    # --- state ---------------------------------------------------------------------------
+    @property
+    def state(self) -> np.ndarray:
+        """The plant state (`sim.dynamics`' layout) as a float array: item and slice assignment change it."""
+        return self._x
+
+    @state.setter
+    def state(self, value) -> None:
+        self._x[:] = value
+
+    @property
+    def motor_force_n(self) -> list[float]:
+        """The motors' thrusts now, N (a copy: assign the whole list to change them)."""
+        return self._buf[physics.B_MOTOR:physics.B_MOTOR + 3].tolist()
+
+    @motor_force_n.setter
+    def motor_force_n(self, value) -> None:
+        self._buf[physics.B_MOTOR:physics.B_MOTOR + 3] = value
+
+    @property
+    def servo_rad(self) -> float:
+        return self._buf.item(physics.B_SERVO)
+
+    @servo_rad.setter
+    def servo_rad(self, value: float) -> None:
+        self._buf[physics.B_SERVO] = value
+
+    @property
+    def last_touchdown_speed_m_s(self) -> float | None:
+        """The vertical speed of the last touchdown, m/s (None: none yet)."""
+        v = self._buf.item(physics.B_TOUCHDOWN)
+        return None if math.isnan(v) else v
+
     def eta(self) -> tuple[float, float, float]:
         if self.config.plant == "free":
-            return quat_to_euler(self.state[6:10])
-        return self.state[0], self.state[1], self.state[2]
+            return quat_to_euler(self._x[6:10].tolist())
+        return tuple(self._x[0:3].tolist())
 
     def omega(self) -> tuple[float, float, float]:
-        s = self.state[10:13] if self.config.plant == "free" else self.state[3:6]
-        return s[0], s[1], s[2]
+        return tuple((self._x[10:13] if self.config.plant == "free" else self._x[3:6]).tolist())
 
     def quaternion(self):
         if self.config.plant == "free":
-            return tuple(self.state[6:10])
+            return tuple(self._x[6:10].tolist())
         return euler_to_quat(self.eta())
 
     def position_ned(self):
-        return tuple(self.state[0:3]) if self.config.plant == "free" else (0.0, 0.0, 0.0)
+        return tuple(self._x[0:3].tolist()) if self.config.plant == "free" else (0.0, 0.0, 0.0)
 
     def velocity_ned(self):
-        return tuple(self.state[3:6]) if self.config.plant == "free" else (0.0, 0.0, 0.0)
+        return tuple(self._x[3:6].tolist()) if self.config.plant == "free" else (0.0, 0.0, 0.0)
 
     # --- stepping ---------------------------------------------------------------------
-    def _actuate(self, forces_cmd_n, tilt_cmd_rad, dt_s: float, t_s: float) -> None:
-        af, ideal = self.airframe, self.config.plant == "ideal"
-        f_max, tilt_max = af.f_max_n, math.radians(af.tilt_max_deg)
-        for i in range(3):
-            lo = -f_max if ideal else 0.0
-            target = min(max(forces_cmd_n[i], lo), f_max) * self.faults.motor_factor(i, t_s)
-            if ideal or af.motor_tau_s <= 0.0:
-                self.motor_force_n[i] = target
-            else:
-                self.motor_force_n[i] += (target - self.motor_force_n[i]) * (1.0 - math.exp(-dt_s / af.motor_tau_s))
-        held = self.faults.servo_angle(t_s, self.servo_rad)
-        if held is not None:
-            self.servo_rad = held
-            return
-        target = min(max(tilt_cmd_rad, -tilt_max), tilt_max)
-        if ideal:
-            self.servo_rad = target
-        else:
-            max_step = math.radians(af.tilt_rate_deg_s) * dt_s
-            self.servo_rad += min(max(target - self.servo_rad, -max_step), max_step)
-
     def step(self, forces_cmd_n, tilt_cmd_rad: float) -> None:
-        """Advance one control period with these commands (N, rad)."""
+        """Advance one control period with these commands (N, rad): `physics.physics_step`."""
         cfg = self.config
-        h = cfg.dt_s / cfg.substeps
-        self.rho = self.disturbance.advance(self.t_s, cfg.dt_s)
-        free = cfg.plant == "free"
-        wind = (self.wind.advance(cfg.dt_s),) if free else ()
-        inputs, actuators = None, None
-        for k in range(cfg.substeps):
-            t = self.t_s + k * h
-            self._actuate(forces_cmd_n, tilt_cmd_rad, h, t)
-            now = (self.motor_force_n[0], self.motor_force_n[1], self.motor_force_n[2], self.servo_rad)
-            if now != actuators:  # ideal actuators hold still within a period: one wrench serves all
-                inputs = plant_wrench(cfg.plant, self.motor_force_n, self.servo_rad, self.params) + wind
-                actuators = now
-            before = self.state
-            self.state = rk4_step(self._deriv, before, h, inputs, self.rho, self.params)
-            if free:
-                self._ground_and_normalise(before, h)
-        if self.battery is not None:
-            rho_air = self.airframe.aero.air_density_kg_m3
-            power = sum(rotor_power_w(f, r.disk_area_m2, rho_air)
-                        for f, r in zip(self.motor_force_n, self.airframe.rotors))
-            self.battery.step(cfg.dt_s, power)
+        n = cfg.substeps
+        h = cfg.dt_s / n
+        self.rho = rho = self.disturbance.advance(self.t_s, cfg.dt_s)
+        wind = self.wind.advance(cfg.dt_s) if self._plant == physics.FREE else (0.0, 0.0, 0.0)
+        f1, f2, f3 = forces_cmd_n
+        plant, buf, p, rotors = self._plant, self._buf, self.params.packed(), self.params.rotors
+        battery = self._no_battery if self.battery is None else self.battery.state
+        faults = self.faults
+        if not faults.faults or not faults.affects_actuators(self.t_s, self.t_s + (n - 1) * h):
+            physics.physics_step(plant, buf, battery, self._healthy, p, rotors, f1, f2, f3, tilt_cmd_rad, cfg.dt_s,
+                                 0, n, *rho, *wind)
+        else:  # resolve the faults in Python, pausing where a servo fault takes the servo's position as anchor
+            k = 0
+            while k < n:
+                stop = faults.schedule(self.t_s, h, k, n, self.servo_rad, self._schedule)
+                physics.physics_step(plant, buf, battery, self._schedule, p, rotors, f1, f2, f3, tilt_cmd_rad,
+                                     cfg.dt_s, k, stop, *rho, *wind)
+                k = stop
         self.steps += 1
         self.t_s = self.steps * cfg.dt_s
-        self.gps.record(self.position_ned(), self.velocity_ned())
-
-    def _ground_and_normalise(self, before, h: float) -> None:
-        s = self.state
-        norm = math.sqrt(s[6] ** 2 + s[7] ** 2 + s[8] ** 2 + s[9] ** 2)
-        for i in range(6, 10):
-            s[i] /= norm
-        if s[2] < -AIRBORNE_M:
-            self._airborne = True
-        if s[2] >= 0.0:  # NED down: the ground is at pd = 0 and the vehicle cannot go through it
-            if s[5] > 0.0:  # resting or landing: the ground stops the body and holds its place and attitude
-                if self._airborne:  # back-extrapolate the sub-step's overshoot to the speed at pd = 0
-                    accel = (s[5] - before[5]) / h
-                    self.last_touchdown_speed_m_s = math.sqrt(max(0.0, s[5] * s[5] - 2.0 * accel * s[2]))
-                    self._touchdown_unreported = True
-                    self._airborne = False
-                s[0], s[1], s[3], s[4], s[5] = before[0], before[1], 0.0, 0.0, 0.0
-                s[6], s[7], s[8], s[9] = before[6], before[7], before[8], before[9]
-                s[10] = s[11] = s[12] = 0.0
-            s[2] = 0.0
+        if plant == physics.FREE:
+            x = self._x.tolist()
+            self.gps.record((x[0], x[1], x[2]), (x[3], x[4], x[5]))
+        else:
+            self.gps.record((0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
 
     def take_touchdown(self) -> float | None:
         """The vertical speed of a touchdown not yet reported (once per touchdown), else None."""
-        if not self._touchdown_unreported:
+        if self._buf[physics.B_UNREPORTED] == 0.0:
             return None
-        self._touchdown_unreported = False
+        self._buf[physics.B_UNREPORTED] = 0.0
         return self.last_touchdown_speed_m_s
 
     @property
@@ -196,14 +192,8 @@ class World:
 
     def specific_force_ned(self):
         """What an accelerometer measures, in NED: a − g (stationary: (0, 0, −g))."""
-        if self.config.plant != "free":
-            return (0.0, 0.0, -GRAVITY_M_S2)
-        inputs = plant_wrench("free", self.motor_force_n, self.servo_rad, self.params) + (self.wind.velocity_ned_m_s,)
-        d = DERIVATIVES["free"](self.state, inputs, (0.0, 0.0, 0.0), self.params)
-        on_ground = self.state[2] >= 0.0 and d[5] >= 0.0
-        if on_ground:
-            return (0.0, 0.0, -GRAVITY_M_S2)
-        return (d[3], d[4], d[5] - GRAVITY_M_S2)
+        return physics.specific_force_ned(self._plant, self._buf, self.params.packed(), self.params.rotors,
+                                          *self.wind.velocity_ned_m_s)
 
     def read_sensors(self) -> SensorReading:
         return self.imu.read(int(round(self.t_s * 1e6)), quat_to_rotation(self.quaternion()), self.omega(),

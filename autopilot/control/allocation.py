@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 from .model import Vec3
 from .profiles import Airframe
@@ -23,14 +24,20 @@ from .profiles import Airframe
 
 def smc_allocation(torque_n_m: Vec3, thrust_n: float, af: Airframe) -> tuple[Vec3, float]:
     """Eq (49) with the throttle thrust F (the paper's "2L1" is l1). Returns (f, α)."""
-    tau_r, tau_p, tau_y = torque_n_m
-    l1, l2, l3, k = af.l1_m, af.l2_m, af.l3_m, af.k_m
+    f1, f2, f3, alpha = smc_allocate(float(torque_n_m[0]), float(torque_n_m[1]), float(torque_n_m[2]),
+                                     float(thrust_n), af.l1_m, af.l2_m, af.l3_m, af.k_m)
+    return (f1, f2, f3), alpha
+
+
+@njit(cache=True)
+def smc_allocate(tau_r, tau_p, tau_y, thrust_n, l1, l2, l3, k):
+    """Eq (49): (f1, f2, f3, α)."""
     pair = (l3 * thrust_n - tau_p) / (l2 + l3)  # S = f1 + f2
     f1 = pair / 2.0 + tau_r / (2.0 * l1)
     f2 = pair / 2.0 - tau_r / (2.0 * l1)
     a = thrust_n - pair  # f3 cosα
     b = (k * a - tau_y - k * pair) / l3  # f3 sinα
-    return (f1, f2, math.hypot(a, b)), math.atan2(b, a)
+    return f1, f2, math.hypot(a, b), math.atan2(b, a)
 
 
 def virtual_input_matrix(af: Airframe) -> np.ndarray:
@@ -49,7 +56,8 @@ class WlsAllocator:
        interval; the yaw demand is clipped into it (exact for the lowest priority);
     2. if no yaw torque makes roll, pitch and thrust feasible, weighted least squares with the
        most violated input fixed at its bound, re-solved at most four times (active set).
-    Bounds: f1, f2, f3 cosα in [0, f_max]; |f3 sinα| ≤ f3 cosα · tan α_max.
+    Bounds: f1, f2, f3 cosα in [0, f_max]; |f3 sinα| ≤ f3 cosα · tan α_max. The work is `wls_allocate`,
+    compiled; this class keeps B and its inverse in step with the airframe's parameters.
     """
 
     def __init__(self, af: Airframe, weights: list[float]):
@@ -60,89 +68,121 @@ class WlsAllocator:
 
     def _refresh(self) -> None:
         af = self.af
-        key = (af.l1_m, af.l2_m, af.l3_m, af.k_m)
+        key = (af.l1_m, af.l2_m, af.l3_m, af.k_m, af.f_max_n, af.tilt_max_deg, tuple(self.weights))
         if key != self._geometry:
             self._b = virtual_input_matrix(af)
-            self._b_inv = tuple(tuple(row) for row in np.linalg.inv(self._b).tolist())
+            self._b_inv = np.linalg.inv(self._b)
+            self._limits = (float(af.f_max_n), math.tan(math.radians(af.tilt_max_deg)))
+            self._sqrt_w = np.sqrt(np.asarray(self.weights, dtype=np.float64))
             self._geometry = key
 
-    def allocate(self, torque_n_m: Vec3, thrust_n: float) -> tuple[Vec3, float]:
+    def kernel_args(self) -> tuple:
+        """(B, B⁻¹, f_max, tan α_max, √w): what `wls_allocate` takes after the demand, up to date."""
         self._refresh()
-        demand = (torque_n_m[0], torque_n_m[1], torque_n_m[2], thrust_n)
-        v = self._solve(demand)
-        if not self._violations(v):
-            return self._to_forces(v)
-        yaw = self._feasible_yaw(demand)
-        if yaw is not None:
-            return self._to_forces(self._solve((demand[0], demand[1], yaw, demand[3])))
-        return self._to_forces(self._active_set(np.array(demand)))
+        return self._b, self._b_inv, *self._limits, self._sqrt_w
 
-    def _solve(self, demand) -> list[float]:
-        """B⁻¹ [τφ, τθ, τψ, F]: the exact virtual inputs of an unsaturated demand."""
-        return [sum(self._b_inv[i][j] * demand[j] for j in range(4)) for i in range(4)]
+    def allocate(self, torque_n_m: Vec3, thrust_n: float) -> tuple[Vec3, float]:
+        b, b_inv, f_max, tan_max, sqrt_w = self.kernel_args()
+        f1, f2, f3, alpha = wls_allocate(b, b_inv, float(torque_n_m[0]), float(torque_n_m[1]), float(torque_n_m[2]),
+                                         float(thrust_n), f_max, tan_max, sqrt_w)
+        return (f1, f2, f3), alpha
 
-    def _feasible_yaw(self, demand) -> float | None:
-        """The yaw torque closest to the demand that keeps roll, pitch and thrust exact; None if none does."""
-        v0 = self._solve((demand[0], demand[1], 0.0, demand[3]))
-        d = [self._b_inv[i][2] for i in range(4)]
-        tan_max = math.tan(math.radians(self.af.tilt_max_deg))
-        f_max = self.af.f_max_n
-        # each constraint c·v ≤ h, written as c·v0 + y c·d ≤ h
-        rows = [((-1, 0, 0, 0), 0.0), ((1, 0, 0, 0), f_max), ((0, -1, 0, 0), 0.0), ((0, 1, 0, 0), f_max),
-                ((0, 0, -1, 0), 0.0), ((0, 0, 1, 0), f_max), ((0, 0, -tan_max, 1), 0.0), ((0, 0, -tan_max, -1), 0.0)]
-        lo, hi = -math.inf, math.inf
-        for c, h in rows:
-            base = sum(ci * vi for ci, vi in zip(c, v0))
-            slope = sum(ci * di for ci, di in zip(c, d))
-            if abs(slope) < 1e-15:
-                if base > h + 1e-12:
-                    return None
-            elif slope > 0:
-                hi = min(hi, (h - base) / slope)
-            else:
-                lo = max(lo, (h - base) / slope)
-        if lo > hi:
-            return None
-        return min(max(demand[2], lo), hi)
 
-    def _bounds(self, v) -> list[tuple[float, float]]:
-        f_max = self.af.f_max_n
-        lateral = max(v[2], 0.0) * math.tan(math.radians(self.af.tilt_max_deg))
-        return [(0.0, f_max), (0.0, f_max), (0.0, f_max), (-lateral, lateral)]
+_FEASIBLE_ROWS = np.array([[-1.0, 0, 0, 0], [1, 0, 0, 0], [0, -1, 0, 0], [0, 1, 0, 0], [0, 0, -1, 0], [0, 0, 1, 0],
+                           [0, 0, -1, 1], [0, 0, -1, -1]])  # c·v ≤ h; the last two rows' −1 is scaled by tan α_max
 
-    def _violations(self, v) -> list[tuple[float, int, float]]:
-        out = []
-        for i, (lo, hi) in enumerate(self._bounds(v)):
-            if v[i] < lo - 1e-12:
-                out.append((lo - v[i], i, lo))
-            elif v[i] > hi + 1e-12:
-                out.append((v[i] - hi, i, hi))
-        return out
 
-    def _active_set(self, demand: np.ndarray) -> list[float]:
-        sqrt_w = np.sqrt(np.asarray(self.weights, dtype=float))
-        fixed: dict[int, float] = {}
-        v = np.linalg.solve(self._b, demand)
-        for _ in range(4):
-            violations = self._violations(v)
-            if not violations:
-                break
-            _, index, bound = max(violations)
-            fixed[index] = bound
-            free = [i for i in range(4) if i not in fixed]
-            residual = demand - self._b[:, list(fixed)] @ np.array(list(fixed.values()))
-            v = np.zeros(4)
-            for i, value in fixed.items():
-                v[i] = value
-            if free:
-                a = self._b[:, free] * sqrt_w[:, None]
-                v[free] = np.linalg.lstsq(a, residual * sqrt_w, rcond=None)[0]
-        lo_hi = self._bounds(v)
-        return [min(max(v[i], lo_hi[i][0]), lo_hi[i][1]) for i in range(4)]
+@njit(cache=True)
+def wls_allocate(b, b_inv, tau_roll, tau_pitch, tau_yaw, thrust, f_max, tan_max, sqrt_w):
+    """(f1, f2, f3, α) for the demand [τφ, τθ, τψ, F] (the class docstring's steps 1 and 2)."""
+    demand = np.array([tau_roll, tau_pitch, tau_yaw, thrust])
+    v = _times(b_inv, demand)
+    if _worst_violation(v, f_max, tan_max)[0] < 0:
+        return _to_forces(v, f_max)
+    yaw_ok, yaw = _feasible_yaw(b_inv, demand, f_max, tan_max)
+    if yaw_ok:
+        demand[2] = yaw
+        return _to_forces(_times(b_inv, demand), f_max)
+    return _to_forces(_active_set(b, demand, f_max, tan_max, sqrt_w), f_max)
 
-    def _to_forces(self, v) -> tuple[Vec3, float]:
-        f1, f2, a, b = (float(x) for x in v)
-        f3 = math.hypot(a, b)
-        if f3 > self.af.f_max_n:  # the tail's thrust limit is on |f3|, not on its vertical part
-            f3 = self.af.f_max_n
-        return (f1, f2, f3), math.atan2(b, a) if a > 0.0 or b != 0.0 else 0.0
+
+@njit(cache=True)
+def _times(m, x):
+    """m x for the 4×4 B or B⁻¹ (a loop: cheaper than a BLAS call at this size)."""
+    out = np.zeros(4)
+    for i in range(4):
+        for j in range(4):
+            out[i] += m[i, j] * x[j]
+    return out
+
+
+@njit(cache=True)
+def _feasible_yaw(b_inv, demand, f_max, tan_max):
+    """The yaw torque closest to the demand that keeps roll, pitch and thrust exact; (False, 0) if none does."""
+    v0 = _times(b_inv, np.array([demand[0], demand[1], 0.0, demand[3]]))
+    lo, hi = -np.inf, np.inf
+    for row in range(8):  # each constraint c·v ≤ h, written as c·v0 + y c·d ≤ h, d = B⁻¹'s yaw column
+        scale = tan_max if row >= 6 else 1.0
+        h = f_max if row in (1, 3, 5) else 0.0
+        base = slope = 0.0
+        for i in range(4):
+            c = _FEASIBLE_ROWS[row, i] * (scale if i == 2 else 1.0)
+            base += c * v0[i]
+            slope += c * b_inv[i, 2]
+        if abs(slope) < 1e-15:
+            if base > h + 1e-12:
+                return False, 0.0
+        elif slope > 0:
+            hi = min(hi, (h - base) / slope)
+        else:
+            lo = max(lo, (h - base) / slope)
+    if lo > hi:
+        return False, 0.0
+    return True, min(max(demand[2], lo), hi)
+
+
+@njit(cache=True)
+def _bounds(v, f_max, tan_max):
+    lateral = max(v[2], 0.0) * tan_max
+    return np.array([0.0, 0.0, 0.0, -lateral]), np.array([f_max, f_max, f_max, lateral])
+
+
+@njit(cache=True)
+def _worst_violation(v, f_max, tan_max):
+    """(index, bound) of the input furthest outside its bounds; index −1 when all are inside."""
+    lo, hi = _bounds(v, f_max, tan_max)
+    worst, index, bound = 0.0, -1, 0.0
+    for i in range(4):
+        if v[i] < lo[i] - 1e-12 and lo[i] - v[i] > worst:
+            worst, index, bound = lo[i] - v[i], i, lo[i]
+        elif v[i] > hi[i] + 1e-12 and v[i] - hi[i] > worst:
+            worst, index, bound = v[i] - hi[i], i, hi[i]
+    return index, bound
+
+
+@njit(cache=True)
+def _active_set(b, demand, f_max, tan_max, sqrt_w):
+    fixed = np.zeros(4, dtype=np.bool_)
+    values = np.zeros(4)
+    v = np.linalg.solve(b, demand)
+    for _ in range(4):
+        index, bound = _worst_violation(v, f_max, tan_max)
+        if index < 0:
+            break
+        fixed[index] = True
+        values[index] = bound
+        residual = demand - _times(b, values * fixed)
+        v = values * fixed
+        free = np.where(~fixed)[0]
+        if len(free):
+            a = np.ascontiguousarray(b[:, free]) * sqrt_w.reshape(-1, 1)
+            v[free] = np.linalg.lstsq(a, residual * sqrt_w)[0]
+    lo, hi = _bounds(v, f_max, tan_max)
+    return np.minimum(np.maximum(v, lo), hi)
+
+
+@njit(cache=True)
+def _to_forces(v, f_max):
+    f1, f2, a, b = v[0], v[1], v[2], v[3]
+    f3 = min(math.hypot(a, b), f_max)  # the tail's thrust limit is on |f3|, not on its vertical part
+    return f1, f2, f3, math.atan2(b, a) if a > 0.0 or b != 0.0 else 0.0

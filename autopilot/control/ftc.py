@@ -18,26 +18,21 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from .allocation import WlsAllocator
-from .model import (
-    Vec3,
-    euler_rate_matrix,
-    euler_rate_matrix_dot,
-    euler_rate_matrix_inv,
-    fault_lambdas,
-    gyro_coupling,
-    matvec,
-    solve3,
-    torque_map_lambda,
-    wrap_pi,
-)
-from .output import ControlOutput, all_finite, safe_output
+import numpy as np
+from numba import njit
+
+from .allocation import WlsAllocator, wls_allocate
+from .compiled import (euler_rate_matrix, euler_rate_matrix_dot, euler_rate_matrix_inv, gyro_coupling, matvec, solve3,
+                       torque_map_lambda, wrap_pi)
+from .model import Vec3, fault_lambdas
+from .output import ControlOutput, safe_output
 from .profiles import Airframe, FtcGains
 from .setpoint import AttitudeSetpoint
 
 PITCH_LIMIT_RAD = math.radians(85.0)  # R(η) is singular at θ = ±90°; the law clamps θ here
 
 
+@njit(cache=True)
 def sgnpow(x: float, r: float) -> float:
     """x^{p/q} for odd p, q: sign(x)|x|^r (a plain ** of a negative float is complex)."""
     return math.copysign(abs(x) ** r, x)
@@ -55,60 +50,71 @@ class LawTerms:
 def attitude_law(
     eta: Vec3, omega: Vec3, sp: AttitudeSetpoint, integral_e: Vec3, af: Airframe, g: FtcGains
 ) -> LawTerms:
-    """Eqs (16)–(22) and τ_d = J R⁻¹ u of eq (21), for the current state."""
+    """Eqs (16)–(22) and τ_d = J R⁻¹ u of eq (21), for the current state: `law`, compiled."""
+    return LawTerms(*law(_vec(eta), _vec(omega), _vec(sp.eta_rad), _vec(sp.eta_dot_rad_s),
+                         _vec(sp.eta_ddot_rad_s2), _vec(integral_e), _vec(af.inertia_kg_m2), *law_gains(g)))
+
+
+def law_gains(g: FtcGains) -> tuple:
+    """The gains as `law` takes them (plain floats, p/q as the exponent r)."""
+    return (_vec(g.c1), _vec(g.c2), _vec(g.beta), g.p / g.q, float(g.b0), float(g.b1), float(g.b2), float(g.eps),
+            float(g.boundary_layer), float(g.fstar_max))
+
+
+def _vec(x) -> Vec3:
+    return float(x[0]), float(x[1]), float(x[2])
+
+
+@njit(cache=True)
+def law(eta, omega, eta_d, eta_dot_d, eta_ddot_d, integral_e, inertia, c1, c2, beta, r, b0, b1, b2, eps,
+        boundary_layer, fstar_max):
+    """Eqs (16)–(22) and τ_d = J R⁻¹ u of eq (21) over plain 3-tuples: returns (τ_d, s, v, f*, e)."""
     eta = (eta[0], max(-PITCH_LIMIT_RAD, min(PITCH_LIMIT_RAD, eta[1])), eta[2])
-    c1, c2, beta = g.c1, g.c2, g.beta
-    r = g.p / g.q
-    e = (eta[0] - sp.eta_rad[0], eta[1] - sp.eta_rad[1], wrap_pi(eta[2] - sp.eta_rad[2]))
+    e = (eta[0] - eta_d[0], eta[1] - eta_d[1], wrap_pi(eta[2] - eta_d[2]))
     R = euler_rate_matrix(eta)
     eta_dot = matvec(R, omega)  # eq (2)
-    x1 = [0.0, 0.0, 0.0]
-    x2 = [0.0, 0.0, 0.0]
-    xi_dot = [0.0, 0.0, 0.0]
-    s = [0.0, 0.0, 0.0]
-    d = [0.0, 0.0, 0.0]
+    x2 = np.zeros(3)
+    xi_dot = np.zeros(3)
+    s = np.zeros(3)
+    d = np.zeros(3)
     for i in range(3):
         ratio = c2[i] / c1[i]
-        x1[i] = c1[i] * e[i] + c2[i] * integral_e[i]  # eq (16)
-        xi = sp.eta_dot_rad_s[i] - ratio * e[i]  # eq (18)
+        x1 = c1[i] * e[i] + c2[i] * integral_e[i]  # eq (16)
+        xi = eta_dot_d[i] - ratio * e[i]  # eq (18)
         x2[i] = eta_dot[i] - xi  # eq (17)
-        xi_dot[i] = sp.eta_ddot_rad_s2[i] - ratio * (eta_dot[i] - sp.eta_dot_rad_s[i])
-        s[i] = x1[i] + beta[i] * sgnpow(x2[i], r)  # eq (19)
+        xi_dot[i] = eta_ddot_d[i] - ratio * (eta_dot[i] - eta_dot_d[i])
+        s[i] = x1 + beta[i] * sgnpow(x2[i], r)  # eq (19)
         d[i] = abs(x2[i]) ** (r - 1.0)  # diag{x2^{p/q-1}} ≥ 0
     # M = β D R; v = Mᵀ s (eq 22). ‖M‖ is the Frobenius norm: an upper bound of the
     # induced norm, so the Lyapunov inequality (39) still holds.
-    m = [[beta[i] * d[i] * R[i][j] for j in range(3)] for i in range(3)]
-    v = (
-        m[0][0] * s[0] + m[1][0] * s[1] + m[2][0] * s[2],
-        m[0][1] * s[0] + m[1][1] * s[1] + m[2][1] * s[2],
-        m[0][2] * s[0] + m[1][2] * s[1] + m[2][2] * s[2],
-    )
-    norm_m = math.sqrt(sum(m[i][j] * m[i][j] for i in range(3) for j in range(3)))
+    v = np.zeros(3)
+    norm_m2 = 0.0
+    for i in range(3):
+        for j in range(3):
+            m_ij = beta[i] * d[i] * R[i][j]
+            v[j] += m_ij * s[i]
+            norm_m2 += m_ij * m_ij
     norm_s = math.sqrt(s[0] * s[0] + s[1] * s[1] + s[2] * s[2])
     rho_bar = (
-        g.b0
-        + g.b1 * math.sqrt(eta[0] ** 2 + eta[1] ** 2 + eta[2] ** 2)
-        + g.b2 * (omega[0] ** 2 + omega[1] ** 2 + omega[2] ** 2)
+        b0
+        + b1 * math.sqrt(eta[0] ** 2 + eta[1] ** 2 + eta[2] ** 2)
+        + b2 * (omega[0] ** 2 + omega[1] ** 2 + omega[2] ** 2)
     )  # assumption 1, eq (6)
     norm_v = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
-    gain = norm_s * norm_m * rho_bar / (norm_v * max(norm_v, g.boundary_layer) + g.eps)  # eq (22)
-    fstar = [gain * v[0], gain * v[1], gain * v[2]]
-    norm_f = gain * norm_v
-    if norm_f > g.fstar_max:
-        scale = g.fstar_max / norm_f
-        fstar = [fs * scale for fs in fstar]
-    G = gyro_coupling(omega, af.inertia_kg_m2)  # eq (8)
+    gain = norm_s * math.sqrt(norm_m2) * rho_bar / (norm_v * max(norm_v, boundary_layer) + eps)  # eq (22)
+    if gain * norm_v > fstar_max:
+        gain = fstar_max / norm_v
+    fstar = (gain * v[0], gain * v[1], gain * v[2])
+    G = gyro_coupling(omega, inertia)  # eq (8)
     RG = matvec(R, G)
     Rdot_w = matvec(euler_rate_matrix_dot(eta, eta_dot), omega)
     Rf = matvec(R, fstar)
-    qp = g.q / g.p
-    u = tuple(
-        -RG[i] - Rdot_w[i] + xi_dot[i] - c1[i] * qp / beta[i] * sgnpow(x2[i], 2.0 - r) - Rf[i] for i in range(3)
-    )  # eq (21), the bracket
-    w_dot = matvec(euler_rate_matrix_inv(eta), u)
-    J = af.inertia_kg_m2
-    tau = (J[0] * w_dot[0], J[1] * w_dot[1], J[2] * w_dot[2])  # τ_d = J R⁻¹ u
-    return LawTerms(tau, (s[0], s[1], s[2]), v, (fstar[0], fstar[1], fstar[2]), e)
+    u = np.zeros(3)
+    for i in range(3):
+        u[i] = -RG[i] - Rdot_w[i] + xi_dot[i] - c1[i] / (r * beta[i]) * sgnpow(x2[i], 2.0 - r) - Rf[i]  # eq (21)
+    w_dot = matvec(euler_rate_matrix_inv(eta), (u[0], u[1], u[2]))
+    tau = (inertia[0] * w_dot[0], inertia[1] * w_dot[1], inertia[2] * w_dot[2])  # τ_d = J R⁻¹ u
+    return tau, (s[0], s[1], s[2]), (v[0], v[1], v[2]), fstar, e
 
 
 def lambda_bounds(af: Airframe, g: FtcGains) -> tuple[tuple[float, float], tuple[float, float]]:
@@ -157,40 +163,58 @@ class PaperFtc:
 
     def tilt_from_lambda(self) -> float:
         af = self.airframe
-        l1h, l2h = self.lambda_hat
-        alpha = math.atan2(af.k_m * l1h / af.l3_m - l2h, l1h)
-        lim = math.radians(af.tilt_max_deg)
-        return max(-lim, min(lim, alpha))
+        return tilt_from_lambda(self.lambda_hat[0], self.lambda_hat[1], af.l3_m, af.k_m, math.radians(af.tilt_max_deg))
 
     def step(self, eta: Vec3, omega: Vec3, sp: AttitudeSetpoint, dt_s: float) -> ControlOutput:
         af, g = self.airframe, self.gains
-        terms = attitude_law(eta, omega, sp, self.integral_e, af, g)
-        a_hat = torque_map_lambda(self.lambda_hat[0], self.lambda_hat[1], af.l1_m, af.l2_m, af.k_m)  # eq (23)
-        forces = solve3(a_hat, terms.torque_n_m)  # f = Â⁻¹ τ_d, eq (21)
-        r = g.p / g.q
-        f3 = forces[2]
-        J = af.inertia_kg_m2
-        rates = (
-            g.sigma1 * r * terms.v[1] * f3 / J[1],  # eq (24), λ̂1: sᵀβDR J⁻¹ [0, f3, 0]ᵀ
-            g.sigma2 * r * terms.v[2] * f3 / J[2],  # eq (24), λ̂2: sᵀβDR J⁻¹ [0, 0, f3]ᵀ
-        )
-        out = ControlOutput(forces, self.tilt_from_lambda(), terms.torque_n_m, terms.sliding,
-                            (self.lambda_hat[0], self.lambda_hat[1]), terms.fstar)
-        if not all_finite(out):
-            return safe_output(self.lambda_hat)
         key = (af.l2_m, af.l3_m, af.k_m, g.tilt_lo_deg, g.tilt_hi_deg)
         if key != self._bounds_key:  # recomputed only when a parameter it depends on changed
             self._bounds, self._bounds_key = lambda_bounds(af, g), key
-        bounds = self._bounds
-        for i in range(2):  # projection, eqs (26)–(27): clipping the Euler step is its discrete form
-            lo, hi = bounds[i]
-            self.lambda_hat[i] = max(lo, min(hi, self.lambda_hat[i] + dt_s * rates[i]))
-        _integrate_error(self.integral_e, terms.error, dt_s)
+        geometry = (float(af.l1_m), float(af.l2_m), float(af.l3_m), float(af.k_m), math.radians(af.tilt_max_deg))
+        forces, tilt, tau, s, fstar, lambda_hat, integral, finite = paper_ftc_step(
+            _vec(eta), _vec(omega), _vec(sp.eta_rad), _vec(sp.eta_dot_rad_s), _vec(sp.eta_ddot_rad_s2),
+            _vec(self.integral_e), (float(self.lambda_hat[0]), float(self.lambda_hat[1])), float(dt_s),
+            _vec(af.inertia_kg_m2), law_gains(g), (float(g.sigma1), float(g.sigma2)), self._bounds, geometry)
+        if not finite:
+            return safe_output(self.lambda_hat)
+        out = ControlOutput(forces, tilt, tau, s, (self.lambda_hat[0], self.lambda_hat[1]), fstar)
+        self.lambda_hat, self.integral_e = list(lambda_hat), list(integral)
         return out
 
 
+@njit(cache=True)
+def tilt_from_lambda(lambda1, lambda2, l3, k, tilt_max_rad):
+    """The servo command λ̂ implies: cosα = λ̂1/l3, sinα = (kλ̂1/l3 − λ̂2)/l3, within the servo's range."""
+    return max(-tilt_max_rad, min(tilt_max_rad, math.atan2(k * lambda1 / l3 - lambda2, lambda1)))
+
+
+@njit(cache=True)
+def paper_ftc_step(eta, omega, eta_d, eta_dot_d, eta_ddot_d, integral_e, lambda_hat, dt_s, inertia, gains, sigmas,
+                   bounds, geometry):
+    """One paper-FTC step in one call: `law`, f = Â⁻¹ τ_d (eqs 21, 23), the adaptive law (24) with its
+    projection (26)–(27), ∫e dt. Returns (f, α, τ_d, s, f*, the new λ̂, the new ∫e, finite)."""
+    c1, c2, beta, r, b0, b1, b2, eps, boundary_layer, fstar_max = gains
+    l1, l2, l3, k, tilt_max_rad = geometry
+    tau, s, v, fstar, e = law(eta, omega, eta_d, eta_dot_d, eta_ddot_d, integral_e, inertia, c1, c2, beta, r, b0,
+                              b1, b2, eps, boundary_layer, fstar_max)
+    forces = solve3(torque_map_lambda(lambda_hat[0], lambda_hat[1], l1, l2, k), tau)  # f = Â⁻¹ τ_d, eq (21)
+    tilt = tilt_from_lambda(lambda_hat[0], lambda_hat[1], l3, k, tilt_max_rad)
+    finite = math.isfinite(tilt)
+    for x in (forces[0], forces[1], forces[2], tau[0], tau[1], tau[2], s[0], s[1], s[2], fstar[0], fstar[1],
+              fstar[2]):
+        finite = finite and math.isfinite(x)
+    f3 = forces[2]
+    rates = (sigmas[0] * r * v[1] * f3 / inertia[1],  # eq (24), λ̂1: sᵀβDR J⁻¹ [0, f3, 0]ᵀ
+             sigmas[1] * r * v[2] * f3 / inertia[2])  # eq (24), λ̂2: sᵀβDR J⁻¹ [0, 0, f3]ᵀ
+    # projection, eqs (26)–(27): clipping the Euler step is its discrete form
+    new_lambda = (max(bounds[0][0], min(bounds[0][1], lambda_hat[0] + dt_s * rates[0])),
+                  max(bounds[1][0], min(bounds[1][1], lambda_hat[1] + dt_s * rates[1])))
+    integral = (integral_e[0] + e[0] * dt_s, integral_e[1] + e[1] * dt_s, integral_e[2] + e[2] * dt_s)
+    return forces, tilt, tau, s, fstar, new_lambda, integral, finite
+
+
 class WlsFtc:
-    """The physical FTC: the same attitude law, thrust-aware box-constrained allocation."""
+    """The physical FTC: the same attitude law, thrust-aware box-constrained allocation (`wls_ftc_step`)."""
 
     name = "ftc_wls"
 
@@ -204,15 +228,27 @@ class WlsFtc:
         self.integral_e = [0.0, 0.0, 0.0]
 
     def step(self, eta: Vec3, omega: Vec3, sp: AttitudeSetpoint, dt_s: float) -> ControlOutput:
-        terms = attitude_law(eta, omega, sp, self.integral_e, self.airframe, self.gains)
-        forces, tilt = self.allocator.allocate(terms.torque_n_m, sp.thrust_n)
-        out = ControlOutput(forces, tilt, terms.torque_n_m, terms.sliding, (0.0, 0.0), terms.fstar)
-        if not all_finite(out):
+        forces, tilt, tau, s, fstar, integral, finite = wls_ftc_step(
+            _vec(eta), _vec(omega), _vec(sp.eta_rad), _vec(sp.eta_dot_rad_s), _vec(sp.eta_ddot_rad_s2),
+            float(sp.thrust_n), _vec(self.integral_e), float(dt_s), _vec(self.airframe.inertia_kg_m2),
+            law_gains(self.gains), self.allocator.kernel_args())
+        if not finite:
             return safe_output((0.0, 0.0))
-        _integrate_error(self.integral_e, terms.error, dt_s)
-        return out
+        self.integral_e = list(integral)
+        return ControlOutput(forces, tilt, tau, s, (0.0, 0.0), fstar)
 
 
-def _integrate_error(integral_e: list[float], error: Vec3, dt_s: float) -> None:
-    for i in range(3):
-        integral_e[i] += error[i] * dt_s  # ∫e dt of eq (16)
+@njit(cache=True)
+def wls_ftc_step(eta, omega, eta_d, eta_dot_d, eta_ddot_d, thrust_n, integral_e, dt_s, inertia, gains, alloc):
+    """One physical-FTC step in one call: `law`, `wls_allocate`, the finite guard and ∫e dt of eq (16).
+    Returns (f, α, τ_d, s, f*, the new ∫e, finite)."""
+    c1, c2, beta, r, b0, b1, b2, eps, boundary_layer, fstar_max = gains
+    b, b_inv, f_max, tan_max, sqrt_w = alloc
+    tau, s, _, fstar, e = law(eta, omega, eta_d, eta_dot_d, eta_ddot_d, integral_e, inertia, c1, c2, beta, r, b0,
+                              b1, b2, eps, boundary_layer, fstar_max)
+    f1, f2, f3, alpha = wls_allocate(b, b_inv, tau[0], tau[1], tau[2], thrust_n, f_max, tan_max, sqrt_w)
+    finite = True
+    for x in (f1, f2, f3, alpha, tau[0], tau[1], tau[2], s[0], s[1], s[2], fstar[0], fstar[1], fstar[2]):
+        finite = finite and math.isfinite(x)
+    integral = (integral_e[0] + e[0] * dt_s, integral_e[1] + e[1] * dt_s, integral_e[2] + e[2] * dt_s)
+    return (f1, f2, f3), alpha, tau, s, fstar, integral, finite

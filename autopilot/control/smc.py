@@ -3,18 +3,13 @@ from __future__ import annotations
 
 import math
 
-from .allocation import smc_allocation
-from .ftc import PITCH_LIMIT_RAD
-from .model import (
-    Vec3,
-    euler_rate_matrix,
-    euler_rate_matrix_dot,
-    euler_rate_matrix_inv,
-    gyro_coupling,
-    matvec,
-    wrap_pi,
-)
-from .output import ControlOutput, all_finite, safe_output
+from numba import njit
+
+from .allocation import smc_allocate
+from .compiled import euler_rate_matrix, euler_rate_matrix_dot, euler_rate_matrix_inv, gyro_coupling, matvec, wrap_pi
+from .ftc import PITCH_LIMIT_RAD, _vec
+from .model import Vec3
+from .output import ControlOutput, safe_output
 from .profiles import Airframe, SmcGains
 from .setpoint import AttitudeSetpoint
 
@@ -33,22 +28,33 @@ class SmcBaseline:
 
     def step(self, eta: Vec3, omega: Vec3, sp: AttitudeSetpoint, dt_s: float) -> ControlOutput:
         af, g = self.airframe, self.gains
-        eta = (eta[0], max(-PITCH_LIMIT_RAD, min(PITCH_LIMIT_RAD, eta[1])), eta[2])
-        e = (eta[0] - sp.eta_rad[0], eta[1] - sp.eta_rad[1], wrap_pi(eta[2] - sp.eta_rad[2]))
-        R = euler_rate_matrix(eta)
-        eta_dot = matvec(R, omega)
-        e_dot = tuple(eta_dot[i] - sp.eta_dot_rad_s[i] for i in range(3))
-        s0 = tuple(e_dot[i] + g.lam[i] * e[i] for i in range(3))  # eq (47)
-        RG = matvec(R, gyro_coupling(omega, af.inertia_kg_m2))
-        Rdot_w = matvec(euler_rate_matrix_dot(eta, eta_dot), omega)
-        bracket = tuple(
-            -Rdot_w[i] - RG[i] + sp.eta_ddot_rad_s2[i] - g.lam[i] * e_dot[i]
-            - g.k1[i] * math.copysign(1.0, s0[i]) * (s0[i] != 0.0) - g.k2[i] * s0[i]
-            for i in range(3)
-        )
-        w_dot = matvec(euler_rate_matrix_inv(eta), bracket)
-        J = af.inertia_kg_m2
-        tau = (J[0] * w_dot[0], J[1] * w_dot[1], J[2] * w_dot[2])  # eq (48)
-        forces, tilt = smc_allocation(tau, sp.thrust_n, af)  # eq (49)
-        out = ControlOutput(forces, tilt, tau, s0, (0.0, 0.0))
-        return out if all_finite(out) else safe_output((0.0, 0.0))
+        forces, tilt, tau, s0, finite = smc_step(
+            _vec(eta), _vec(omega), _vec(sp.eta_rad), _vec(sp.eta_dot_rad_s), _vec(sp.eta_ddot_rad_s2),
+            float(sp.thrust_n), _vec(af.inertia_kg_m2), (_vec(g.lam), _vec(g.k1), _vec(g.k2)),
+            (float(af.l1_m), float(af.l2_m), float(af.l3_m), float(af.k_m)))
+        return ControlOutput(forces, tilt, tau, s0, (0.0, 0.0)) if finite else safe_output((0.0, 0.0))
+
+
+@njit(cache=True)
+def smc_step(eta, omega, eta_d, eta_dot_d, eta_ddot_d, thrust_n, inertia, gains, geometry):
+    """Eqs (47)–(49) in one call: returns (f, α, τ, s0, finite)."""
+    lam, k1, k2 = gains
+    eta = (eta[0], max(-PITCH_LIMIT_RAD, min(PITCH_LIMIT_RAD, eta[1])), eta[2])
+    e = (eta[0] - eta_d[0], eta[1] - eta_d[1], wrap_pi(eta[2] - eta_d[2]))
+    R = euler_rate_matrix(eta)
+    eta_dot = matvec(R, omega)
+    e_dot = (eta_dot[0] - eta_dot_d[0], eta_dot[1] - eta_dot_d[1], eta_dot[2] - eta_dot_d[2])
+    s0 = (e_dot[0] + lam[0] * e[0], e_dot[1] + lam[1] * e[1], e_dot[2] + lam[2] * e[2])  # eq (47)
+    RG = matvec(R, gyro_coupling(omega, inertia))
+    Rdot_w = matvec(euler_rate_matrix_dot(eta, eta_dot), omega)
+    bracket = [0.0, 0.0, 0.0]
+    for i in range(3):
+        sgn = math.copysign(1.0, s0[i]) if s0[i] != 0.0 else 0.0
+        bracket[i] = -Rdot_w[i] - RG[i] + eta_ddot_d[i] - lam[i] * e_dot[i] - k1[i] * sgn - k2[i] * s0[i]
+    w_dot = matvec(euler_rate_matrix_inv(eta), (bracket[0], bracket[1], bracket[2]))
+    tau = (inertia[0] * w_dot[0], inertia[1] * w_dot[1], inertia[2] * w_dot[2])  # eq (48)
+    f1, f2, f3, alpha = smc_allocate(tau[0], tau[1], tau[2], thrust_n, *geometry)  # eq (49)
+    finite = math.isfinite(alpha)
+    for x in (f1, f2, f3, tau[0], tau[1], tau[2], s0[0], s0[1], s0[2]):
+        finite = finite and math.isfinite(x)
+    return (f1, f2, f3), alpha, tau, s0, finite

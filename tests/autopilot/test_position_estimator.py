@@ -1,15 +1,23 @@
-"""The position estimator on synthetic flights with realistic sensor noise, and against filterpy."""
+"""The position estimator on synthetic flights with realistic sensor noise, and against filterpy; its compiled
+kernels against the same source interpreted."""
+import json
 import math
+import os
+import subprocess
+import sys
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pytest
 from filterpy.kalman import KalmanFilter
 
+from autopilot import estimator_kernels as K
 from autopilot.control.model import euler_to_quat, quat_to_rotation
 from autopilot.position_estimator import (GRAVITY_M_S2, PositionEstimator, PositionEstimatorParams,
                                           kinematic_acceleration_ned)
 
+ROOT = Path(__file__).resolve().parents[2]
 DT_S = 0.002  # 500 Hz
 GPS_EVERY = 50  # 10 Hz
 BARO_EVERY = 10  # 50 Hz
@@ -294,3 +302,83 @@ def test_a_persistent_gps_altitude_jump_resets_the_height_and_the_baro_follows()
     after = int(36.0 / DT_S)
     assert np.abs(pos[after:, 2] - (flight.pos[after:, 2] - 20.0)).max() < 0.6  # measured 0.17-0.49
     assert abs(est.baro_offset_m - (BARO_OFFSET_M - 20.0)) < 0.1
+
+
+def test_kernels_are_compiled_once():
+    """The filter runs in the compiled kernels (explicit signatures: loaded at import, never recompiled)."""
+    if os.environ.get("NUMBA_DISABLE_JIT") == "1":
+        pytest.skip("JIT disabled")
+    for kernel in (K.predict, K.predict_attitude, K.update_gps, K.update_baro, K.reset, K.move_origin,
+                   K.aided_within, K.kinematic_acceleration_ned):
+        assert len(kernel.signatures) == 1 and not kernel._can_compile
+
+
+def test_predict_attitude_is_predict_on_the_kinematic_acceleration():
+    flight = _fly(_hover(2.0), seed=4)
+    rng = np.random.default_rng(4)
+    one, two = PositionEstimator(), PositionEstimator()
+    for k, accel in enumerate(flight.accel):
+        q = euler_to_quat(tuple(rng.uniform(-0.5, 0.5, 3).tolist()))
+        f_body = tuple(np.array(quat_to_rotation(q)).T @ (np.array(accel) - (0.0, 0.0, GRAVITY_M_S2)))
+        one.predict_attitude(q, f_body, DT_S)
+        two.predict(kinematic_acceleration_ned(quat_to_rotation(q), f_body), DT_S)
+        if k in flight.gps:
+            for est in (one, two):
+                est.update_gps(k * DT_S, *flight.gps[k], 0.5, 0.8, 3)
+        assert one.position_ned == two.position_ned and one.velocity_ned == two.velocity_ned
+
+
+def test_read_outs_are_python_floats():
+    est, _, _ = _run(_fly(_hover(3.0)))
+    for values in (est.position_ned, est.velocity_ned, est.accel_bias_ned, *est.axis_state(2)[1]):
+        assert type(values) is tuple and all(type(v) is float for v in values)
+    assert all(type(v) is float for v in (est.time_s, est.eph_m, est.epv_m, est.baro_offset_m, est.vel_ratio))
+    assert all(type(v) is int for v in (est.reset_count, est.ignored_count, est.gps_rejected_count))
+    assert all(type(v) is bool for v in (est.converged, est.horizontal_valid, est.vertical_valid, est.gps_ok))
+    assert len(est.axis_state(0)[0]) == 3 and len(est.axis_state(2)[0]) == 4
+
+
+# Run in-process (compiled) and in a child with NUMBA_DISABLE_JIT=1 (interpreted): convergence, a climb and a
+# leg, a persistent GPS jump (rejections, then a reset), a baro step (an offset restart), a GPS gap, a manual
+# reset, a moved origin and non-finite inputs.
+FLIGHT = r'''
+import json, math
+from tests.autopilot.test_position_estimator import SQUARE, DT_S, _fly, _run
+flight = _fly(SQUARE[:8], seed=6)
+for k in flight.baro:
+    if k * DT_S >= 20.0:
+        flight.baro[k] += 10.0
+out = []
+def on_step(k, e):
+    if k == 9000:
+        e.reset((1.0, 2.0, -3.0), (0.5, 0.0, 0.0))
+    if k == 9500:
+        e.move_origin((3.0, -1.0, 0.5))
+    if k == 9600:
+        e.predict((math.nan, 0.0, 0.0), DT_S)
+    if k % 25 == 0:
+        out.append([*e.position_ned, *e.velocity_ned, *e.axis_state(2)[0], *sum(e.axis_state(2)[1], ()),
+                    *sum(e.axis_state(0)[1], ()), e.pos_horiz_ratio, e.pos_vert_ratio, e.vel_ratio,
+                    *map(bool, (e.converged, e.horizontal_valid, e.vertical_valid, e.gps_ok)), e.time_s])
+edit = lambda k, p, v: ((p[0] + 30.0, p[1], p[2]), v) if k * DT_S >= 12.0 else (p, v)
+est, _, _ = _run(flight, gps_edit=edit, gps_steps=lambda k: not 24.0 <= k * DT_S < 25.0, on_step=on_step)
+out.append([est.gps_rejected_count, est.baro_rejected_count, est.ignored_count, est.reset_count])
+print(json.dumps(out))
+'''
+
+
+def _flight_in(env_extra):
+    done = subprocess.run([sys.executable, "-c", FLIGHT], cwd=ROOT, env={**os.environ, **env_extra},
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def test_compiled_and_interpreted_source_agree_bit_for_bit():
+    """No fastmath and the same operation order: NUMBA_DISABLE_JIT=1 runs estimator_kernels.py as Python with
+    the same results to the last bit, through rejections, resets and an offset restart."""
+    interpreted = _flight_in({"NUMBA_DISABLE_JIT": "1"})
+    compiled = _flight_in({"NUMBA_DISABLE_JIT": "0"})
+    assert compiled == interpreted
+    gps_rejected, baro_rejected, ignored, resets = compiled[-1]
+    assert gps_rejected > 20 and baro_rejected > 200 and ignored == 1 and resets == 4  # first fix, reset, 2 GPS

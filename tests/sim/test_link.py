@@ -121,12 +121,21 @@ def test_restarted_autopilot_resyncs_without_restarting_the_sim(spawn, fake_auto
 
 @pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
 def test_sim_exits_cleanly_on_signals(spawn, sig):
+    import select
     import signal
     import time
 
     port = free_udp_port()
-    sim = spawn("tri-sim", "--bind", f"127.0.0.1:{port}", "--quiet")
-    time.sleep(0.5)
+    sim = spawn("tri-sim", "--bind", f"127.0.0.1:{port}")  # its "listening" line comes once it handles signals
+    deadline = time.monotonic() + 30.0  # a cold start compiles the physics kernel (sim/physics.py)
+    line = ""
+    while "listening on" not in line and time.monotonic() < deadline:
+        if select.select([sim.p.stdout], [], [], 0.5)[0]:
+            line = sim.p.stdout.readline()
+            if not line:
+                break  # it exited
+    assert "listening on" in line
+    time.sleep(0.2)
     sim.p.send_signal(getattr(signal, sig))
     assert sim.p.wait(timeout=5) == 0
 

@@ -1,0 +1,34 @@
+"""Numba twins of `model.py`'s functions, for the compiled kernels (`ftc.py`, `allocation.py`).
+
+The same source compiled, not a second copy: each name here is `njit(model.<name>)`, so a test of the
+model function tests the math the kernels run. Python callers keep using `model.py` directly (a JIT
+called per 3-vector from Python costs more than it saves); kernels call these.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+from numba import njit
+
+from ..kernel_cache import cache_dir_of, drop_stale_cache
+from . import model
+
+HERE = Path(__file__).resolve().parent
+# the sources compiled into the kernels of ftc.py, allocation.py and smc.py (each calls into the others)
+KERNEL_SOURCES = tuple(HERE / name for name in ("model.py", "compiled.py", "ftc.py", "allocation.py", "smc.py"))
+for _stem in ("ftc", "allocation", "smc"):
+    drop_stale_cache(cache_dir_of(model.matvec), _stem, KERNEL_SOURCES)
+
+
+def _compiled(fn):
+    return njit(cache=True)(fn)
+
+
+gyro_coupling = _compiled(model.gyro_coupling)
+euler_rate_matrix = _compiled(model.euler_rate_matrix)
+euler_rate_matrix_dot = _compiled(model.euler_rate_matrix_dot)
+euler_rate_matrix_inv = _compiled(model.euler_rate_matrix_inv)
+matvec = _compiled(model.matvec)
+solve3 = _compiled(model.solve3)
+torque_map_lambda = _compiled(model.torque_map_lambda)
+wrap_pi = _compiled(model.wrap_pi)
