@@ -16,7 +16,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from .control import AttitudeSetpoint, CONTROLLERS, make_controller
+from .control import AttitudeSetpoint, CONTROLLERS, make_controller, warm_up
 from .control.output import ControlOutput
 from .control.position import PositionController, PositionGains, PositionSetpoint
 from .control.profiles import Profile
@@ -75,6 +75,7 @@ class FlightStack:
     def __init__(self, profile: Profile, settings: Settings, flight_params: FlightParams | None = None,
                  position_gains: PositionGains | None = None, limits: TrajectoryLimits | None = None,
                  estimator_params: PositionEstimatorParams | None = None):
+        warm_up()  # every controller's kernels ready before the first step (a parameter may switch them)
         self.profile = profile
         self.settings = settings
         self.flight_params = flight_params or FlightParams()

@@ -30,6 +30,16 @@ class Proc:
         return self.p.stdout.read() if self.p.poll() is not None else ""
 
 
+def pytest_sessionstart(session):
+    """Compile the Numba kernels here, once, before any test starts a daemon that would compile them itself
+    (on a fresh checkout that takes about a minute; later sessions load them from the cache)."""
+    import autopilot.estimator_kernels  # noqa: F401 (explicit signatures: compiled at import)
+    import sim.physics  # noqa: F401
+    from autopilot.control import warm_up
+
+    warm_up()
+
+
 @pytest.fixture(autouse=True)
 def private_storage(tmp_path, monkeypatch):
     """Every test's daemons persist into their own folder: nothing leaks between tests or into ~."""

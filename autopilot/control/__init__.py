@@ -19,17 +19,23 @@ def make_controller(name: str, profile: Profile):
     raise ValueError(f"unknown controller '{name}' (choose from {', '.join(CONTROLLERS)})")
 
 
+_warm = False
+
+
 def warm_up() -> None:
-    """Compile (or load from Numba's cache) every controller kernel now, at import, as the plant's and the
-    estimators' kernels are (they have explicit signatures): no 2 ms step waits for the compiler, whichever
-    controller a parameter selects later. A fresh install compiles once; `./run` does it at install."""
+    """Compile (or load from Numba's cache) every controller kernel, once per process, before any loop runs
+    (the plant's and the estimators' kernels have explicit signatures and load at import): no 2 ms step
+    waits for the compiler, whichever controller a parameter selects later. A fresh install compiles once
+    (`./run` does it at install; the test session first thing)."""
+    global _warm
+    if _warm:
+        return
+    _warm = True
 
     still = (0.0, 0.0, 0.0)
     for name, airframe in (("ftc", "paper"), ("smc", "paper"), ("ftc_wls", "tri1")):
         make_controller(name, load_profile(airframe)).step(still, still, AttitudeSetpoint(thrust_n=1.0), 0.002)
 
-
-warm_up()
 
 __all__ = ["AttitudeSetpoint", "ControlOutput", "PaperFtc", "WlsFtc", "SmcBaseline", "Profile",
            "load_profile", "make_controller", "CONTROLLERS"]
