@@ -17,6 +17,7 @@ from .control.model import quat_to_euler
 from .control.profiles import Profile
 from .daemon import DEFAULT_SPIN_US
 from .estimator import ESTIMATORS
+from .fastlink import HIL_ACTUATOR_CONTROLS
 from .flight.modes import FlightMode
 from .flight_stack import BatteryReading, FlightStack, GpsFix
 from .geo import GeoPoint
@@ -160,7 +161,8 @@ class Autopilot:
         self.last_sensor_wall_s = now
         if previous is not None and t == previous and self.lockstep:
             if self.last_actuators is not None:
-                self.sim.send(self.last_actuators)  # the sim re-sent this step: same answer, no second step
+                self.sim.send_fast(HIL_ACTUATOR_CONTROLS, self.last_actuators)  # the sim re-sent this step:
+                # the same answer, no second step
             return
         if previous is not None and (t < previous or t - previous > 10 * DT_S * 1e6):
             self.stack.reset()
@@ -174,8 +176,8 @@ class Autopilot:
         dt = DT_S if previous is None or t <= previous else min((t - previous) * 1e-6, 10 * DT_S)
         started = time.perf_counter()
         controls = self.control_step(dt)
-        self.last_actuators = mav.MAVLink_hil_actuator_controls_message(t, controls, 0, LOCKSTEP_FLAG)
-        self.sim.send(self.last_actuators)
+        self.last_actuators = (t, controls, 0, LOCKSTEP_FLAG)
+        self.sim.send_fast(HIL_ACTUATOR_CONTROLS, self.last_actuators)
         self.server.stream_tick(t * 1e-6)
         self.load_permille = 0.99 * self.load_permille + 0.01 * (time.perf_counter() - started) / DT_S * 1000
 
@@ -345,5 +347,5 @@ class Autopilot:
         if self.sensor_time_usec is None or self.failsafe:
             return
         controls = self.control_step(DT_S)
-        self.sim.send(mav.MAVLink_hil_actuator_controls_message(self.time_usec(), controls, 0, 0))
+        self.sim.send_fast(HIL_ACTUATOR_CONTROLS, (self.time_usec(), controls, 0, 0))
         self.server.stream_tick(self._realtime_clock_s)

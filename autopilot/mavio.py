@@ -16,6 +16,8 @@ from dataclasses import dataclass
 from pymavlink.dialects.v20 import common as mavlink2
 from pymavlink.generator.mavcrc import x25crc
 
+from . import fastlink
+
 mav = mavlink2  # the `common` dialect, MAVLink 2
 
 SIM_COMPONENT_ID = 160  # tri-sim speaks as a peripheral of vehicle 1 on the sim link
@@ -128,6 +130,18 @@ class UdpLink:
         self.mav.seq = (self.mav.seq + 1) % 256
         self.send_bytes(data)
 
+    def send_fast(self, layout: "fastlink.Layout", values) -> None:
+        """A message of the 2 ms step (`fastlink`'s layouts), `values` in its constructor's order: packed
+        with `struct`; on a signed link pymavlink packs it (and signs it)."""
+        if self.peer is None:
+            return
+        if self.mav.signing.sign_outgoing:
+            self.send(layout.cls(*values))
+            return
+        data = layout.pack(self.mav, values)
+        self.mav.seq = (self.mav.seq + 1) % 256
+        self.send_bytes(data)
+
     def send_bytes(self, data: bytes) -> None:
         if self.peer is None:
             return
@@ -156,12 +170,14 @@ class UdpLink:
                 if self.signing_key is not None:
                     self._setup_signing(parser)
                 self.parsers[addr] = parser
-            try:
-                msgs = parser.parse_buffer(data) or []
-            except Exception:  # robust_parsing covers framing; this covers anything pymavlink missed
-                msgs = []
-                parser.buf = bytearray()
-                parser.buf_index = 0
+            msgs = fastlink.decode_datagram(data, parser) if self.signing_key is None else None
+            if msgs is None:  # anything but well-formed unsigned frames: pymavlink's robust parser
+                try:
+                    msgs = parser.parse_buffer(data) or []
+                except Exception:  # robust_parsing covers framing; this covers anything pymavlink missed
+                    msgs = []
+                    parser.buf = bytearray()
+                    parser.buf_index = 0
             good = [m for m in msgs if m.get_type() != "BAD_DATA" and not m.get_type().startswith("UNKNOWN")]
             if len(good) != len(msgs) or not msgs:
                 self.bad_datagrams += 1

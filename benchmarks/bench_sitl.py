@@ -68,9 +68,50 @@ def measure_flight(spin_us: float = DEFAULT_SPIN_US) -> float:
             client.close()
 
 
+ECHO = r"""
+import socket, sys
+sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+sock.bind(("127.0.0.1", 0))
+print(sock.getsockname()[1], flush=True)
+reply = bytes(int(sys.argv[1]))
+while True:
+    data, addr = sock.recvfrom(65535)
+    if not data:
+        break
+    sock.sendto(reply, addr)
+"""
+
+
+def udp_ceiling_x(wall_s: float = 3.0, sensor_bytes: int = 220, actuator_bytes: int = 85) -> float:
+    """The lockstep ceiling on this machine: a bare Python UDP ping-pong between two processes with
+    datagrams the size of a step's (HIL_SENSOR + HIL_STATE_QUATERNION out, HIL_ACTUATOR_CONTROLS back),
+    as simulated seconds per wall second at 2 ms per round trip."""
+    import socket
+    import subprocess
+    import sys
+
+    echo = subprocess.Popen([sys.executable, "-c", ECHO, str(actuator_bytes)], stdout=subprocess.PIPE, text=True)
+    try:
+        port = int(echo.stdout.readline())
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        ping = bytes(sensor_bytes)
+        trips, start = 0, time.monotonic()
+        while time.monotonic() - start < wall_s:
+            sock.sendto(ping, ("127.0.0.1", port))
+            sock.recvfrom(65535)
+            trips += 1
+        sock.sendto(b"", ("127.0.0.1", port))
+        return trips * 0.002 / (time.monotonic() - start)
+    finally:
+        echo.wait(timeout=5)
+
+
 def main() -> None:
     import tempfile
 
+    ceiling = udp_ceiling_x()
+    emit("udp_pingpong_ceiling_x", ceiling, "x real time",
+         note="bare Python UDP ping-pong between two processes, step-sized datagrams, 2 ms per round trip")
     flight = measure_flight()
     emit("sitl_lockstep_speed_x_free_flight_all_loops", flight, "x real time", wall_s=WALL_S,
          note="tri1, free plant, hovering in Hold: estimators + commander + trajectory + position + attitude")
@@ -78,6 +119,9 @@ def main() -> None:
         attitude_only = measure("ftc", "mahony", 0.0, tmp)
     emit("sitl_free_flight_fraction_of_attitude_only", flight / attitude_only, "ratio",
          note="goal (issue 10): ≥ 0.75, i.e. flight within 25 % of the attitude-only lockstep speed")
+    emit("lockstep_fraction_of_udp_ceiling", attitude_only / ceiling, "ratio",
+         note="goal (issue 12): ≥ 0.5; attitude-only ftc + mahony against the ping-pong of this run")
+    emit("lockstep_fraction_of_udp_ceiling_free_flight", flight / ceiling, "ratio")
     with tempfile.TemporaryDirectory() as tmp:
         for spin_us in (DEFAULT_SPIN_US, 0.0, 1000.0):
             tag = "" if spin_us == DEFAULT_SPIN_US else f"_spin{spin_us:.0f}us"

@@ -15,6 +15,7 @@ import time
 from dataclasses import dataclass
 
 from autopilot.daemon import DEFAULT_SPIN_US
+from autopilot.fastlink import HIL_SENSOR, HIL_STATE_QUATERNION
 from autopilot.geo import geodetic_from_ned
 from autopilot.mavio import UdpLink, clamp_int16, mav, safe_int, statustext_messages, wait_readable
 
@@ -124,14 +125,15 @@ class SimServer:
         vn, ve, vd = w.velocity_ned()
         truth = geodetic_from_ned(w.position_ned(), w.config.home)
         m = self.link.mav
-        sensor = mav.MAVLink_hil_sensor_message(
-            reading.time_usec, *reading.accel, *reading.gyro, *reading.mag, baro.pressure_hpa, 0.0,
-            baro.pressure_alt_m, baro.temperature_c, fields, 0)
-        state = mav.MAVLink_hil_state_quaternion_message(
-            reading.time_usec, list(q), *omega, int(round(truth.lat_deg * 1e7)), int(round(truth.lon_deg * 1e7)),
-            int(round(truth.alt_m * 1000)), clamp_int16(vn * 100), clamp_int16(ve * 100), clamp_int16(vd * 100),
-            0, 0, 0, 0, 0)
-        data = sensor.pack(m) + state.pack(m)
+        sensor = (reading.time_usec, *reading.accel, *reading.gyro, *reading.mag, baro.pressure_hpa, 0.0,
+                  baro.pressure_alt_m, baro.temperature_c, fields, 0)
+        state = (reading.time_usec, q, *omega, int(round(truth.lat_deg * 1e7)), int(round(truth.lon_deg * 1e7)),
+                 int(round(truth.alt_m * 1000)), clamp_int16(vn * 100), clamp_int16(ve * 100), clamp_int16(vd * 100),
+                 0, 0, 0, 0, 0)
+        if m.signing.sign_outgoing:  # pymavlink signs; the lean packer does not
+            data = HIL_SENSOR.cls(*sensor).pack(m) + HIL_STATE_QUATERNION.cls(*state).pack(m)
+        else:
+            data = HIL_SENSOR.pack(m, sensor) + HIL_STATE_QUATERNION.pack(m, state)
         if w.gps_due():
             data += _gps_message(w, reading.time_usec).pack(m)
         if w.battery is not None and w.steps % BATTERY_EVERY_STEPS == 0:

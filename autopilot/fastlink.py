@@ -1,0 +1,109 @@
+"""A lean MAVLink 2 codec for the messages of every 2 ms step (issue 12): pymavlink for everything else.
+
+In lockstep each step carries HIL_SENSOR + HIL_STATE_QUATERNION one way and HIL_ACTUATOR_CONTROLS back;
+pymavlink spends most of a step's budget on them (a byte-wise parser, a generic packer). Here:
+
+* `pack(mav, cls, values)` lays the fields out with `struct` in wire order, truncates the payload as
+  MAVLink 2 does and adds the header and CRC: the same bytes pymavlink's `pack` makes (tests check it).
+* `decode_datagram(data, parser)` splits a datagram into frames by their length fields, checks each
+  CRC, and decodes the HIL messages with `struct`; a frame of any other known message goes to pymavlink's
+  `decode`. Anything unusual (a signed frame, an unknown id, a bad CRC, a short frame, garbage) returns None,
+  and the caller parses the whole datagram with pymavlink's robust parser as before: bad input is counted
+  and survived exactly as it was.
+
+The layouts are pymavlink's own (`unpacker`, `orders`, `lengths`, `crc_extra` of its message classes), so
+nothing here restates the protocol; the CRC is fastcrc's MCRF4XX, the one pymavlink uses when it has fastcrc.
+"""
+from __future__ import annotations
+
+import struct
+
+from fastcrc.crc16 import mcrf4xx
+from pymavlink.dialects.v20 import common as mav  # the dialect mavio speaks
+
+MAGIC_V2 = 0xFD
+HEADER = struct.Struct("<BBBBBBBHB")  # magic, len, incompat, compat, seq, sysid, compid, id low 16, id high 8
+HEADER_LEN, CRC_LEN = 10, 2
+
+
+class Layout:
+    """One message class's wire layout: constructor (XML) order <-> wire order, arrays flattened."""
+
+    def __init__(self, cls):
+        self.cls = cls
+        self.id = cls.id
+        self.struct = cls.unpacker
+        self.crc_extra = bytes([cls.crc_extra])
+        starts, at = [], 0
+        for n in cls.lengths:  # per wire field: its first slot in the flat tuple
+            starts.append(at)
+            at += n
+        self.slots = [(starts[w], cls.lengths[w]) for w in cls.orders]  # per constructor argument
+        self.wire_args = [cls.orders.index(w) for w in range(len(cls.orders))]  # per wire field: its argument
+        self.wire_lengths = list(cls.lengths)
+
+    def decode(self, payload: bytes, header: tuple) -> mav.MAVLink_message:
+        size = self.struct.size
+        if len(payload) < size:  # MAVLink 2 truncates trailing zeros
+            payload = payload + bytes(size - len(payload))
+        flat = self.struct.unpack_from(payload)
+        msg = self.cls(*[flat[s] if n == 1 else list(flat[s:s + n]) for s, n in self.slots])
+        _, mlen, incompat, compat, seq, sysid, compid, _, _ = header
+        msg._header = mav.MAVLink_header(self.id, incompat_flags=incompat, compat_flags=compat, mlen=mlen, seq=seq,
+                                         srcSystem=sysid, srcComponent=compid)
+        msg._payload = payload[:mlen]
+        return msg
+
+    def pack(self, link_mav, values) -> bytes:
+        flat = []
+        for arg, n in zip(self.wire_args, self.wire_lengths):
+            if n == 1:
+                flat.append(values[arg])
+            else:
+                flat.extend(values[arg])
+        payload = self.struct.pack(*flat)
+        end = len(payload)
+        while end > 1 and payload[end - 1] == 0:
+            end -= 1
+        head = HEADER.pack(MAGIC_V2, end, 0, 0, link_mav.seq, link_mav.srcSystem, link_mav.srcComponent,
+                           self.id & 0xFFFF, self.id >> 16)
+        body = head + payload[:end]
+        return body + struct.pack("<H", mcrf4xx(body[1:] + self.crc_extra))
+
+
+HIL_SENSOR = Layout(mav.MAVLink_hil_sensor_message)
+HIL_STATE_QUATERNION = Layout(mav.MAVLink_hil_state_quaternion_message)
+HIL_GPS = Layout(mav.MAVLink_hil_gps_message)
+HIL_ACTUATOR_CONTROLS = Layout(mav.MAVLink_hil_actuator_controls_message)
+LAYOUTS = {layout.id: layout for layout in (HIL_SENSOR, HIL_STATE_QUATERNION, HIL_GPS, HIL_ACTUATOR_CONTROLS)}
+
+
+def decode_datagram(data: bytes, parser) -> list | None:
+    """The messages of one datagram of well-formed, unsigned MAVLink 2 frames; None for anything else
+    (the caller's pymavlink parser then takes the whole datagram)."""
+    out = []
+    at, size = 0, len(data)
+    if not size:
+        return None
+    while at < size:
+        if size - at < HEADER_LEN + CRC_LEN or data[at] != MAGIC_V2 or data[at + 2] != 0:
+            return None
+        header = HEADER.unpack_from(data, at)
+        end = at + HEADER_LEN + header[1] + CRC_LEN
+        msg_id = header[7] | header[8] << 16
+        cls = mav.mavlink_map.get(msg_id)
+        if end > size or cls is None:
+            return None
+        frame = data[at:end]
+        if mcrf4xx(frame[1:-CRC_LEN] + bytes([cls.crc_extra])) != frame[-2] | frame[-1] << 8:
+            return None
+        layout = LAYOUTS.get(msg_id)
+        try:
+            msg = layout.decode(frame[HEADER_LEN:-CRC_LEN], header) if layout else parser.decode(bytearray(frame))
+        except (mav.MAVError, struct.error, TypeError, ValueError):
+            return None
+        msg._msgbuf = bytearray(frame)
+        msg._crc = frame[-2] | frame[-1] << 8
+        out.append(msg)
+        at = end
+    return out

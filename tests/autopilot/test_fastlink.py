@@ -1,0 +1,74 @@
+"""The lean HIL codec against pymavlink: the same bytes out, the same messages in, pymavlink for the rest."""
+import random
+
+import pytest
+
+from autopilot import fastlink
+from autopilot.mavio import mav
+
+
+def _link(seq=7):
+    m = mav.MAVLink(None, srcSystem=1, srcComponent=160)
+    m.seq = seq
+    return m
+
+
+def _values(layout, rng, zero_tail=False):
+    """Constructor arguments of the right types; `zero_tail`: the last wire fields zero (payload truncation)."""
+    cls = layout.cls
+    out = []
+    for i, ftype in enumerate(cls.fieldtypes):  # constructor (XML) order; array lengths are in wire order
+        n = cls.array_lengths[cls.orders[i]]
+        def one():
+            if ftype == "float":
+                return rng.uniform(-1e3, 1e3)
+            bits = {"uint8_t": 8, "uint16_t": 16, "uint32_t": 32, "uint64_t": 63}.get(ftype)
+            if bits:
+                return rng.randrange(0, 2 ** bits)
+            bits = {"int8_t": 7, "int16_t": 15, "int32_t": 31}[ftype]
+            return rng.randrange(-2 ** bits, 2 ** bits)
+        out.append([one() for _ in range(n)] if n else one())
+    if zero_tail:
+        last = cls.ordered_fieldnames[-1]
+        i = cls.fieldnames.index(last)
+        out[i] = [0] * len(out[i]) if isinstance(out[i], list) else 0
+    return out
+
+
+@pytest.mark.parametrize("layout", list(fastlink.LAYOUTS.values()), ids=lambda layout: layout.cls.msgname)
+@pytest.mark.parametrize("zero_tail", [False, True])
+def test_pack_makes_pymavlinks_bytes_and_decode_reads_them_back(layout, zero_tail):
+    rng = random.Random(layout.id)
+    for _ in range(20):
+        values = _values(layout, rng, zero_tail)
+        expected = layout.cls(*values).pack(_link())
+        ours = layout.pack(_link(), values)
+        assert ours == expected
+        back = fastlink.decode_datagram(ours, mav.MAVLink(None))
+        reference = mav.MAVLink(None).parse_buffer(expected)
+        assert len(back) == 1 and back[0].to_dict() == reference[0].to_dict()
+        assert back[0].get_srcComponent() == 160 and back[0].get_seq() == 7 and back[0].get_msgbuf() == expected
+
+
+def test_a_datagram_of_several_messages_decodes_as_pymavlink_decodes_it():
+    rng = random.Random(3)
+    m = _link()
+    frames = [fastlink.HIL_SENSOR.pack(m, _values(fastlink.HIL_SENSOR, rng)),
+              fastlink.HIL_STATE_QUATERNION.pack(m, _values(fastlink.HIL_STATE_QUATERNION, rng)),
+              mav.MAVLink_named_value_float_message(12, b"sim_tilt", -2.5).pack(m),  # pymavlink decodes this one
+              fastlink.HIL_GPS.pack(m, _values(fastlink.HIL_GPS, rng))]
+    data = b"".join(frames)
+    ours = fastlink.decode_datagram(data, mav.MAVLink(None))
+    reference = mav.MAVLink(None).parse_buffer(data)
+    assert [msg.to_dict() for msg in ours] == [msg.to_dict() for msg in reference]
+    assert ours[2].name == "sim_tilt"
+
+
+def test_anything_unusual_is_left_to_pymavlinks_robust_parser():
+    m = _link()
+    good = fastlink.HIL_SENSOR.pack(m, _values(fastlink.HIL_SENSOR, random.Random(1)))
+    bad_crc = good[:-1] + bytes([good[-1] ^ 0xFF])
+    signed = good[:2] + bytes([mav.MAVLINK_IFLAG_SIGNED]) + good[3:]
+    unknown = good[:7] + bytes([0xAB, 0xCD, 0x0E]) + good[10:]  # an id no dialect has
+    for data in (b"", b"\x00garbage", good[:-3], good + good[:5], bad_crc, signed, unknown, b"\xfe" + good[1:]):
+        assert fastlink.decode_datagram(data, mav.MAVLink(None)) is None
