@@ -1,13 +1,10 @@
 """The Mahony filter against the simulator's sensors; its compiled kernel against the same source interpreted."""
-import json
 import math
-import os
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
+
+from tests.kernels import assert_compiled_once, script_output
 
 from autopilot import estimator_kernels as K
 from autopilot.control import load_profile, model
@@ -15,7 +12,6 @@ from autopilot.estimator import MahonyEstimator
 from sim.sensors import SensorNoise
 from sim.world import World, WorldConfig
 
-ROOT = Path(__file__).resolve().parents[2]
 
 
 def _track(noise, initial_deg=(10.0, -8.0, 40.0), seconds=10.0, spin=(0.3, -0.2, 0.5)):
@@ -59,10 +55,7 @@ def test_nan_sensor_values_do_not_poison_the_estimate():
 
 def test_kernels_are_compiled_once():
     """The filter runs in the compiled kernel (explicit signatures: loaded at import, never recompiled)."""
-    if os.environ.get("NUMBA_DISABLE_JIT") == "1":
-        pytest.skip("JIT disabled")
-    for kernel in (K.mahony_update, K.quat_to_rotation, K.quat_to_euler, K.euler_to_quat):
-        assert len(kernel.signatures) == 1 and not kernel._can_compile
+    assert_compiled_once(K.mahony_update, K.quat_to_rotation, K.quat_to_euler, K.euler_to_quat)
 
 
 def test_the_compiled_model_functions_agree_with_model_py_bit_for_bit():
@@ -119,17 +112,10 @@ print(json.dumps(out))
 '''
 
 
-def _track_in(env_extra):
-    done = subprocess.run([sys.executable, "-c", TRACK], cwd=ROOT, env={**os.environ, **env_extra},
-                          capture_output=True, text=True, timeout=300)
-    assert done.returncode == 0, done.stderr
-    return json.loads(done.stdout.strip().splitlines()[-1])
-
-
 def test_compiled_and_interpreted_source_agree_bit_for_bit():
     """No fastmath and the same operation order: NUMBA_DISABLE_JIT=1 runs estimator_kernels.py as Python with
     the same results to the last bit."""
-    interpreted = _track_in({"NUMBA_DISABLE_JIT": "1"})
-    compiled = _track_in({"NUMBA_DISABLE_JIT": "0"})
+    interpreted = script_output(TRACK, jit=False)
+    compiled = script_output(TRACK, jit=True)
     assert len(compiled) == 3000 and compiled == interpreted
     assert len(compiled[2000]) == 7 and len(compiled[2001]) == 11  # the NaN restarted the filter

@@ -1,15 +1,12 @@
 """The position estimator on synthetic flights with realistic sensor noise, and against filterpy; its compiled
 kernels against the same source interpreted."""
-import json
 import math
-import os
-import subprocess
-import sys
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 import pytest
+
+from tests.kernels import assert_compiled_once, script_output
 from filterpy.kalman import KalmanFilter
 
 from autopilot import estimator_kernels as K
@@ -17,7 +14,6 @@ from autopilot.control.model import euler_to_quat, quat_to_rotation
 from autopilot.position_estimator import (GRAVITY_M_S2, PositionEstimator, PositionEstimatorParams,
                                           kinematic_acceleration_ned)
 
-ROOT = Path(__file__).resolve().parents[2]
 DT_S = 0.002  # 500 Hz
 GPS_EVERY = 50  # 10 Hz
 BARO_EVERY = 10  # 50 Hz
@@ -306,11 +302,8 @@ def test_a_persistent_gps_altitude_jump_resets_the_height_and_the_baro_follows()
 
 def test_kernels_are_compiled_once():
     """The filter runs in the compiled kernels (explicit signatures: loaded at import, never recompiled)."""
-    if os.environ.get("NUMBA_DISABLE_JIT") == "1":
-        pytest.skip("JIT disabled")
-    for kernel in (K.predict, K.predict_attitude, K.update_gps, K.update_baro, K.reset, K.move_origin,
-                   K.aided_within, K.kinematic_acceleration_ned):
-        assert len(kernel.signatures) == 1 and not kernel._can_compile
+    assert_compiled_once(K.predict, K.predict_attitude, K.update_gps, K.update_baro, K.reset, K.move_origin,
+                   K.aided_within, K.kinematic_acceleration_ned)
 
 
 def test_predict_attitude_is_predict_on_the_kinematic_acceleration():
@@ -367,18 +360,11 @@ print(json.dumps(out))
 '''
 
 
-def _flight_in(env_extra):
-    done = subprocess.run([sys.executable, "-c", FLIGHT], cwd=ROOT, env={**os.environ, **env_extra},
-                          capture_output=True, text=True, timeout=300)
-    assert done.returncode == 0, done.stderr
-    return json.loads(done.stdout.strip().splitlines()[-1])
-
-
 def test_compiled_and_interpreted_source_agree_bit_for_bit():
     """No fastmath and the same operation order: NUMBA_DISABLE_JIT=1 runs estimator_kernels.py as Python with
     the same results to the last bit, through rejections, resets and an offset restart."""
-    interpreted = _flight_in({"NUMBA_DISABLE_JIT": "1"})
-    compiled = _flight_in({"NUMBA_DISABLE_JIT": "0"})
+    interpreted = script_output(FLIGHT, jit=False)
+    compiled = script_output(FLIGHT, jit=True)
     assert compiled == interpreted
     gps_rejected, baro_rejected, ignored, resets = compiled[-1]
     assert gps_rejected > 20 and baro_rejected > 200 and ignored == 1 and resets == 4  # first fix, reset, 2 GPS

@@ -1,14 +1,11 @@
 """The compiled physics step (sim/physics.py): the same numbers as its source interpreted, faults resolved
 before the call as they act per sub-step, and the World around it."""
-import json
 import math
-import os
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
+
+from tests.kernels import assert_compiled_once, script_output
 
 from autopilot.control import load_profile
 from sim import physics
@@ -16,7 +13,6 @@ from sim.faults import Fault, FaultSet
 from sim.wind import WindSpec
 from sim.world import World, WorldConfig
 
-ROOT = Path(__file__).resolve().parents[2]
 
 # Run by this test in-process (compiled) and in a child with NUMBA_DISABLE_JIT=1 (interpreted): every plant,
 # motor lag, the servo rate limit, faults that start inside a period, wind gusts, the ground and a touchdown.
@@ -51,26 +47,16 @@ print(json.dumps(trajectories()))
 '''
 
 
-def _trajectories_in(env_extra):
-    done = subprocess.run([sys.executable, "-c", TRAJECTORIES], cwd=ROOT, env={**os.environ, **env_extra},
-                          capture_output=True, text=True, timeout=300)
-    assert done.returncode == 0, done.stderr
-    return json.loads(done.stdout.strip().splitlines()[-1])
-
-
 def test_the_step_is_compiled_and_loaded_once():
     """The world steps through the compiled kernel (explicit signatures: no recompile for other types)."""
-    if os.environ.get("NUMBA_DISABLE_JIT") == "1":
-        pytest.skip("JIT disabled")
-    for kernel in (physics.physics_step, physics.specific_force_ned, physics.derivative, physics.rk4_step):
-        assert len(kernel.signatures) == 1 and not kernel._can_compile
+    assert_compiled_once(physics.physics_step, physics.specific_force_ned, physics.derivative, physics.rk4_step)
 
 
 def test_compiled_and_interpreted_source_agree_bit_for_bit():
     """No fastmath and the same operation order: NUMBA_DISABLE_JIT=1 runs physics.py as Python with the same
     results to the last bit (ideal, stand and free, through faults, gusts and a landing)."""
-    interpreted = _trajectories_in({"NUMBA_DISABLE_JIT": "1"})
-    compiled = _trajectories_in({"NUMBA_DISABLE_JIT": "0"})
+    interpreted = script_output(TRAJECTORIES, jit=False)
+    compiled = script_output(TRAJECTORIES, jit=True)
     assert compiled.keys() == interpreted.keys()
     for plant in compiled:
         assert compiled[plant] == interpreted[plant], plant
