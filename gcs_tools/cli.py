@@ -159,6 +159,15 @@ def cmd_scenario(args) -> int:
     return 0 if report.get("runs") or report.get("sweep") else 1
 
 
+def cmd_envelope(args) -> int:
+    from .envelope import stuck_angles, write_envelope
+
+    result = write_envelope(args.airframe, Path(args.out), stuck_angles(args.first, args.last, args.step),
+                            args.mass_scale, args.yaw_drag_scale, args.wind, args.gyro_range)
+    print((Path(args.out) / "envelope.md").read_text())
+    return 0 if result["flyable_deg"] else 1
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="tri-gcs", description="Ground-station tools for tri-ftc (MAVLink 2 over UDP).")
     p.add_argument("--connect", default=DEFAULT_ENDPOINT, type=_endpoint,
@@ -227,6 +236,18 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--inprocess", action="store_true",
                    help="no processes or sockets: plant and law in one loop, several times faster (for sweeps)")
     sc.set_defaults(func=cmd_scenario)
+
+    ev = sub.add_parser("envelope", help="predicted relaxed-hover envelope with the tail servo stuck (no vehicle)")
+    ev.add_argument("--airframe", default="tri1", help="an airframe with a [[rotors]] table (default tri1)")
+    ev.add_argument("--out", required=True, help="output directory (envelope.json, .md, .png)")
+    ev.add_argument("--from", dest="first", type=_finite, default=-30.0, metavar="DEG", help="first stuck angle (-30)")
+    ev.add_argument("--to", dest="last", type=_finite, default=30.0, metavar="DEG", help="last stuck angle (30)")
+    ev.add_argument("--step", type=_positive, default=2.0, metavar="DEG", help="stuck angle step (2)")
+    ev.add_argument("--mass-scale", type=_positive, default=1.0, help="the vehicle's mass × this (1)")
+    ev.add_argument("--yaw-drag-scale", type=_positive, default=1.0, help="the yaw drag × this (1)")
+    ev.add_argument("--wind", type=_finite, default=0.0, metavar="M_S", help="steady wind speed (0)")
+    ev.add_argument("--gyro-range", type=_positive, default=2000.0, metavar="DEG_S", help="gyro full scale (2000)")
+    ev.set_defaults(func=cmd_envelope)
     return p
 
 

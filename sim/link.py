@@ -62,6 +62,8 @@ def sim_parameters(world: World) -> dict[str, SimParam]:
            for i, (axis, name) in enumerate((("N", "towards north"), ("E", "towards east"), ("D", "downwards")))},
         "SIM_WIND_GUST": SimParam(wind.gust_std_m_s, 0.0, 15.0, False, "gust standard deviation per axis, m/s"),
         "SIM_BAT_DRAIN": SimParam(1.0, 0.0, 1000.0, False, "battery drain time factor (1 = real time)"),
+        "SIM_GYR_RANGE": SimParam(world.imu.noise.gyro_range_deg_s, 125.0, 4000.0, False,
+                                  "gyro full scale, deg/s: readings saturate beyond it"),
     }
 
 
@@ -72,6 +74,7 @@ def _apply_sim_parameters(world: World, params: dict[str, SimParam]) -> None:
     spec.gust_std_m_s = params["SIM_WIND_GUST"].value
     if world.battery is not None:
         world.battery.drain_factor = params["SIM_BAT_DRAIN"].value
+    world.imu.noise.gyro_range_deg_s = params["SIM_GYR_RANGE"].value
 
 
 

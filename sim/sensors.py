@@ -56,6 +56,7 @@ class SensorNoise:
     gps_walk_m_s: float = 0.0  # position random walk, m/√s; ≈ 0.05 (a slowly wandering fix)
     gps_vel_m_s: float = 0.0  # white velocity noise per axis; ≈ 0.05 m/s
     gps_delay_steps: int = 0  # whole control periods of GPS latency; ≈ 50 (100 ms)
+    gyro_range_deg_s: float = 2000.0  # full scale: a MEMS gyro saturates here (SIM_GYR_RANGE)
 
 
 @dataclass
@@ -90,9 +91,11 @@ class Imu:
         acc = matTvec(rot_body_to_ned, specific_force_ned)
         mag = matTvec(rot_body_to_ned, EARTH_MAG_NED_GAUSS)
         bias, sg, sa, sm = n.gyro_bias_rad_s, n.gyro_rad_s, n.accel_m_s2, n.mag_gauss
+        top = math.radians(n.gyro_range_deg_s)
         reading = SensorReading(  # written out, not as generators: this runs every period
             time_usec,
-            (omega[0] + bias[0] + sg * z[0], omega[1] + bias[1] + sg * z[1], omega[2] + bias[2] + sg * z[2]),
+            (max(-top, min(top, omega[0] + bias[0] + sg * z[0])), max(-top, min(top, omega[1] + bias[1] + sg * z[1])),
+             max(-top, min(top, omega[2] + bias[2] + sg * z[2]))),
             (acc[0] + sa * z[3], acc[1] + sa * z[4], acc[2] + sa * z[5]),
             (mag[0] + sm * z[6], mag[1] + sm * z[7], mag[2] + sm * z[8]),
         )

@@ -74,12 +74,26 @@ def test_no_vehicle_is_a_clear_error():
     (["report", "no_such.mcap", "--out", "x"], "log file not found: no_such.mcap"),
     (["scenario", "run", "no_such.toml", "--out", "x"], "scenario file not found: no_such.toml"),
     (["scenario", "run", "no_such", "--out", "x"], "no shipped scenario of that name (shipped: hold_wind, mission_square"),
+    (["envelope", "--out", "x", "--from", "5", "--to", "-5"], "need FROM ≤ TO"),
+    (["envelope", "--out", "x", "--airframe", "no_such"], "no_such"),
 ])
 def test_bad_input_is_one_clear_line(tmp_path, args, message):
     done = subprocess.run([sys.executable, "-m", "gcs_tools.cli", *args], capture_output=True, text=True,
                           timeout=30, cwd=tmp_path)
     assert done.returncode == 2, done.stderr
     assert "Traceback" not in done.stderr and message in done.stderr, done.stderr
+
+
+def test_envelope_writes_the_predicted_relaxed_hover_table_and_figure(tmp_path):
+    import json
+
+    done = subprocess.run([sys.executable, "-m", "gcs_tools.cli", "envelope", "--out", str(tmp_path), "--from", "-16",
+                           "--to", "4", "--step", "2"], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    result = json.loads((tmp_path / "envelope.json").read_text())
+    assert [row["stuck_deg"] for row in result["rows"]] == [float(a) for a in range(-16, 5, 2)]
+    assert result["flyable_deg"] == [-14.0, 2.0] and "flyable from -14° to 2°" in done.stdout
+    assert (tmp_path / "envelope.png").stat().st_size > 10_000
 
 
 def test_takeoff_mode_and_land_from_the_command_line(spawn):
