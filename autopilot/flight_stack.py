@@ -30,6 +30,7 @@ from .geo import GeoPoint, ned_from_geodetic
 from .params import ParamRegistry, Settings
 from .position_estimator import PositionEstimator, PositionEstimatorParams
 
+STEADY_SINK_M_S2 = 0.05  # a landing's sink rate counts as steady below this vertical acceleration set-point
 POSITION_DIVIDER = 5  # position control and trajectory every 5th 2 ms step: 100 Hz
 COMMANDER_DIVIDER = 10  # commander and navigator: 50 Hz
 ATTITUDE_MODES = (FlightMode.STABILIZED, FlightMode.MANUAL)
@@ -273,9 +274,11 @@ class FlightStack:
             self._estimator_converged(), self.sensors_ok, thrust / hover_n, descent_sp_m_s=self._descent_sp_m_s())
 
     def _descent_sp_m_s(self) -> float:
-        """The trajectory's sink rate while it lands (vertical position free), for the land detector."""
+        """The trajectory's sink rate while it lands at a steady rate (vertical position free, no vertical
+        acceleration asked), for the land detector: while the sink ramps up the vehicle lags it by design."""
         sp = self.position_setpoint
-        if self.armed and self.mode not in ATTITUDE_MODES and math.isnan(sp.position_ned[2]) and math.isfinite(sp.velocity_ned[2]):
+        landing = self.armed and self.mode not in ATTITUDE_MODES and math.isnan(sp.position_ned[2])
+        if landing and math.isfinite(sp.velocity_ned[2]) and abs(sp.acceleration_ned[2]) < STEADY_SINK_M_S2:
             return sp.velocity_ned[2]
         return math.nan
 
