@@ -100,7 +100,7 @@ def decode_datagram(data: bytes, parser) -> list | None:
         layout = LAYOUTS.get(msg_id)
         try:
             msg = layout.decode(frame[HEADER_LEN:-CRC_LEN], header) if layout else parser.decode(bytearray(frame))
-        except (mav.MAVError, struct.error, TypeError, ValueError):
+        except Exception:  # whatever pymavlink or a constructor raises: its robust parser decides
             return None
         msg._msgbuf = bytearray(frame)
         msg._crc = frame[-2] | frame[-1] << 8

@@ -94,8 +94,8 @@ class Imu:
         top = math.radians(n.gyro_range_deg_s)
         reading = SensorReading(  # written out, not as generators: this runs every period
             time_usec,
-            (max(-top, min(top, omega[0] + bias[0] + sg * z[0])), max(-top, min(top, omega[1] + bias[1] + sg * z[1])),
-             max(-top, min(top, omega[2] + bias[2] + sg * z[2]))),
+            (_saturate(omega[0] + bias[0] + sg * z[0], top), _saturate(omega[1] + bias[1] + sg * z[1], top),
+             _saturate(omega[2] + bias[2] + sg * z[2], top)),
             (acc[0] + sa * z[3], acc[1] + sa * z[4], acc[2] + sa * z[5]),
             (mag[0] + sm * z[6], mag[1] + sm * z[7], mag[2] + sm * z[8]),
         )
@@ -103,6 +103,11 @@ class Imu:
         if len(self._queue) > n.delay_steps:
             return self._queue.popleft()
         return self._queue[0]
+
+
+def _saturate(x: float, top: float) -> float:
+    """A reading clipped at the full scale; NaN stays NaN (a diverged plant must not read as full scale)."""
+    return x if x != x else max(-top, min(top, x))
 
 
 def normal_stream(rng, n: int):

@@ -53,3 +53,8 @@ def test_the_gyro_saturates_at_its_range():
     reading = imu.read(0, ((1, 0, 0), (0, 1, 0), (0, 0, 1)), (0.5, -40.0, 50.0), (0.0, 0.0, -9.8))
     top = math.radians(2000.0)
     assert reading.gyro == pytest.approx((0.5, -top, top))
+
+
+def test_a_nan_rate_stays_nan_through_the_saturation():
+    reading = Imu(SensorNoise()).read(0, ((1, 0, 0), (0, 1, 0), (0, 0, 1)), (math.nan, 0.0, 0.0), (0.0, 0.0, -9.8))
+    assert math.isnan(reading.gyro[0])
