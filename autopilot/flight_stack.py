@@ -271,7 +271,8 @@ class FlightStack:
             truth or pe.vertical_valid, self.gps.fix_type if self.gps else (3 if truth and self.home else 0),
             self.home, self.battery.remaining_pct if self.battery else -1.0,
             self.battery.voltage_v if self.battery else math.nan, self.last_gcs_heartbeat_s, self.last_offboard_s,
-            self._estimator_converged(), self.sensors_ok, thrust / hover_n, descent_sp_m_s=self._descent_sp_m_s())
+            self._estimator_converged(), self.sensors_ok, thrust / hover_n, descent_sp_m_s=self._descent_sp_m_s(),
+            yaw_rate_rad_s=self.omega[2], yaw_rate_sp_rad_s=self.attitude_setpoint.eta_dot_rad_s[2])
 
     def _descent_sp_m_s(self) -> float:
         """The trajectory's sink rate while it lands at a steady rate (vertical position free, no vertical

@@ -134,12 +134,14 @@ class ParamRegistry:
                 ("GF_MAX_VER_DIST", "fence_max_alt_m", 0, 10000, "fence ceiling above home, 0 = none, m"),
                 ("COM_OF_LOSS_T", "offboard_loss_timeout_s", 0.05, 60, "offboard set-point timeout, s"),
                 ("COM_DISARM_LAND", "disarm_land_s", 0, 60, "disarm this long after landing, 0 = never, s"),
-                ("COM_DISARM_PRFLT", "disarm_preflight_s", 0, 600, "disarm if no takeoff this long, 0 = never, s")):
+                ("COM_DISARM_PRFLT", "disarm_preflight_s", 0, 600, "disarm if no takeoff this long, 0 = never, s"),
+                ("COM_SPIN_RATE", "spin_rate_rad_s", 0.5, 100, "a yaw rate this far from the commanded one …, rad/s"),
+                ("COM_SPIN_T", "spin_detect_s", 0.05, 60, "… for this long is a spin (yaw given up), s")):
             self._add(name, flight, key, lo, hi, doc=doc)
         actions = "0 none, 1 hold, 2 RTL, 3 land"
         for name, key in (("NAV_DLL_ACT", "gcs_loss_action"), ("COM_LOW_BAT_ACT", "low_battery_action"),
                           ("COM_CRIT_BAT_ACT", "critical_battery_action"), ("GF_ACTION", "fence_action"),
-                          ("COM_OBL_ACT", "offboard_loss_action")):
+                          ("COM_OBL_ACT", "offboard_loss_action"), ("COM_SPIN_ACT", "spin_action")):
             self._add(name, flight, key, 0, 3, True, f"failsafe action: {actions}")
         for name, key, hi in (("MPC_XY_P", "pos_p_xy", 20), ("MPC_Z_P", "pos_p_z", 20),
                               ("MPC_XY_VEL_P_ACC", "vel_p_xy", 50), ("MPC_XY_VEL_I_ACC", "vel_i_xy", 50),

@@ -45,6 +45,8 @@ class VehicleStatus:
     thrust_of_hover: float = NAN  # collective thrust / hover thrust; NaN unknown
     on_ground_hint: bool | None = None  # a plant that knows (the stand) overrides the detector
     descent_sp_m_s: float = NAN  # the commanded sink rate while landing (down +), NaN otherwise
+    yaw_rate_rad_s: float = 0.0  # measured (the estimator's body z rate)
+    yaw_rate_sp_rad_s: float = 0.0  # what the attitude set-point asks for
 
 
 @dataclass(frozen=True)
@@ -149,6 +151,7 @@ class Commander:
         self._position_lost = False
         self._fence_breached = False
         self._offboard_lost = False
+        self._spinning, self._spin_since_s = False, None
         self._sensors_lost = False
         self._failsafe: str | None = None
         self.home_request: GeoPoint | None = None  # DO_SET_HOME accepted: the flight stack moves home to it
@@ -496,13 +499,31 @@ class Commander:
         if breached and not self._fence_breached:
             self._fail("geofence breached", p.fence_action)
         self._fence_breached = breached
+        spinning = self._detect_spin(s)
+        if spinning and not self._spinning:
+            self._fail(f"spinning at {abs(s.yaw_rate_rad_s):.1f} rad/s: yaw given up", p.spin_action)
+        self._spinning = spinning
         offboard_lost = self.mode is FlightMode.OFFBOARD and not self._offboard_fresh(s)
         if offboard_lost and not self._offboard_lost:
             self._fail("offboard set-points lost", p.offboard_loss_action)
         self._offboard_lost = offboard_lost
         if not (self._gcs_lost or self._battery_level or self._position_lost or self._fence_breached
-                or self._offboard_lost or self._sensors_lost):
+                or self._offboard_lost or self._sensors_lost or self._spinning):
             self._failsafe = None
+
+    def _detect_spin(self, s: VehicleStatus) -> bool:
+        """In the air, the measured yaw rate this far from the commanded one for spin_detect_s: the vehicle has
+        given up yaw (what the sensors show; the commander is never told of a fault). Ends below half the rate."""
+        p = self.params
+        excess = abs(s.yaw_rate_rad_s - s.yaw_rate_sp_rad_s)
+        fast = self.armed and not self.landed and math.isfinite(excess) and (
+            excess > (0.5 if self._spinning else 1.0) * p.spin_rate_rad_s)
+        if not fast:
+            self._spin_since_s = None
+            return False
+        if self._spin_since_s is None:
+            self._spin_since_s = s.time_s
+        return self._spinning or s.time_s - self._spin_since_s >= p.spin_detect_s
 
     def _fail(self, reason: str, action: int) -> None:
         """Warn; in the air switch to the action's mode (never to a milder one than a failsafe mode already

@@ -46,3 +46,8 @@ class FlightParams:
     land_thrust_of_hover: float = 0.5  # LNDMC_LOW_T_THR, as a fraction of hover thrust
     land_detect_s: float = 1.0  # LNDMC_TRIG_TIME
     takeoff_detect_height_m: float = 0.5  # climb above the landed height that counts as airborne
+    # A vehicle that spins (yaw given up, e.g. a stuck tail servo): measured, never told. COM_SPIN_ACT: land
+    # where it is by default, the least manoeuvring; 0 carries on with the mission, 2 returns.
+    spin_action: int = FailsafeAction.LAND  # COM_SPIN_ACT
+    spin_rate_rad_s: float = 3.0  # COM_SPIN_RATE: |yaw rate − commanded yaw rate| beyond this …
+    spin_detect_s: float = 1.0  # COM_SPIN_T: … for this long is a spin

@@ -365,3 +365,32 @@ def test_do_set_home_here_and_at_a_point_only_while_disarmed():
     flying = c.handle_command(Command(mav.MAV_CMD_DO_SET_HOME, 1))
     assert flying.result == mav.MAV_RESULT_DENIED and "disarm first" in texts(flying)
     assert c.home_request is None
+
+
+def test_a_sustained_yaw_rate_beyond_the_commanded_one_is_a_spin_and_lands_by_default():
+    """Measured only: 1 s of |r − r_sp| > COM_SPIN_RATE in the air → the COM_SPIN_ACT failsafe (Land by default);
+    a commanded turn, a short burst, or a vehicle on the ground is no spin."""
+    c = commander(M.AUTO_LOITER)
+    airborne(c)
+    fly = dataclasses.replace(READY, position_ned_m=(0.0, 0.0, -10.0), thrust_of_hover=1.0)
+    turning = dataclasses.replace(fly, yaw_rate_rad_s=4.0, yaw_rate_sp_rad_s=3.8)
+    assert "spinning" not in " ".join(texts(c.step(dataclasses.replace(turning, time_s=t))) for t in (2.0, 3.0, 4.0))
+    burst = dataclasses.replace(fly, yaw_rate_rad_s=-17.0)
+    c.step(dataclasses.replace(burst, time_s=5.0))
+    c.step(dataclasses.replace(fly, time_s=5.5))
+    assert "spinning" not in texts(c.step(dataclasses.replace(burst, time_s=6.2)))
+    out = c.step(dataclasses.replace(burst, time_s=7.3))
+    assert "spinning at 17.0 rad/s: yaw given up, -> Land" in texts(out) and c.mode is M.AUTO_LAND
+    assert out.failsafe.startswith("spinning")
+
+
+@pytest.mark.parametrize("action,mode", [(0, M.AUTO_MISSION), (2, M.AUTO_RTL)])
+def test_the_spin_action_is_a_parameter(action, mode):
+    c = commander(M.AUTO_LOITER, spin_action=action)
+    assert c.upload(0, renumber([wp(0, 10, 0, 10), wp(0, 20, 0, 10)])).ok
+    airborne(c)
+    assert c.mission_start().accepted
+    spin = dataclasses.replace(READY, position_ned_m=(0.0, 0.0, -10.0), thrust_of_hover=1.0, yaw_rate_rad_s=20.0)
+    for t in (2.0, 2.5, 3.1):
+        out = c.step(dataclasses.replace(spin, time_s=t))
+    assert "spinning" in texts(out) and c.mode is mode
