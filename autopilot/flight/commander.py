@@ -102,6 +102,26 @@ class CommanderOutput:
     ground_contact: bool = False  # landing and no longer sinking: the position loop lets go (PX4's land detector)
 
 
+class Sustained:
+    """How long a condition has held without a break, on the caller's clock (PX4's hysteresis timers): the
+    land detector's stages and the spin detector each keep one."""
+
+    def __init__(self):
+        self.since_s: float | None = None
+
+    def held_s(self, condition: bool, time_s: float) -> float:
+        """Seconds the condition has held as of `time_s` (0 on its first step); −inf while it does not."""
+        if not condition:
+            self.since_s = None
+            return -math.inf
+        if self.since_s is None:
+            self.since_s = time_s
+        return time_s - self.since_s
+
+    def reset(self) -> None:
+        self.since_s = None
+
+
 GROUND_CONTACT_S = 0.35  # PX4's ground-contact hysteresis
 GROUND_CONTACT_SINK_FRACTION = 0.5  # sinking slower than this share of the commanded rate: on the ground
 MAX_HOME_MOVE_M = 10_000.0  # DO_SET_HOME further than this is refused: the local frame is flat
@@ -140,8 +160,7 @@ class Commander:
         self._mission_version = -1
         self._fence_key = None
         self._ground_down_m = 0.0
-        self._still_since_s: float | None = None
-        self._contact_since_s: float | None = None
+        self._still, self._contact = Sustained(), Sustained()
         self.ground_contact = False
         self._landed_since_s: float | None = None
         self._armed_since_s = 0.0
@@ -151,7 +170,7 @@ class Commander:
         self._position_lost = False
         self._fence_breached = False
         self._offboard_lost = False
-        self._spinning, self._spin_since_s = False, None
+        self._spinning, self._spin = False, Sustained()
         self._sensors_lost = False
         self._failsafe: str | None = None
         self.home_request: GeoPoint | None = None  # DO_SET_HOME accepted: the flight stack moves home to it
@@ -204,7 +223,8 @@ class Commander:
         s = self.status
         self.armed, self.landed = True, True
         self._ground_down_m, self._armed_since_s = s.position_ned_m[2], s.time_s
-        self._airborne_since_arming, self._landed_since_s, self._still_since_s = False, None, None
+        self._airborne_since_arming, self._landed_since_s = False, None
+        self._still.reset()
         armed = "armed (forced)" if force else "armed"
         return CommandResult(mav.MAV_RESULT_ACCEPTED, [_text(mav.MAV_SEVERITY_INFO, armed)])
 
@@ -431,16 +451,13 @@ class Commander:
             vn, ve, vd = s.velocity_ned_m_s
             still = abs(vd) < p.land_vz_max_m_s and math.hypot(vn, ve) < p.land_vxy_max_m_s \
                 and s.thrust_of_hover < p.land_thrust_of_hover
-            if not still:
-                self._still_since_s = None
-            elif self._still_since_s is None:
-                self._still_since_s = s.time_s
-            landed = still and s.time_s - self._still_since_s >= p.land_detect_s
+            landed = self._still.held_s(still, s.time_s) >= p.land_detect_s
         if landed and not self.landed:
             self._ground_down_m, self._landed_since_s = down_m, s.time_s
             self._texts.append(_text(mav.MAV_SEVERITY_INFO, "landing detected"))
         elif not landed and self.landed:
-            self._airborne_since_arming, self._still_since_s = True, None
+            self._airborne_since_arming = True
+            self._still.reset()
             self._texts.append(_text(mav.MAV_SEVERITY_INFO, "takeoff detected"))
         self.landed = landed
 
@@ -450,12 +467,8 @@ class Commander:
         sinking_asked = self.armed and s.descent_sp_m_s > 0.0
         contact = sinking_asked and vd < GROUND_CONTACT_SINK_FRACTION * s.descent_sp_m_s \
             and math.hypot(vn, ve) < self.params.land_vxy_max_m_s
-        if not contact:
-            self._contact_since_s = None
-        elif self._contact_since_s is None:
-            self._contact_since_s = s.time_s
-        self.ground_contact = sinking_asked and (
-            self.landed or (contact and s.time_s - self._contact_since_s >= GROUND_CONTACT_S))
+        held_s = self._contact.held_s(contact, s.time_s)
+        self.ground_contact = sinking_asked and (self.landed or held_s >= GROUND_CONTACT_S)
 
     def _auto_disarm(self, s: VehicleStatus) -> None:
         """COM_DISARM_LAND after a landing; COM_DISARM_PRFLT when armed and never taken off."""
@@ -518,12 +531,8 @@ class Commander:
         excess = abs(s.yaw_rate_rad_s - s.yaw_rate_sp_rad_s)
         fast = self.armed and not self.landed and math.isfinite(excess) and (
             excess > (0.5 if self._spinning else 1.0) * p.spin_rate_rad_s)
-        if not fast:
-            self._spin_since_s = None
-            return False
-        if self._spin_since_s is None:
-            self._spin_since_s = s.time_s
-        return self._spinning or s.time_s - self._spin_since_s >= p.spin_detect_s
+        held_s = self._spin.held_s(fast, s.time_s)
+        return fast and (self._spinning or held_s >= p.spin_detect_s)
 
     def _fail(self, reason: str, action: int) -> None:
         """Warn; in the air switch to the action's mode (never to a milder one than a failsafe mode already
