@@ -14,6 +14,8 @@ from pathlib import Path
 from autopilot.control import load_profile
 from sim.relaxed_hover import GYRO_RANGE_DEG_S, RelaxedHover, envelope
 
+from .log import json_safe  # JSON has no infinity: the circle at zero spin is written as null
+
 
 def stuck_angles(first_deg: float, last_deg: float, step_deg: float) -> list[float]:
     if not (math.isfinite(first_deg) and math.isfinite(last_deg) and step_deg > 0 and last_deg >= first_deg):
@@ -48,16 +50,11 @@ def write_envelope(airframe: str, out_dir: Path, angles: list[float], mass_scale
     out_dir.mkdir(parents=True, exist_ok=True)
     result = {"airframe": af.name, "mass_scale": mass_scale, "yaw_drag_scale": yaw_drag_scale, "wind_m_s": wind_m_s,
               "gyro_range_deg_s": gyro_range_deg_s, "f_max_n": af.f_max_n, "flyable_deg": interval,
-              "rows": [_finite_json(asdict(r) | {"flyable": r.flyable}) for r in rows]}
+              "rows": [{k: json_safe(v) for k, v in (asdict(r) | {"flyable": r.flyable}).items()} for r in rows]}
     (out_dir / "envelope.json").write_text(json.dumps(result, indent=1))
     (out_dir / "envelope.md").write_text(_markdown(af.name, rows, interval, result))
     _figure(rows, gyro_range_deg_s, out_dir / "envelope.png", af.f_max_n)
     return result
-
-
-def _finite_json(row: dict) -> dict:
-    """JSON has no infinity: an unbounded value (the circle at zero spin) is written as null."""
-    return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in row.items()}
 
 
 def _markdown(name: str, rows: list[RelaxedHover], interval, cfg: dict) -> str:

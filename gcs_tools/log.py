@@ -30,11 +30,13 @@ def _json_schema(msg) -> dict:
     return {"type": "object", "title": msg.get_type(), "properties": props}
 
 
-def _clean(value):
+def json_safe(value):
+    """A value as JSON can carry it: non-finite floats as null, tuples as lists, bytes as text, a payload
+    pymavlink could not decode as its byte values."""
     if isinstance(value, float) and not math.isfinite(value):
         return None
     if isinstance(value, (list, tuple)):
-        return [_clean(v) for v in value]
+        return [json_safe(v) for v in value]
     if isinstance(value, bytes):
         return value.decode(errors="replace")
     if isinstance(value, bytearray):  # the payload of a message pymavlink does not know (UNKNOWN_n, BAD_DATA)
@@ -71,7 +73,7 @@ class TelemetryLogger:
         if self._closed:
             return
         now_ns = time.time_ns()
-        data = {k: _clean(v) for k, v in msg.to_dict().items()}
+        data = {k: json_safe(v) for k, v in msg.to_dict().items()}
         self._writer.add_message(self._channel(msg), log_time=now_ns, data=json.dumps(data).encode(),
                                  publish_time=now_ns)
         if self._tlog is not None:

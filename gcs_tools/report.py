@@ -158,11 +158,17 @@ def distance_to_polyline(points_ne: np.ndarray, polyline_ned: np.ndarray) -> tup
     return dist[rows, best], down
 
 
-def cruise_window(plan: FlightPlan, items_reached: list[tuple[float, int]]) -> tuple[float, float] | None:
-    """From the takeoff item reached to the land item started; None when the mission never got there."""
+def first_reached(items_reached: list[tuple[float, int]]) -> dict[int, float]:
+    """seq -> the sim time of its first MISSION_ITEM_REACHED (a DO_JUMP loop reaches items again)."""
     reached = {}
     for t, seq in items_reached:
         reached.setdefault(seq, t)
+    return reached
+
+
+def cruise_window(plan: FlightPlan, items_reached: list[tuple[float, int]]) -> tuple[float, float] | None:
+    """From the takeoff item reached to the land item started; None when the mission never got there."""
+    reached = first_reached(items_reached)
     start = reached.get(plan.takeoff_seq) if plan.takeoff_seq is not None else min(reached.values(), default=None)
     if plan.land_seq is not None:
         end = reached.get(plan.land_seq - 1)
@@ -239,9 +245,7 @@ HOLD_SETTLE_S = 2.0  # a hold is judged from this long after it began (the arriv
 def hold_metrics(trace: FlightTrace, plan: FlightPlan) -> dict:
     """Position hold: the true horizontal distance from each holding item's point over its hold (the
     hold_s before its MISSION_ITEM_REACHED, less HOLD_SETTLE_S); None without a hold flown."""
-    reached = {}
-    for t, seq in trace.items_reached:
-        reached.setdefault(seq, t)
+    reached = first_reached(trace.items_reached)
     errors = []
     for seq, ne, hold_s in plan.holds:
         if seq not in reached or not math.isfinite(hold_s):
