@@ -26,6 +26,12 @@ HEADER = struct.Struct("<BBBBBBBHB")  # magic, len, incompat, compat, seq, sysid
 HEADER_LEN, CRC_LEN = 10, 2
 
 
+def frame_crc(header_and_payload: bytes, crc_extra: int) -> int:
+    """MAVLink's checksum of a frame: MCRF4XX over the header after the magic byte and the payload, then
+    the message's CRC_EXTRA."""
+    return mcrf4xx(bytes(header_and_payload) + bytes((crc_extra,)))
+
+
 class Layout:
     """One message class's wire layout: constructor (XML) order <-> wire order, arrays flattened."""
 
@@ -33,7 +39,7 @@ class Layout:
         self.cls = cls
         self.id = cls.id
         self.struct = cls.unpacker
-        self.crc_extra = bytes([cls.crc_extra])
+        self.crc_extra = cls.crc_extra
         starts, at = [], 0
         for n in cls.lengths:  # per wire field: its first slot in the flat tuple
             starts.append(at)
@@ -55,20 +61,20 @@ class Layout:
         return msg
 
     def pack(self, link_mav, values) -> bytes:
+        """The frame of this message with `values` in its constructor's order, at the link's sequence number;
+        a signing link gets pymavlink's own (signed) frame."""
+        if link_mav.signing.sign_outgoing:
+            return self.cls(*values).pack(link_mav)
         flat = []
         for arg, n in zip(self.wire_args, self.wire_lengths):
             if n == 1:
                 flat.append(values[arg])
             else:
                 flat.extend(values[arg])
-        payload = self.struct.pack(*flat)
-        end = len(payload)
-        while end > 1 and payload[end - 1] == 0:
-            end -= 1
-        head = HEADER.pack(MAGIC_V2, end, 0, 0, link_mav.seq, link_mav.srcSystem, link_mav.srcComponent,
-                           self.id & 0xFFFF, self.id >> 16)
-        body = head + payload[:end]
-        return body + struct.pack("<H", mcrf4xx(body[1:] + self.crc_extra))
+        payload = self.struct.pack(*flat).rstrip(b"\x00") or b"\x00"  # MAVLink 2 truncation, one byte kept
+        body = HEADER.pack(MAGIC_V2, len(payload), 0, 0, link_mav.seq, link_mav.srcSystem, link_mav.srcComponent,
+                           self.id & 0xFFFF, self.id >> 16) + payload
+        return body + struct.pack("<H", frame_crc(body[1:], self.crc_extra))
 
 
 HIL_SENSOR = Layout(mav.MAVLink_hil_sensor_message)
@@ -95,7 +101,7 @@ def decode_datagram(data: bytes, parser) -> list | None:
         if end > size or cls is None:
             return None
         frame = data[at:end]
-        if mcrf4xx(frame[1:-CRC_LEN] + bytes([cls.crc_extra])) != frame[-2] | frame[-1] << 8:
+        if frame_crc(frame[1:-CRC_LEN], cls.crc_extra) != frame[-2] | frame[-1] << 8:
             return None
         layout = LAYOUTS.get(msg_id)
         try:

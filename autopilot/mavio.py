@@ -131,12 +131,8 @@ class UdpLink:
         self.send_bytes(data)
 
     def send_fast(self, layout: "fastlink.Layout", values) -> None:
-        """A message of the 2 ms step (`fastlink`'s layouts), `values` in its constructor's order: packed
-        with `struct`; on a signed link pymavlink packs it (and signs it)."""
+        """A message of the 2 ms step (`fastlink`'s layouts), `values` in its constructor's order."""
         if self.peer is None:
-            return
-        if self.mav.signing.sign_outgoing:
-            self.send(layout.cls(*values))
             return
         data = layout.pack(self.mav, values)
         self.mav.seq = (self.mav.seq + 1) % 256
@@ -326,7 +322,7 @@ class MessageDef:
         signed = bool(incompat & mav.MAVLINK_IFLAG_SIGNED)
         if len(frame) != 12 + length + (13 if signed else 0):
             raise ValueError(f"frame of {len(frame)} bytes for a payload of {length}")
-        crc = x25crc(frame[1:10 + length] + bytes([self.crc_extra])).crc
+        crc = fastlink.frame_crc(frame[1:10 + length], self.crc_extra)
         if crc != struct.unpack("<H", frame[10 + length:12 + length])[0]:
             raise ValueError(f"{self.name}: bad CRC (crc_extra {self.crc_extra})")
         msg = HandPacked(self, self.unpack(frame[10:10 + length]))

@@ -133,10 +133,7 @@ class SimServer:
         state = (reading.time_usec, q, *omega, int(round(truth.lat_deg * 1e7)), int(round(truth.lon_deg * 1e7)),
                  int(round(truth.alt_m * 1000)), clamp_int16(vn * 100), clamp_int16(ve * 100), clamp_int16(vd * 100),
                  0, 0, 0, 0, 0)
-        if m.signing.sign_outgoing:  # pymavlink signs; the lean packer does not
-            data = HIL_SENSOR.cls(*sensor).pack(m) + HIL_STATE_QUATERNION.cls(*state).pack(m)
-        else:
-            data = HIL_SENSOR.pack(m, sensor) + HIL_STATE_QUATERNION.pack(m, state)
+        data = HIL_SENSOR.pack(m, sensor) + HIL_STATE_QUATERNION.pack(m, state)
         if w.gps_due():
             data += _gps_message(w, reading.time_usec).pack(m)
         if w.battery is not None and w.steps % BATTERY_EVERY_STEPS == 0:

@@ -72,3 +72,15 @@ def test_anything_unusual_is_left_to_pymavlinks_robust_parser():
     unknown = good[:7] + bytes([0xAB, 0xCD, 0x0E]) + good[10:]  # an id no dialect has
     for data in (b"", b"\x00garbage", good[:-3], good + good[:5], bad_crc, signed, unknown, b"\xfe" + good[1:]):
         assert fastlink.decode_datagram(data, mav.MAVLink(None)) is None
+
+
+def test_a_signing_link_gets_pymavlinks_signed_frame():
+    def signing_link():
+        m = _link()
+        m.signing.secret_key, m.signing.sign_outgoing, m.signing.link_id, m.signing.timestamp = bytes(32), True, 0, 1
+        return m
+
+    values = _values(fastlink.HIL_ACTUATOR_CONTROLS, random.Random(5))
+    ours = fastlink.HIL_ACTUATOR_CONTROLS.pack(signing_link(), values)
+    assert ours == fastlink.HIL_ACTUATOR_CONTROLS.cls(*values).pack(signing_link())
+    assert ours[2] & mav.MAVLINK_IFLAG_SIGNED and fastlink.decode_datagram(ours, mav.MAVLink(None)) is None
