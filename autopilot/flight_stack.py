@@ -203,6 +203,7 @@ class FlightStack:
             else:  # between position steps the set-point moves on at its feed-forward rate
                 sp = self.attitude_setpoint
                 sp.eta_rad = tuple(e + rate * dt_s for e, rate in zip(sp.eta_rad, sp.eta_dot_rad_s))
+                sp.body_z_ned = _unit(tuple(n + rate * dt_s for n, rate in zip(sp.body_z_ned, sp.body_z_rate_ned)))
         sp = self._attitude_setpoint()
         self.output = self.controller.step(self.eta, self.omega, sp, dt_s)
         return self.output
@@ -373,6 +374,11 @@ class FlightStack:
         elif mode is FlightMode.OFFBOARD and self.offboard_attitude is not None and self.offboard_position is None:
             self.attitude_setpoint = self.offboard_attitude
         return self.attitude_setpoint
+
+
+def _unit(v):
+    norm = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    return (v[0] / norm, v[1] / norm, v[2] / norm) if norm > 0.0 else v
 
 
 def _distance(a, b) -> float:

@@ -44,7 +44,7 @@ class Param:
 class Settings:
     """Autopilot settings that are not part of a profile."""
 
-    controller: int = 0  # 0 ftc, 1 smc, 2 ftc_wls
+    controller: int = 0  # an index into control.CONTROLLERS: 0 ftc, 1 smc, 2 ftc_wls, 3 ftc_relaxed
     estimator: int = 1  # 0 truth, 1 mahony
     failure_injection_enabled: int = 0
     hover_thrust_n: float = 0.0
@@ -66,7 +66,8 @@ class ParamRegistry:
         self.guards: dict[str, Callable[[float], str | None]] = {}
         af, ftc, smc, alloc = profile.airframe, profile.ftc, profile.smc, profile.allocation
         big = 1e6
-        self._add("CTL_MODE", settings, "controller", 0, 2, True, "0 ftc (paper), 1 smc, 2 ftc_wls (physical)")
+        self._add("CTL_MODE", settings, "controller", 0, 3, True,
+                  "0 ftc (paper), 1 smc, 2 ftc_wls (physical), 3 ftc_relaxed (physical, flies on after a stuck servo)")
         self._add("EST_MODE", settings, "estimator", 0, 1, True, "0 truth (sim state), 1 Mahony filter")
         self._add("SYS_FAILURE_EN", settings, "failure_injection_enabled", 0, 1, True,
                   "1 allows MAV_CMD_INJECT_FAILURE")

@@ -1,11 +1,12 @@
 """The pure control core: model, FTC, SMC, allocation, profiles. No I/O, no clocks."""
 from .ftc import PaperFtc, WlsFtc
 from .output import ControlOutput
+from .relaxed import RelaxedFtc
 from .profiles import Profile, load_profile
 from .setpoint import AttitudeSetpoint
 from .smc import SmcBaseline
 
-CONTROLLERS = ("ftc", "smc", "ftc_wls")
+CONTROLLERS = ("ftc", "smc", "ftc_wls", "ftc_relaxed")
 
 
 def make_controller(name: str, profile: Profile):
@@ -16,6 +17,8 @@ def make_controller(name: str, profile: Profile):
         return SmcBaseline(profile.airframe, profile.smc)
     if name == "ftc_wls":
         return WlsFtc(profile.airframe, profile.ftc, profile.allocation.weights)
+    if name == "ftc_relaxed":
+        return RelaxedFtc(profile.airframe, profile.ftc, profile.allocation.weights)
     raise ValueError(f"unknown controller '{name}' (choose from {', '.join(CONTROLLERS)})")
 
 
@@ -33,9 +36,9 @@ def warm_up() -> None:
     _warm = True
 
     still = (0.0, 0.0, 0.0)
-    for name, airframe in (("ftc", "paper"), ("smc", "paper"), ("ftc_wls", "tri1")):
+    for name, airframe in (("ftc", "paper"), ("smc", "paper"), ("ftc_wls", "tri1"), ("ftc_relaxed", "tri1")):
         make_controller(name, load_profile(airframe)).step(still, still, AttitudeSetpoint(thrust_n=1.0), 0.002)
 
 
-__all__ = ["AttitudeSetpoint", "ControlOutput", "PaperFtc", "WlsFtc", "SmcBaseline", "Profile",
+__all__ = ["AttitudeSetpoint", "ControlOutput", "PaperFtc", "WlsFtc", "RelaxedFtc", "SmcBaseline", "Profile",
            "load_profile", "make_controller", "CONTROLLERS"]

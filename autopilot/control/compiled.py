@@ -14,9 +14,9 @@ from ..kernel_cache import cache_dir_of, drop_stale_cache
 from . import model
 
 HERE = Path(__file__).resolve().parent
-# the sources compiled into the kernels of ftc.py, allocation.py and smc.py (each calls into the others)
-KERNEL_SOURCES = tuple(HERE / name for name in ("model.py", "compiled.py", "ftc.py", "allocation.py", "smc.py"))
-for _stem in ("ftc", "allocation", "smc"):
+# the sources compiled into the kernels of ftc.py, allocation.py, smc.py and relaxed.py (each calls into the others)
+KERNEL_SOURCES = tuple(HERE / name for name in ("model.py", "compiled.py", "ftc.py", "allocation.py", "smc.py", "relaxed.py"))
+for _stem in ("ftc", "allocation", "smc", "relaxed"):
     drop_stale_cache(cache_dir_of(model.matvec), _stem, KERNEL_SOURCES)
 
 

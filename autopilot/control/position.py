@@ -158,10 +158,25 @@ def thrust_to_attitude(thrust_ned_n: Vec3, yaw_rad: float, tilt_yaw_rad: float =
     while it is still turning to the yaw set-point (PX4's quaternion law gets this from its tilt priority)."""
     thrust = math.sqrt(thrust_ned_n[0] ** 2 + thrust_ned_n[1] ** 2 + thrust_ned_n[2] ** 2)
     body_z = (-thrust_ned_n[0], -thrust_ned_n[1], -thrust_ned_n[2])
+    direction = (0.0, 0.0, 1.0) if thrust < 1e-9 else (body_z[0] / thrust, body_z[1] / thrust, body_z[2] / thrust)
     if not math.isfinite(tilt_yaw_rad):
-        return AttitudeSetpoint(rotation_to_euler(bodyz_to_rotation(body_z, yaw_rad)), thrust_n=thrust)
+        return AttitudeSetpoint(rotation_to_euler(bodyz_to_rotation(body_z, yaw_rad)), thrust_n=thrust,
+                                body_z_ned=direction)
     roll, pitch, _ = rotation_to_euler(bodyz_to_rotation(body_z, tilt_yaw_rad))
-    return AttitudeSetpoint((roll, pitch, yaw_rad), thrust_n=thrust)
+    return AttitudeSetpoint((roll, pitch, yaw_rad), thrust_n=thrust, body_z_ned=direction)
+
+
+def body_z_rate(acc_ned: Vec3, jerk_ned: Vec3) -> Vec3:
+    """d/dt of the unit body z axis along −(a − g) while a changes at `jerk_ned` (differential flatness):
+    ṅ = (ṡ − n (n·ṡ)) / |s| with s = g e3 − a, ṡ = −jerk."""
+    s = (-acc_ned[0], -acc_ned[1], GRAVITY_M_S2 - acc_ned[2])
+    norm = math.sqrt(s[0] ** 2 + s[1] ** 2 + s[2] ** 2)
+    if norm < 1e-9:
+        return 0.0, 0.0, 0.0
+    n = (s[0] / norm, s[1] / norm, s[2] / norm)
+    s_dot = (-jerk_ned[0], -jerk_ned[1], -jerk_ned[2])
+    along = n[0] * s_dot[0] + n[1] * s_dot[1] + n[2] * s_dot[2]
+    return tuple((s_dot[i] - n[i] * along) / norm for i in range(3))
 
 
 class PositionController:
@@ -248,8 +263,8 @@ class PositionController:
             vel_err[i] -= arw_gain * (acc_sp[i] - limited[i])
 
         attitude = thrust_to_attitude((thrust[0], thrust[1], thrust[2]), yaw, yaw_now_rad)
-        attitude.eta_dot_rad_s = self._rate_feedforward(acc_sp, thrust, sp, yaw_now_rad if math.isfinite(yaw_now_rad)
-                                                        else yaw)
+        attitude.eta_dot_rad_s, attitude.body_z_rate_ned = self._rate_feedforward(
+            acc_sp, thrust, sp, yaw_now_rad if math.isfinite(yaw_now_rad) else yaw)
         out = PositionOutput(attitude, (_nan_to_zero(vel_sp[0]), _nan_to_zero(vel_sp[1]), _nan_to_zero(vel_sp[2])),
                              (acc_sp[0], acc_sp[1], acc_sp[2]), (thrust[0], thrust[1], thrust[2]))
         values = (*attitude.eta_rad, attitude.thrust_n, *out.thrust_ned_n, *out.acceleration_sp_ned,
@@ -275,18 +290,20 @@ class PositionController:
         collective = max(collective, self.thrust_limits_n()[0])
         return [-body_z[0] * collective, -body_z[1] * collective, -body_z[2] * collective]
 
-    def _rate_feedforward(self, acc_sp, thrust, sp: PositionSetpoint, yaw_rad: float) -> Vec3:
-        """η̇_d from the reference's jerk while the thrust vector is the unsaturated one; yaw rate as set."""
+    def _rate_feedforward(self, acc_sp, thrust, sp: PositionSetpoint, yaw_rad: float) -> tuple[Vec3, Vec3]:
+        """(η̇_d, ṅ_d) from the reference's jerk while the thrust vector is the unsaturated one; yaw rate as
+        set. ṅ_d: the rate of the thrust direction itself (`body_z_rate`)."""
         yaw_rate = sp.yaw_rate_rad_s if math.isfinite(sp.yaw_rate_rad_s) else 0.0
+        still = (0.0, 0.0, yaw_rate), (0.0, 0.0, 0.0)
         jerk = sp.jerk_ned
         if not all(math.isfinite(j) for j in jerk):
-            return 0.0, 0.0, yaw_rate
+            return still
         wanted = (acc_sp[0], acc_sp[1], acc_sp[2] - GRAVITY_M_S2)  # the direction of the unlimited thrust
         norms = math.sqrt(sum(w * w for w in wanted)) * math.sqrt(sum(t * t for t in thrust))
         if norms < 1e-9 or sum(w * t for w, t in zip(wanted, thrust)) / norms < math.cos(math.radians(1.0)):
-            return 0.0, 0.0, yaw_rate  # tilt or thrust limited: the reference is not what is flown
+            return still  # tilt or thrust limited: the reference is not what is flown
         roll_rate, pitch_rate = tilt_rate_feedforward(tuple(acc_sp), jerk, yaw_rad)
-        return roll_rate, pitch_rate, yaw_rate
+        return (roll_rate, pitch_rate, yaw_rate), body_z_rate(tuple(acc_sp), jerk)
 
     def _velocity_derivative(self, velocity_ned: Vec3, dt_s: float) -> list[float]:
         prev = self._vel_prev

@@ -7,12 +7,23 @@ from dataclasses import dataclass
 from .model import Vec3
 
 
+NAN3: Vec3 = (math.nan, math.nan, math.nan)
+
+
 @dataclass(slots=True)
 class AttitudeSetpoint:
+    """Euler attitude and collective thrust; from the position loop also the thrust direction itself.
+
+    `body_z_ned` (unit, NED; the thrust points along −body z) is what the position loop really asks for:
+    its roll and pitch in `eta_rad` are computed at the vehicle's yaw of that moment, so a law that
+    gives up yaw (ftc_relaxed) reads the direction instead. NaN: the direction of `eta_rad`."""
+
     eta_rad: Vec3 = (0.0, 0.0, 0.0)
     eta_dot_rad_s: Vec3 = (0.0, 0.0, 0.0)
     eta_ddot_rad_s2: Vec3 = (0.0, 0.0, 0.0)
     thrust_n: float = 0.0
+    body_z_ned: Vec3 = NAN3
+    body_z_rate_ned: Vec3 = (0.0, 0.0, 0.0)  # its feed-forward rate, 1/s
 
 
 def step_setpoint(t_s: float, t_step_s: float, amplitude_deg: Vec3, thrust_n: float = 0.0) -> AttitudeSetpoint:

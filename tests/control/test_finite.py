@@ -19,7 +19,7 @@ def _finite(out):
 
 @settings(max_examples=300, deadline=None)
 @given(eta=triple(angle), omega=triple(rate), eta_d=triple(angle), integral=triple(small),
-       name=st.sampled_from(["ftc", "smc", "ftc_wls"]), airframe=st.sampled_from(["paper", "tri1"]))
+       name=st.sampled_from(["ftc", "smc", "ftc_wls", "ftc_relaxed"]), airframe=st.sampled_from(["paper", "tri1"]))
 def test_outputs_finite_over_the_envelope(eta, omega, eta_d, integral, name, airframe):
     profile = load_profile(airframe)
     ctl = make_controller(name, profile)

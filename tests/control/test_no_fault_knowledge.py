@@ -5,7 +5,7 @@ import re
 from pathlib import Path
 
 import autopilot
-from autopilot.control import PaperFtc, SmcBaseline, WlsFtc
+from autopilot.control import PaperFtc, RelaxedFtc, SmcBaseline, WlsFtc
 
 PACKAGE = Path(autopilot.__file__).parent
 
@@ -26,7 +26,7 @@ def test_autopilot_never_imports_the_simulator_or_gcs():
 
 
 def test_controller_step_sees_only_attitude_rates_and_setpoint():
-    for cls in (PaperFtc, WlsFtc, SmcBaseline):
+    for cls in (PaperFtc, WlsFtc, SmcBaseline, RelaxedFtc):
         params = list(inspect.signature(cls.step).parameters)
         assert params == ["self", "eta", "omega", "sp", "dt_s"], cls
 
