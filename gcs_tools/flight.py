@@ -18,6 +18,7 @@ import time
 import numpy as np
 
 from autopilot.control import CONTROLLERS
+from autopilot.control.position import target_attitude
 from autopilot.estimator import ESTIMATORS
 from autopilot.flight.mission import MissionItem
 from autopilot.flight_stack import BatteryReading, FlightStack, GpsFix
@@ -108,7 +109,7 @@ def fly_mission_inprocess(sc: Scenario, controller: str) -> tuple[RunData, float
         airborne |= not stack.commander.landed
         if world.steps % RECORD_EVERY == 0:
             sp = stack.attitude_setpoint
-            rows.append((world.t_s, *world.position_ned(), *world.quaternion(), *world.eta(), *sp.eta_rad,
+            rows.append((world.t_s, *world.position_ned(), *world.quaternion(), *world.eta(), *target_attitude(sp),
                          *_estimate_in(stack, world.config.home), *(out.forces_n if out else (0.0, 0.0, 0.0)),
                          math.degrees(out.tilt_cmd_rad) if out else 0.0, math.degrees(world.servo_rad)))
         if started and airborne and not stack.armed:

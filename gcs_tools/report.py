@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from autopilot.control import YAW_RELAXING
 from autopilot.control.model import quat_to_euler
 from autopilot.flight.mission import MissionItem, item_ned
 from autopilot.geo import GeoPoint, ned_from_geodetic
@@ -58,10 +59,43 @@ class RunData:
     fault_time_s: float | None
     fault_angle_deg: float | None
     flight: FlightTrace | None = None  # a mission flown: the true path and the mission's events
+    yaw_relaxed: bool = False  # a controller that gives up yaw by design (DESIGN §11): see error_deg
 
     def error_deg(self) -> np.ndarray:
-        """η − η_d with every axis wrapped to ±180° (an Euler-state plant may tumble past it)."""
-        return (self.eta_deg - self.eta_d_deg + 180.0) % 360.0 - 180.0
+        """η − η_d with every axis wrapped to ±180° (an Euler-state plant may tumble past it). A yaw-relaxing
+        run's roll and pitch errors are the body-frame tilt errors its law works on (asin of h_y, −h_x with
+        h = Rᵀ n_d): Euler roll and pitch compared at a yaw the spinning vehicle is not at mean nothing."""
+        err = (self.eta_deg - self.eta_d_deg + 180.0) % 360.0 - 180.0
+        if self.yaw_relaxed:
+            h = np.einsum("nji,nj->ni", _rotations(np.radians(self.eta_deg)), _body_z(np.radians(self.eta_d_deg)))
+            err[:, 0] = np.degrees(np.arcsin(np.clip(h[:, 1], -1.0, 1.0)))
+            err[:, 1] = np.degrees(np.arcsin(np.clip(-h[:, 0], -1.0, 1.0)))
+        return err
+
+    def thrust_direction_error_deg(self) -> np.ndarray:
+        """The angle between the body z axis (along the thrust) and the one asked for, whatever the yaw."""
+        dot = np.einsum("ni,ni->n", _body_z(np.radians(self.eta_deg)), _body_z(np.radians(self.eta_d_deg)))
+        return np.degrees(np.arccos(np.clip(dot, -1.0, 1.0)))
+
+    def yaw_rate_rad_s(self) -> np.ndarray:
+        """ψ̇ from the unwrapped yaw (≈ the body z rate at small tilt): the spin of a yaw-relaxed run."""
+        if len(self.t_s) < 2:
+            return np.zeros(len(self.t_s))
+        return np.gradient(np.unwrap(np.radians(self.eta_deg[:, 2])), self.t_s)
+
+
+def _rotations(eta_rad: np.ndarray) -> np.ndarray:
+    """(N, 3, 3) rotations body → NED of ZYX Euler angles (N, 3)."""
+    sf, cf = np.sin(eta_rad[:, 0]), np.cos(eta_rad[:, 0])
+    st, ct = np.sin(eta_rad[:, 1]), np.cos(eta_rad[:, 1])
+    sp, cp = np.sin(eta_rad[:, 2]), np.cos(eta_rad[:, 2])
+    return np.stack([np.stack([ct * cp, sf * st * cp - cf * sp, cf * st * cp + sf * sp], axis=1),
+                     np.stack([ct * sp, sf * st * sp + cf * cp, cf * st * sp - sf * cp], axis=1),
+                     np.stack([-st, sf * ct, cf * ct], axis=1)], axis=1)
+
+
+def _body_z(eta_rad: np.ndarray) -> np.ndarray:
+    return _rotations(eta_rad)[:, :, 2]
 
 
 def _quat_to_euler_deg(quaternions) -> np.ndarray:
@@ -192,10 +226,15 @@ def flight_cruise_window(trace: FlightTrace, plan: FlightPlan) -> tuple[float, f
     return (float(t[np.argmax(away)]), window[1]) if away.any() else window
 
 
-def flight_metrics(trace: FlightTrace, plan: FlightPlan) -> dict:
+FAULT_TRANSIENT_S = 3.0  # the after-fault flight errors count from this long after the fault (DESIGN §8)
+
+
+def flight_metrics(trace: FlightTrace, plan: FlightPlan, fault_time_s: float | None = None) -> dict:
     """DESIGN §8's flight keys, and the same seen from the autopilot's estimate: its cross-track (what the
     control achieved) and the navigation error |estimate − truth| (what the sensors let it know); the true
-    cross-track is about their sum. None where the flight never reached the phase a number needs."""
+    cross-track is about their sum. None where the flight never reached the phase a number needs.
+    With a fault: the horizontal (cross-track) and altitude errors from FAULT_TRANSIENT_S after it to the
+    land item's start, or to the end of the run if the vehicle never got there (it came down early)."""
     window = flight_cruise_window(trace, plan)
     result = {"completed": bool(trace.completed), "cruise_window_s": list(window) if window else None,
               "cross_track_rms_m": None, "cross_track_max_m": None, "altitude_error_max_m": None,
@@ -223,6 +262,14 @@ def flight_metrics(trace: FlightTrace, plan: FlightPlan) -> dict:
                 result["navigation_error_rms_m"] = _rms(nav)
                 result["navigation_error_max_m"] = round(float(nav.max()), 4)
     result.update(hold_metrics(trace, plan))
+    result["horizontal_error_max_after_fault_m"] = result["altitude_error_max_after_fault_m"] = None
+    if fault_time_s is not None and len(pos):
+        end = window[1] if window is not None else trace.t_s[-1]
+        after = (trace.t_s >= fault_time_s + FAULT_TRANSIENT_S) & (trace.t_s <= end)
+        if after.any():
+            dist, down = distance_to_polyline(pos[after, :2], plan.path_ned_m)
+            result["horizontal_error_max_after_fault_m"] = round(float(dist.max()), 4)
+            result["altitude_error_max_after_fault_m"] = round(float(np.abs(pos[after, 2] - down).max()), 4)
     landing = None
     if plan.land_ne_m is not None and len(pos):
         landing = round(float(np.hypot(pos[-1, 0] - plan.land_ne_m[0], pos[-1, 1] - plan.land_ne_m[1])), 4)
@@ -349,6 +396,12 @@ def _stats(err: np.ndarray) -> dict:
             "rms_deg": np.sqrt((err ** 2).mean(axis=0)).round(4).tolist(), "samples": int(len(err))}
 
 
+def _max_rms(x: np.ndarray) -> dict:
+    if not len(x):
+        return {"max": None, "rms": None}
+    return {"max": round(float(x.max()), 4), "rms": _rms(x)}
+
+
 def _first_beyond(t: np.ndarray, err: np.ndarray, tol_deg: float) -> list:
     """Per axis, the first time |error| exceeds tol_deg (None: never)."""
     out = []
@@ -363,10 +416,14 @@ def metrics(run: RunData, fault_time_s: float | None, pre_fault_from_s: float | 
     """Table 1 metrics: pre-fault `pre_fault_from_s` ≤ t < t_f, post-fault t ≥ t_f, cut at divergence (±60°),
     and what happened in plain words: held, lost at t = …, or never held (beyond ±hold_tol_deg)."""
     err = run.error_deg()
-    out_of_bounds = np.where(np.abs(err).max(axis=1) > DIVERGE_DEG)[0]
+    t_f = fault_time_s if fault_time_s is not None else np.inf
+    relaxed = run.yaw_relaxed and fault_time_s is not None
+    judged = err.copy()  # what divergence and "lost" are judged on: a yaw-relaxing run's yaw is free after t_f
+    if relaxed:
+        judged[run.t_s >= t_f, 2] = 0.0
+    out_of_bounds = np.where(np.abs(judged).max(axis=1) > DIVERGE_DEG)[0]
     diverged_at = float(run.t_s[out_of_bounds[0]]) if len(out_of_bounds) else None
     valid = run.t_s < diverged_at if diverged_at is not None else np.ones(len(run.t_s), bool)
-    t_f = fault_time_s if fault_time_s is not None else np.inf
     if pre_fault_from_s is None:
         pre_fault_from_s = min(PRE_FAULT_FROM_S, 0.5 * fault_time_s) if fault_time_s is not None else PRE_FAULT_FROM_S
     in_air = airborne(run)
@@ -379,9 +436,20 @@ def metrics(run: RunData, fault_time_s: float | None, pre_fault_from_s: float | 
                             "post_fault": [fault_time_s, end_s] if fault_time_s is not None else None},
               "pre_fault": _stats(err[pre]), "post_fault": _stats(err[post]), "post_fault_uncut": _stats(err[uncut]),
               "fault_detected_at_s": run.fault_time_s, "fault_angle_deg": run.fault_angle_deg,
-              "hold_tol_deg": hold_tol_deg, "in_flight": run.flight is not None}
+              "hold_tol_deg": hold_tol_deg, "in_flight": run.flight is not None, "yaw_relaxed": relaxed}
+    if relaxed:  # yaw is not an error after the fault (DESIGN §8)
+        for window in ("post_fault", "post_fault_uncut"):
+            for key in ("max_abs_deg", "mean_deg", "rms_deg"):
+                result[window][key][2] = None
+    thrust_error = run.thrust_direction_error_deg()
+    result["thrust_direction_error_deg"] = {name: _max_rms(thrust_error[mask]) for name, mask in
+                                            (("pre_fault", pre), ("post_fault", post))}
+    if fault_time_s is not None:
+        spin = np.abs(run.yaw_rate_rad_s()[post])
+        result["spin_rate_rad_s"] = ({"mean": round(float(spin.mean()), 3), "max": round(float(spin.max()), 3)}
+                                     if len(spin) else {"mean": None, "max": None})
     settled = in_air & (run.t_s >= pre_fault_from_s)
-    result["lost_at_s"] = _first_beyond(run.t_s[settled], err[settled], hold_tol_deg)
+    result["lost_at_s"] = _first_beyond(run.t_s[settled], judged[settled], hold_tol_deg)
     result["outcome"] = _outcome(result, fault_time_s)
     return result
 
@@ -415,6 +483,19 @@ def _outcome(r: dict, fault_time_s: float | None) -> str:
     if fault_time_s is not None and r["post_fault_uncut"]["samples"] == 0:
         return "no samples after the fault time: the run ended before it"
     lost = r["lost_at_s"]
+    if r["yaw_relaxed"]:
+        spin = r["spin_rate_rad_s"]
+        gave_up = (f"gave up yaw after the fault by design, spinning at {spin['mean']:.1f} rad/s on average "
+                   f"(max {spin['max']:.1f}); ") if spin["mean"] is not None else ""
+        full = r["post_fault_uncut"]["max_abs_deg"]
+        if lost[0] is None and lost[1] is None:
+            return (gave_up + f"roll and pitch (body frame) held within {full[0]:.2f}°, {full[1]:.2f}°, thrust "
+                    f"direction within {r['thrust_direction_error_deg']['post_fault']['max']:.2f}°")
+        when = min(t for t in lost[:2] if t is not None)
+        if r["diverged"]:
+            return gave_up + f"roll/pitch (body frame) lost at t = {r['diverged_at_s']:.2f} s (beyond ±{DIVERGE_DEG:g}°)"
+        return (gave_up + f"roll/pitch (body frame) first beyond ±{tol:g}° at t = {when:.2f} s, max {full[0]:.2f}°, "
+                f"{full[1]:.2f}°; thrust direction within {r['thrust_direction_error_deg']['post_fault']['max']:.2f}°")
     if all(t is None for t in lost):
         window = r["post_fault_uncut"] if fault_time_s is not None else pre
         return (f"held{' through the fault' if fault_time_s is not None else ''} (max |error| "
@@ -485,6 +566,13 @@ def markdown_table(name: str, results: dict, fault_time_s: float | None, sim_spe
         when = "in the air" if r["in_flight"] and fault_time_s is None else "pre-fault"
         lines.append(f"- **{c}**: {when} max |error| {', '.join(_fmt(v) for v in pre)} (roll, pitch, yaw); "
                      f"attitude from {r['attitude_source']}.")
+        if fault_time_s is not None:
+            thrust, spin = r["thrust_direction_error_deg"]["post_fault"], r["spin_rate_rad_s"]
+            if thrust["max"] is not None:
+                lines.append(f"  After the fault: thrust direction error max {thrust['max']:.2f}° (RMS "
+                             f"{thrust['rms']:.2f}°), yaw rate |ψ̇| mean {spin['mean']:.1f} rad/s, max {spin['max']:.1f}"
+                             + (" — yaw given up by design, roll and pitch are body-frame errors" if r["yaw_relaxed"]
+                                else "") + ".")
         if r["diverged"]:
             full = r["post_fault_uncut"]["max_abs_deg"]
             lines.append(f"  Diverged at t = {r['diverged_at_s']:.2f} s: the table covers "
@@ -513,6 +601,16 @@ def flight_markdown(results: dict) -> str:
         lines.append(f"| {name} | {'yes' if f['completed'] else 'no'} | {_m(f['cross_track_rms_m'])} | "
                      f"{_m(f['cross_track_max_m'])} | {_m(f['altitude_error_max_m'])} | {_m(f['landing_error_m'])} | "
                      f"{_m(f['touchdown_speed_m_s'], 'm/s')} | {_m(f['max_tilt_deg'], '°')} |")
+    if any(r["flight"].get("horizontal_error_max_after_fault_m") is not None for r in results.values()):
+        lines += ["", f"After the fault (from {FAULT_TRANSIENT_S:g} s after it to the land item's start, or to the "
+                  "end of the run if the vehicle came down before): the largest true horizontal (cross-track) and "
+                  "altitude errors, and the spin.", "",
+                  "| run | horizontal error max | altitude error max | spin mean | spin max |", "|---|---|---|---|---|"]
+        for name, r in results.items():
+            f, spin = r["flight"], r.get("spin_rate_rad_s") or {}
+            lines.append(f"| {name} | {_m(f['horizontal_error_max_after_fault_m'])} | "
+                         f"{_m(f['altitude_error_max_after_fault_m'])} | {_m(spin.get('mean'), 'rad/s')} | "
+                         f"{_m(spin.get('max'), 'rad/s')} |")
     if any(r["flight"].get("navigation_error_rms_m") is not None for r in results.values()):
         lines += ["", "The same cruise split in two: the cross-track of the autopilot's own position estimate "
                   "(what its control achieved) and the navigation error |estimate − truth| (what its sensors "
@@ -694,10 +792,12 @@ def report_runs(runs: list[RunData], out_dir: Path, name: str, fault_time_s: flo
     if fault_time_s is None:
         detected = [r.fault_time_s for r in runs if r.fault_time_s is not None]
         fault_time_s = min(detected) if detected else None
+    for r in runs:
+        r.yaw_relaxed = r.name in YAW_RELAXING and fault_time_s is not None
     results = {r.name: metrics(r, fault_time_s, pre_fault_from_s) for r in runs}
     flown = {r.name: r for r in runs if r.flight is not None} if plan is not None else {}
     for run_name, run in flown.items():
-        results[run_name]["flight"] = flight_metrics(run.flight, plan)
+        results[run_name]["flight"] = flight_metrics(run.flight, plan, fault_time_s)
     report = {"scenario": name, "fault_time_s": fault_time_s, "sim_speed_x": sim_speed_x, "runs": results}
     if reference:
         report["reference"] = reference

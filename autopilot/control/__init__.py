@@ -7,6 +7,7 @@ from .setpoint import AttitudeSetpoint
 from .smc import SmcBaseline
 
 CONTROLLERS = ("ftc", "smc", "ftc_wls", "ftc_relaxed")
+YAW_RELAXING = ("ftc_relaxed",)  # controllers that give up yaw by design when it cannot be held (DESIGN §11)
 
 
 def make_controller(name: str, profile: Profile):
@@ -41,4 +42,4 @@ def warm_up() -> None:
 
 
 __all__ = ["AttitudeSetpoint", "ControlOutput", "PaperFtc", "WlsFtc", "RelaxedFtc", "SmcBaseline", "Profile",
-           "load_profile", "make_controller", "CONTROLLERS"]
+           "load_profile", "make_controller", "CONTROLLERS", "YAW_RELAXING"]

@@ -166,6 +166,16 @@ def thrust_to_attitude(thrust_ned_n: Vec3, yaw_rad: float, tilt_yaw_rad: float =
     return AttitudeSetpoint((roll, pitch, yaw_rad), thrust_n=thrust, body_z_ned=direction)
 
 
+def target_attitude(sp: AttitudeSetpoint) -> Vec3:
+    """The Euler attitude a set-point asks for as one rotation: body z along `body_z_ned` at the set-point's
+    yaw when the position loop gave a direction (its `eta_rad` holds roll and pitch at the vehicle's yaw of
+    the moment), else `eta_rad`. What ATTITUDE_TARGET carries and reports compare against."""
+    n = sp.body_z_ned
+    if not all(math.isfinite(x) for x in n):
+        return sp.eta_rad
+    return rotation_to_euler(bodyz_to_rotation(n, sp.eta_rad[2]))
+
+
 def body_z_rate(acc_ned: Vec3, jerk_ned: Vec3) -> Vec3:
     """d/dt of the unit body z axis along −(a − g) while a changes at `jerk_ned` (differential flatness):
     ṅ = (ṡ − n (n·ṡ)) / |s| with s = g e3 − a, ṡ = −jerk."""

@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 
 from ..control.model import euler_to_quat
+from ..control.position import target_attitude
 from ..geo import geodetic_from_ned
 from ..mavio import clamp_int16, mav
 from .standard_modes import CURRENT_MODE, CURRENT_MODE_HZ
@@ -135,7 +136,8 @@ def _attitude_quaternion(ap):
 def _attitude_target(ap):
     sp = ap.stack.attitude_setpoint
     thrust = sp.thrust_n / (3 * ap.profile.airframe.f_max_n)
-    return M.MAVLink_attitude_target_message(_t_ms(ap), 0, list(euler_to_quat(sp.eta_rad)), 0.0, 0.0, 0.0, thrust)
+    return M.MAVLink_attitude_target_message(_t_ms(ap), 0, list(euler_to_quat(target_attitude(sp))), 0.0, 0.0, 0.0,
+                                             thrust)
 
 
 def _servo_output_raw(ap):
