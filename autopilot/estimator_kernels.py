@@ -146,7 +146,7 @@ def mahony_update(state, gyro, accel, mag, dt, accel_ned, accel_weight):
     a_ned taken out), û_est = Rᵀ(0, 0, −1); e_mag = m̂ × Rᵀ(|h_xy|, 0, h_z) for h = R m̂ (the reference keeps
     the measured inclination), kept about earth down d = Rᵀ(0, 0, 1) only (heading). During the first
     `align_s` both gains are ×10 and the bias is not learned; after it, b ← b + k_i e dt. Then
-    q ← unit(q + dt/2 · q ⊗ (0, ω_g + b + e)) and ω = ω_g + b. A non-finite quaternion restarts the filter
+    q ← unit(q ⊗ exp(dt/2 · (0, ω_g + b + e))) and ω = ω_g + b. A non-finite quaternion restarts the filter
     (q None, zero η and ω); the next update initialises from accel and mag."""
     kp_acc, kp_mag, ki, align_s = state[M_KP_ACC], state[M_KP_MAG], state[M_KI], state[M_ALIGN_S]
     if state[M_STARTED] == 0.0:
@@ -182,11 +182,16 @@ def mahony_update(state, gyro, accel, mag, dt, accel_ned, accel_weight):
         state[M_BIAS + 2] += ki * e2 * dt
     b0, b1, b2 = state[M_BIAS], state[M_BIAS + 1], state[M_BIAS + 2]
     w0, w1, w2 = gyro[0] + b0 + e0, gyro[1] + b1 + e1, gyro[2] + b2 + e2
-    h = 0.5 * dt
-    q = (qw + h * (-qx * w0 - qy * w1 - qz * w2),
-         qx + h * (qw * w0 + qy * w2 - qz * w1),
-         qy + h * (qw * w1 - qx * w2 + qz * w0),
-         qz + h * (qw * w2 + qx * w1 - qy * w0))
+    # q ⊗ exp(ω dt / 2), exact for a constant rate over the step: at a spin of tens of rad/s the first-order
+    # q + dt/2 q ⊗ ω loses the turn's length and, with any tilt rate, its axis (coning)
+    rate = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
+    half = 0.5 * rate * dt
+    c = math.cos(half)
+    k = math.sin(half) / rate if rate > 1e-12 else 0.5 * dt
+    q = (c * qw + k * (-qx * w0 - qy * w1 - qz * w2),
+         c * qx + k * (qw * w0 + qy * w2 - qz * w1),
+         c * qy + k * (qw * w1 - qx * w2 + qz * w0),
+         c * qz + k * (qw * w2 + qx * w1 - qy * w0))
     n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
     if not math.isfinite(n) or n < 1e-9:
         state[:M_FILTER] = 0.0

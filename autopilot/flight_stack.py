@@ -335,7 +335,8 @@ class FlightStack:
         if self.status is not None and self.status.ground_contact:
             self._let_go_of_the_ground()
             return
-        out = self.position_controller.step(self.position_ned, self.velocity_ned, sp, dt_s, yaw_now_rad=self.eta[2])
+        out = self.position_controller.step(self.position_ned, self.velocity_ned, sp, dt_s, yaw_now_rad=self.eta[2],
+                                            spin_rad_s=self.omega[2])
         self.attitude_setpoint = out.attitude
 
     def _let_go_of_the_ground(self) -> None:

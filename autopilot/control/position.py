@@ -21,6 +21,7 @@ import math
 from dataclasses import dataclass
 
 from .model import GRAVITY_M_S2, Vec3
+from .notch import SpinNotch
 from .profiles import Airframe
 from .setpoint import AttitudeSetpoint
 
@@ -202,6 +203,7 @@ class PositionController:
         self.yaw_rad = yaw_rad
         self._vel_prev: Vec3 | None = None
         self._vel_dot = [0.0, 0.0, 0.0]
+        self.spin_notch = SpinNotch()
 
     def thrust_limits_n(self) -> tuple[float, float, float]:
         """(min, max, horizontal margin) collective thrust in N."""
@@ -210,10 +212,11 @@ class PositionController:
         return g.thrust_min_frac * full, g.thrust_max_frac * full, g.thrust_xy_margin_frac * full
 
     def step(self, position_ned: Vec3, velocity_ned: Vec3, sp: PositionSetpoint, dt_s: float,
-             accel_ned: Vec3 | None = None, yaw_now_rad: float = math.nan) -> PositionOutput:
+             accel_ned: Vec3 | None = None, yaw_now_rad: float = math.nan, spin_rad_s: float = 0.0) -> PositionOutput:
         """One cascade step. `accel_ned` (an estimate of v̇) feeds the D term; without it v is
         differentiated and low-passed at `vel_d_lp_hz` (PX4 MPC_VELD_LP). `yaw_now_rad`, the vehicle's
-        yaw: roll and pitch are computed at it (`thrust_to_attitude`)."""
+        yaw: roll and pitch are computed at it (`thrust_to_attitude`). `spin_rad_s`, the measured body z
+        rate: spinning, the horizontal acceleration demand is notched at it (`notch.SpinNotch`)."""
         if math.isfinite(sp.yaw_rad):
             yaw = sp.yaw_rad
         else:
@@ -248,6 +251,7 @@ class PositionController:
                                          vel_err[i] * kp[i] + self.vel_int[i] - vel_dot[i] * kd[i]))
             for i in range(3)
         ]
+        acc_sp[0], acc_sp[1] = self.spin_notch.step((acc_sp[0], acc_sp[1]), spin_rad_s, dt_s)
         thrust = self._acceleration_control(acc_sp, yaw)
         thr_min, thr_max, thr_margin = self.thrust_limits_n()
 

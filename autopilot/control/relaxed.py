@@ -1,5 +1,5 @@
 """The relaxed-hover FTC: the paper's adaptive NTSM law on the reduced attitude — flies on when the tail
-servo sticks, with no fault flag (DESIGN §11, docs/physics.md §8).
+servo sticks, with no fault flag (DESIGN §11, docs/physics.md item 10).
 
 With the servo stuck there are three fixed thrust directions for four demands, so yaw must be given
 up: the vehicle keeps the direction and size of its thrust and spins about it. This law is written so
@@ -16,7 +16,7 @@ that it stays valid at any spin rate:
   of the servo angle stays near the yaw-neutral one and the tail's pitch effectiveness is off by
   ≈ 0.005 N·m, which the sliding law absorbs; the paper's λ̂ gradient (eq 24) applied to it was
   measured to wander with the once-per-turn ripple and flipped the vehicle at touchdown
-  (docs/physics.md §8).
+  (docs/physics.md item 10).
 * **Yaw, relaxed passively (Beyer et al. 2022).** Healthy, the yaw axis runs the same NTSM on the
   Euler yaw error and the allocation turns the servo for it. Its weight w falls from 1 to 0 as the
   low-passed yaw sliding rate |x2_ψ| grows from `SPIN_LO` to `SPIN_HI` (what the sensors show when yaw

@@ -103,32 +103,45 @@ def jerk_limited_step(p: float, v: float, a: float, target: float, v_max: float,
         return target, 0.0, 0.0, 0.0
     sign = 1.0 if d > 0.0 or (d == 0.0 and v >= 0.0) else -1.0  # work toward +: d̃ = |d|, ṽ = σv, ã = σa
     va, aa, dist = sign * v, sign * a, abs(d)
+    if va < -SNAP_M_S:  # moving away (past the target, or a target behind): come to rest first, then turn back
+        sign, va, aa = -sign, -va, -aa
+        dist = stopping_distance(va, max(-a_max, min(a_max, aa)), a_max, j_max) + 1e-6
     hi = min(j_max, max((a_max - aa) / dt, -j_max))  # keeps |a| ≤ A (or brings it back at −J)
     lo = max(-j_max, min((-a_max - aa) / dt, j_max))
 
-    def feasible(jt: float) -> tuple[bool, bool]:
-        """(speed cap holds, braking still stops at the target) after a step at jerk jt."""
+    def feasible(jt: float, stop_at: float) -> tuple[bool, bool]:
+        """(speed cap holds, braking still stops within stop_at) after a step at jerk jt."""
         pt, vt, at = _advance(0.0, va, aa, jt, dt)
         cap_ok = vt + at * abs(at) / (2.0 * j_max) <= v_max + 1e-9  # the speed it settles at if a goes to 0 now
         at = max(-a_max, min(a_max, at))
-        return cap_ok, vt <= 0.0 or stopping_distance(vt, at, a_max, j_max) <= dist - pt + 1e-9
+        return cap_ok, vt <= 0.0 or stopping_distance(vt, at, a_max, j_max) <= stop_at - pt + 1e-9
 
-    # the largest feasible of: full jerk, hold a, bring a to 0 now (cruise), full braking
-    candidates = sorted({hi, lo, min(max(0.0, lo), hi), min(max(-aa / dt, lo), hi)}, reverse=True)
-    best, above = lo, None
-    for jt in candidates:
-        cap_ok, stop_ok = feasible(jt)
-        if cap_ok and stop_ok:
-            best = jt
-            break
-        above = jt
-    if above is not None and abs(aa + best * dt) > 1e-12:
-        for _ in range(12):  # bisect onto the boundary: no early braking, no creeping stop, no undershoot
-            mid = 0.5 * (best + above)
-            if all(feasible(mid)):
-                best = mid
-            else:
-                above = mid
+    def choose(stop_at: float) -> tuple[float, bool]:
+        """The largest feasible of: full jerk, hold a, bring a to 0 now (cruise), full braking."""
+        candidates = sorted({hi, lo, min(max(0.0, lo), hi), min(max(-aa / dt, lo), hi)}, reverse=True)
+        best, above, found = lo, None, False
+        for jt in candidates:
+            cap_ok, stop_ok = feasible(jt, stop_at)
+            if cap_ok and stop_ok:
+                best, found = jt, True
+                break
+            above = jt
+        if above is not None and abs(aa + best * dt) > 1e-12:
+            for _ in range(12):  # bisect onto the boundary: no early braking, no creeping stop, no undershoot
+                mid = 0.5 * (best + above)
+                if all(feasible(mid, stop_at)):
+                    best = mid
+                else:
+                    above = mid
+        return best, found
+
+    best, found = choose(dist)
+    overshoot_stop = stopping_distance(va, max(-a_max, min(a_max, aa)), a_max, j_max) if va > 0.0 else 0.0
+    if not found and overshoot_stop > dist + SNAP_M:
+        # Too fast to stop at the target (e.g. a new leg began mid-climb): stop at rest as soon as braking
+        # allows, acceleration back to 0 as the speed reaches 0, and come back from there. Holding full
+        # braking to v = 0 instead reverses at −A and overshoots the other way, again and again.
+        best, _ = choose(overshoot_stop + 1e-6)
     jerk = sign * best
     p, v, a = _advance(p, v, a, jerk, dt)
     return p, v, a, jerk
@@ -277,9 +290,7 @@ class Trajectory:
         lim = self.limits
         caps = [self._axis_limits(axis) for axis in (self.u, self.e1, self.e2)]
         cruise = self.speed_m_s if self.mode != "land" else land_descent_speed(height_m, lim)
-        scale = 1.0
-        if any(self._p[1:] + self._v[1:] + self._a[1:]):  # moving across too: keep the vector norms in limits
-            scale = 1.0 / math.sqrt(3.0)
+        scale = self._scale
         targets = (self.length_m if self.mode != "land" else self._p[0] + 1e6, 0.0, 0.0)
         jerk = [0.0, 0.0, 0.0]
         for i in range(3):
@@ -317,6 +328,10 @@ class Trajectory:
         self._p = [_dot(rel, self.u), _dot(rel, self.e1), _dot(rel, self.e2)]
         self._v = [_dot(v, self.u), _dot(v, self.e1), _dot(v, self.e2)]
         self._a = [_dot(a, self.u), _dot(a, self.e1), _dot(a, self.e2)]
+        # Moving across the leg too: each axis gets 1/√3 of the limits, so the vector norms stay within
+        # them. Decided once per leg — limits that shrink mid-brake make every stop overshoot (a hold that
+        # started while climbing oscillated ±0.25 m for 20 s when this was re-decided each step).
+        self._scale = 1.0 / math.sqrt(3.0) if any(self._p[1:] + self._v[1:] + self._a[1:]) else 1.0
 
     def _to_ned(self, x, origin: Vec3, is_point: bool) -> Vec3:
         u, e1, e2 = self.u, self.e1, self.e2

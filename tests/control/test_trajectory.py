@@ -176,3 +176,18 @@ def test_land_away_from_the_land_point_flies_there_at_its_height_first():
     assert all(sp.position_ned[2] == pytest.approx(-10.0) for sp in sps[:first_descent])
     assert sps[first_descent].position_ned[:2] == pytest.approx((6.0, 0.0), abs=1e-9)
     assert sps[-1].position_ned[:2] == pytest.approx((6.0, 0.0), abs=1e-9)
+
+
+def test_too_fast_to_stop_it_overshoots_once_comes_to_rest_and_returns():
+    """A leg that starts while the set-point still climbs at 1.46 m/s, 0.83 m from its end (a hold after a
+    takeoff): braking cannot stop in time, so the set-point stops at rest beyond the end and comes back
+    once. It used to reverse at full deceleration and swing ±0.25 m around the end for 20 s."""
+    p, v, a = 0.0, 1.4622, -0.2742
+    path = []
+    for _ in range(int(5.0 / DT)):
+        p, v, a, _ = jerk_limited_step(p, v, a, 0.8296, 1.5, 1.765, 2.309, DT)
+        path.append((p, v))
+    path = np.array(path)
+    assert (p, v, a) == (0.8296, 0.0, 0.0)  # at rest on the end within 5 s
+    reversals = np.count_nonzero(np.diff(np.sign(path[np.abs(path[:, 1]) > 1e-6, 1])))
+    assert reversals == 1 and path[:, 0].min() >= 0.0 and path[:, 0].max() < 0.8296 + 0.25

@@ -73,7 +73,7 @@ def test_no_vehicle_is_a_clear_error():
     (["inject", "servo-stuck", "--angle", "nan"], "must be a finite number"),
     (["report", "no_such.mcap", "--out", "x"], "log file not found: no_such.mcap"),
     (["scenario", "run", "no_such.toml", "--out", "x"], "scenario file not found: no_such.toml"),
-    (["scenario", "run", "no_such", "--out", "x"], "no shipped scenario of that name (shipped: hold_wind, mission_square"),
+    (["scenario", "run", "no_such", "--out", "x"], "no shipped scenario of that name (shipped: hold_wind, hover_stuck, mission_square"),
     (["envelope", "--out", "x", "--from", "5", "--to", "-5"], "need FROM ≤ TO"),
     (["envelope", "--out", "x", "--airframe", "no_such"], "no_such"),
 ])
