@@ -273,7 +273,8 @@ class FlightStack:
             self.home, self.battery.remaining_pct if self.battery else -1.0,
             self.battery.voltage_v if self.battery else math.nan, self.last_gcs_heartbeat_s, self.last_offboard_s,
             self._estimator_converged(), self.sensors_ok, thrust / hover_n, descent_sp_m_s=self._descent_sp_m_s(),
-            yaw_rate_rad_s=self.omega[2], yaw_rate_sp_rad_s=self.attitude_setpoint.eta_dot_rad_s[2])
+            yaw_rate_rad_s=self.omega[2], yaw_rate_sp_rad_s=self.attitude_setpoint.eta_dot_rad_s[2],
+            tilt_rad=math.acos(max(-1.0, min(1.0, math.cos(self.eta[0]) * math.cos(self.eta[1])))))
 
     def _descent_sp_m_s(self) -> float:
         """The trajectory's sink rate while it lands at a steady rate (vertical position free, no vertical

@@ -137,7 +137,9 @@ class ParamRegistry:
                 ("COM_DISARM_LAND", "disarm_land_s", 0, 60, "disarm this long after landing, 0 = never, s"),
                 ("COM_DISARM_PRFLT", "disarm_preflight_s", 0, 600, "disarm if no takeoff this long, 0 = never, s"),
                 ("COM_SPIN_RATE", "spin_rate_rad_s", 0.5, 100, "a yaw rate this far from the commanded one …, rad/s"),
-                ("COM_SPIN_T", "spin_detect_s", 0.05, 60, "… for this long is a spin (yaw given up), s")):
+                ("COM_SPIN_T", "spin_detect_s", 0.05, 60, "… for this long is a spin (yaw given up), s"),
+                ("FD_FAIL_TILT", "fail_tilt_deg", 0, 180, "in the air, a tilt beyond this …, deg (0 = off)"),
+                ("FD_FAIL_T", "fail_tilt_s", 0.02, 10, "… for this long terminates the flight (motors off), s")):
             self._add(name, flight, key, lo, hi, doc=doc)
         actions = "0 none, 1 hold, 2 RTL, 3 land"
         for name, key in (("NAV_DLL_ACT", "gcs_loss_action"), ("COM_LOW_BAT_ACT", "low_battery_action"),

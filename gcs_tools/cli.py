@@ -163,7 +163,7 @@ def cmd_envelope(args) -> int:
     from .envelope import stuck_angles, write_envelope
 
     result = write_envelope(args.airframe, Path(args.out), stuck_angles(args.first, args.last, args.step),
-                            args.mass_scale, args.yaw_drag_scale, args.wind, args.gyro_range)
+                            args.mass_scale, args.yaw_drag_scale, args.wind, args.gyro_range, args.fly, args.workers)
     print((Path(args.out) / "envelope.md").read_text())
     return 0 if result["flyable_deg"] else 1
 
@@ -247,6 +247,9 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--yaw-drag-scale", type=_positive, default=1.0, help="the yaw drag × this (1)")
     ev.add_argument("--wind", type=_finite, default=0.0, metavar="M_S", help="steady wind speed (0)")
     ev.add_argument("--gyro-range", type=_positive, default=2000.0, metavar="DEG_S", help="gyro full scale (2000)")
+    ev.add_argument("--fly", action="store_true",
+                    help="also fly every angle in-process (scenarios/hover_stuck.toml) and set it beside the prediction")
+    ev.add_argument("--workers", type=int, default=None, help="processes for --fly (default: one per core)")
     ev.set_defaults(func=cmd_envelope)
     return p
 

@@ -80,7 +80,7 @@ def fly_mission_inprocess(sc: Scenario, controller: str) -> tuple[RunData, float
     if not checked.ok:
         raise GcsError(f"{sc.name}: mission refused: {checked.reason}")
     dt = world.config.dt_s
-    rows, reached, touchdowns = [], [], []
+    rows, reached, touchdowns, texts = [], [], [], []
     started, next_arm, airborne = False, ARM_NOT_BEFORE_S, False
     wall = time.perf_counter()
     while world.t_s < sc.duration_s:
@@ -102,6 +102,7 @@ def fly_mission_inprocess(sc: Scenario, controller: str) -> tuple[RunData, float
         outbox = stack.outbox
         reached += [(world.t_s, seq) for seq in outbox.items_reached]
         outbox.items_reached.clear()
+        texts += [(world.t_s, t.text) for t in outbox.texts]
         outbox.texts.clear()
         speed = world.take_touchdown()
         if speed is not None:
@@ -119,7 +120,7 @@ def fly_mission_inprocess(sc: Scenario, controller: str) -> tuple[RunData, float
     t = a[:, 0]
     done = any(seq == items[-1].seq for _, seq in reached)
     trace = FlightTrace(t, a[:, 1:4], tilt_deg(a[:, 4:8]), reached, touchdowns,
-                        done and airborne and not stack.armed and stack.commander.landed, (t, a[:, 14:17]))
+                        done and airborne and not stack.armed and stack.commander.landed, (t, a[:, 14:17]), texts)
     series = {"forces_n": (t, a[:, 17:20]), "tilt_cmd": (t, a[:, 20]), "sim_tilt": (t, a[:, 21])}
     first = next((f for f in sc.faults if f.kind == "servo_stuck"), None)
     run = RunData(controller, t, np.degrees(a[:, 8:11]), np.degrees(a[:, 11:14]), "in-process sim truth", series,

@@ -135,6 +135,7 @@ class FlightTrace:
     completed: bool  # the last item reached, and the vehicle ended landed and disarmed
     estimate: tuple[np.ndarray, np.ndarray] | None = None  # (t, (M, 3) NED about the plan's home): the
     # autopilot's own position, from its geodetic estimate (so the frame is the plan's, whatever home it chose)
+    texts: list[tuple[float, str]] = field(default_factory=list)  # (sim time, STATUSTEXT) the autopilot sent
 
 
 LEAVE_TAKEOFF_M = 1.0  # cruise begins once the vehicle is this far from the takeoff point

@@ -47,10 +47,11 @@ class PlantParams:
     air_density_kg_m3: float = 1.225  # the rotors' power (battery)
 
     @classmethod
-    def from_airframe(cls, af: Airframe, inertia_scale=(1.0, 1.0, 1.0)) -> "PlantParams":
+    def from_airframe(cls, af: Airframe, inertia_scale=(1.0, 1.0, 1.0), mass_scale: float = 1.0) -> "PlantParams":
+        """The airframe as built, with its inertia and mass off the profile's by these factors (mismatch)."""
         return cls(
             tuple(j * s for j, s in zip(af.inertia_kg_m2, inertia_scale)),
-            af.l1_m, af.l2_m, af.l3_m, af.k_m, af.mass_kg, af.yaw_drag_n_m_s,
+            af.l1_m, af.l2_m, af.l3_m, af.k_m, af.mass_kg * mass_scale, af.yaw_drag_n_m_s,
             tuple(af.bearing_friction_n_m_s), tuple(af.aero.linear_drag_n_s_m),
             tuple(af.aero.quadratic_drag_n_s2_m2), rotor_geometry(af.rotors),
             af.f_max_n, math.radians(af.tilt_max_deg), af.motor_tau_s, math.radians(af.tilt_rate_deg_s),

@@ -15,6 +15,7 @@ thrust_n = 11.77               # collective for smc / ftc_wls (default m g)
 
 [world]                        # the plant's truth differs from the controller's profile
 inertia_scale = [1.1, 1.1, 1.1]
+mass_scale = 1.0               # the vehicle's mass against the profile's (free plant)
 initial_eta_deg = [0, 0, 0]
 
 [noise]                        # HIL_SENSOR noise, 1σ
@@ -198,6 +199,7 @@ class Scenario:
         return WorldConfig(
             plant=self.plant,
             inertia_scale=tuple(w.get("inertia_scale", (1.0, 1.0, 1.0))),
+            mass_scale=float(w.get("mass_scale", 1.0)),
             initial_eta_deg=tuple(w.get("initial_eta_deg", (0.0, 0.0, 0.0))),
             noise=SensorNoise(**self.noise),
             seed=self.seed if seed is None else seed,
@@ -242,7 +244,8 @@ _MISSION_KINDS = {
 }
 MISSION_FRAME = mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
 PLAN_MAX_DISTANCE_M = 2000.0  # a plan item farther than this from the scenario's home is a mistake
-_WORLD = {"inertia_scale": "tuple[float, float, float]", "initial_eta_deg": "tuple[float, float, float]"}
+_WORLD = {"inertia_scale": "tuple[float, float, float]", "mass_scale": "float",
+          "initial_eta_deg": "tuple[float, float, float]"}
 _SETPOINT = {"t_s": "float", "eta_deg": "tuple[float, float, float]"}
 _SINE = {"amplitude": "tuple[float, float, float]", "freq_hz": "float", "phase_rad": "float"}
 _STEP = {"t_s": "float", "value": "tuple[float, float, float]"}

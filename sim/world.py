@@ -32,6 +32,7 @@ class WorldConfig:
     dt_s: float = 0.002
     substeps: int = 4
     inertia_scale: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    mass_scale: float = 1.0  # the vehicle's mass against the profile's (model mismatch; the controller never knows)
     initial_eta_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
     noise: SensorNoise = field(default_factory=SensorNoise)
     seed: int = 0
@@ -43,6 +44,8 @@ class WorldConfig:
     def __post_init__(self):
         if self.plant not in PLANTS:
             raise ValueError(f"unknown plant '{self.plant}' (choose from {', '.join(PLANTS)})")
+        if not (math.isfinite(self.mass_scale) and self.mass_scale > 0.0):
+            raise ValueError(f"mass_scale must be a positive number, got {self.mass_scale!r}")
         if self.dt_s <= 0 or self.substeps < 1:
             raise ValueError("dt_s must be positive and substeps at least 1")
         if not isinstance(self.seed, int) or self.seed < 0:
@@ -54,7 +57,7 @@ class World:
                  disturbance: Disturbance | None = None, faults: FaultSet | None = None):
         self.airframe = airframe
         self.config = config or WorldConfig()
-        self.params = PlantParams.from_airframe(airframe, self.config.inertia_scale)
+        self.params = PlantParams.from_airframe(airframe, self.config.inertia_scale, self.config.mass_scale)
         self.disturbance = disturbance or Disturbance()
         self.faults = faults or FaultSet()
         for fault in self.faults.faults:

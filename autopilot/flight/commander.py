@@ -47,6 +47,7 @@ class VehicleStatus:
     descent_sp_m_s: float = NAN  # the commanded sink rate while landing (down +), NaN otherwise
     yaw_rate_rad_s: float = 0.0  # measured (the estimator's body z rate)
     yaw_rate_sp_rad_s: float = 0.0  # what the attitude set-point asks for
+    tilt_rad: float = 0.0  # measured: the body z axis' angle from the vertical
 
 
 @dataclass(frozen=True)
@@ -171,6 +172,7 @@ class Commander:
         self._fence_breached = False
         self._offboard_lost = False
         self._spinning, self._spin = False, Sustained()
+        self._tilted = Sustained()
         self._sensors_lost = False
         self._failsafe: str | None = None
         self.home_request: GeoPoint | None = None  # DO_SET_HOME accepted: the flight stack moves home to it
@@ -488,6 +490,12 @@ class Commander:
 
     def _check_failsafes(self, s: VehicleStatus) -> None:
         p = self.params
+        if self._attitude_failed(s):
+            self._texts.append(_text(mav.MAV_SEVERITY_EMERGENCY, f"attitude failure: tilt {math.degrees(s.tilt_rad):.0f}° "
+                                     f"for {p.fail_tilt_s:g} s, flight terminated (motors off)"))
+            self._failsafe = "attitude failure"
+            self._disarm("disarmed: flight terminated")
+            return
         if not s.sensors_ok and not self._sensors_lost:
             self._texts.append(_text(mav.MAV_SEVERITY_CRITICAL, "failsafe: no sensor data, motors idle"))
         self._sensors_lost = not s.sensors_ok
@@ -523,6 +531,13 @@ class Commander:
         if not (self._gcs_lost or self._battery_level or self._position_lost or self._fence_breached
                 or self._offboard_lost or self._sensors_lost or self._spinning):
             self._failsafe = None
+
+    def _attitude_failed(self, s: VehicleStatus) -> bool:
+        """In the air, the measured tilt beyond FD_FAIL_TILT for FD_FAIL_T (PX4's failure detector)."""
+        p = self.params
+        beyond = (p.fail_tilt_deg > 0.0 and self.armed and not self.landed and math.isfinite(s.tilt_rad)
+                  and s.tilt_rad > math.radians(p.fail_tilt_deg))
+        return self._tilted.held_s(beyond, s.time_s) >= p.fail_tilt_s
 
     def _detect_spin(self, s: VehicleStatus) -> bool:
         """In the air, the measured yaw rate this far from the commanded one for spin_detect_s: the vehicle has

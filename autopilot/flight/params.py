@@ -51,3 +51,8 @@ class FlightParams:
     spin_action: int = FailsafeAction.LAND  # COM_SPIN_ACT
     spin_rate_rad_s: float = 3.0  # COM_SPIN_RATE: |yaw rate − commanded yaw rate| beyond this …
     spin_detect_s: float = 1.0  # COM_SPIN_T: … for this long is a spin
+    # PX4's failure detector (FD_FAIL_R/P, FD_FAIL_R_TTRI) as one tilt: in the air, the measured tilt beyond
+    # FD_FAIL_TILT for FD_FAIL_T terminates the flight (motors off) — a flip at full thrust is worse than
+    # falling. 0 disables it.
+    fail_tilt_deg: float = 60.0  # FD_FAIL_TILT
+    fail_tilt_s: float = 0.3  # FD_FAIL_T

@@ -394,3 +394,34 @@ def test_the_spin_action_is_a_parameter(action, mode):
     for t in (2.0, 2.5, 3.1):
         out = c.step(dataclasses.replace(spin, time_s=t))
     assert "spinning" in texts(out) and c.mode is mode
+
+
+def test_a_sustained_tilt_beyond_the_failure_limit_in_the_air_terminates_the_flight():
+    """PX4's failure detector as one tilt (FD_FAIL_TILT 60°, FD_FAIL_T 0.3 s): motors off rather than a flip at
+    full thrust; a short excursion, a steep but legal tilt, or a vehicle on the ground does not trigger it."""
+    c = commander(M.AUTO_LOITER)
+    airborne(c)
+    fly = dataclasses.replace(READY, position_ned_m=(0.0, 0.0, -10.0), thrust_of_hover=1.0)
+    steep = dataclasses.replace(fly, tilt_rad=math.radians(55.0))
+    flipped = dataclasses.replace(fly, tilt_rad=math.radians(100.0))
+    for t in (2.0, 2.5, 3.0):
+        c.step(dataclasses.replace(steep, time_s=t))
+    c.step(dataclasses.replace(flipped, time_s=3.1))
+    c.step(dataclasses.replace(fly, time_s=3.3))  # back within the limit: the timer starts over
+    c.step(dataclasses.replace(flipped, time_s=3.4))
+    assert c.armed
+    out = c.step(dataclasses.replace(flipped, time_s=3.72))
+    assert not c.armed and "attitude failure: tilt 100° for 0.3 s, flight terminated (motors off)" in texts(out)
+    assert out.failsafe == "attitude failure"
+
+
+def test_the_failure_detector_can_be_turned_off_and_never_acts_on_the_ground():
+    off = commander(M.AUTO_LOITER, fail_tilt_deg=0.0)
+    airborne(off)
+    on_ground = commander(M.STABILIZED)
+    assert on_ground.arm().accepted
+    for t in (2.0, 2.5, 3.0, 3.5):
+        flipped = dataclasses.replace(READY, time_s=t, position_ned_m=(0.0, 0.0, -10.0), tilt_rad=math.radians(120))
+        off.step(flipped)
+        on_ground.step(dataclasses.replace(flipped, position_ned_m=(0.0, 0.0, 0.0)))
+    assert off.armed and on_ground.armed

@@ -23,7 +23,7 @@ def _assert_flew_on(run: dict, horizontal_m: float, altitude_m: float):
     assert f["landing_error_m"] <= 2.0 and f["touchdown_speed_m_s"] <= 1.0, f
     assert f["max_tilt_deg"] <= 30.0, f
     assert run["yaw_relaxed"] and not run["diverged"]
-    assert run["spin_rate_rad_s"]["mean"] > 10.0  # it did spin: yaw was given up, not held
+    assert run["spin_rate_rad_s"]["mean"] > 2.0  # it did spin: yaw was given up, not held (slowly near −6.8°)
 
 
 @pytest.fixture(scope="module")
@@ -62,3 +62,16 @@ def test_the_baselines_fail_on_the_same_run(tmp_path):
     for name, run in report["runs"].items():
         assert not run["flight"]["completed"], name
         assert not run["yaw_relaxed"], name
+
+
+@pytest.mark.parametrize("stuck_deg", [-2.5, -6.0, -10.0])
+@pytest.mark.parametrize("scale", [1.2, 0.8])
+def test_with_mass_and_inertia_off_by_20_percent_gyro_bias_and_wind(tmp_path, stuck_deg, scale):
+    """Issue 11 item 4: mission_square_stuck_robust (mass and inertia × 1.2, gyro bias, 5 m/s wind and gusts),
+    and the same × 0.8, at −2.5° and two other stuck angles inside the envelope: item 2's bounds in wind."""
+    text = (SCENARIOS / "mission_square_stuck_robust.toml").read_text()
+    text = text.replace("inertia_scale = [1.2, 1.2, 1.2]", f"inertia_scale = [{scale}, {scale}, {scale}]")
+    text = text.replace("mass_scale = 1.2", f"mass_scale = {scale}").replace("angle_deg = -2.5", f"angle_deg = {stuck_deg}")
+    (tmp_path / "case.toml").write_text(text)
+    report = run_scenario(tmp_path / "case.toml", tmp_path / "out", ["ftc_relaxed"], log=_quiet, inprocess=True)
+    _assert_flew_on(report["runs"]["ftc_relaxed"], 3.0, 1.0)
