@@ -24,8 +24,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="GCS endpoint, repeatable: udpout:HOST:PORT (we speak first) or udpin:HOST:PORT "
                         "(we listen). Default: udpout:127.0.0.1:14550 and udpout:127.0.0.1:14540")
     p.add_argument("--controller", choices=CONTROLLERS, default=None,
-                   help="ftc: the paper's FTC; smc: the paper's baseline; ftc_wls: physical FTC "
-                        "(default: the airframe's, [defaults] in its TOML: tri1 ftc_wls, paper ftc)")
+                   help="ftc: the paper's FTC; smc: the paper's baseline; ftc_wls: physical FTC; ftc_relaxed: "
+                        "physical FTC that gives up yaw and flies on after a stuck servo "
+                        "(default: the airframe's, [defaults] in its TOML: tri1 ftc_relaxed, paper ftc)")
     p.add_argument("--airframe", default="tri1", help="tri1, paper or FILE.toml (default tri1, as tri-sim)")
     p.add_argument("--estimator", choices=ESTIMATORS, default=None,
                    help="mahony: filter HIL_SENSOR; truth: the sim's HIL_STATE_QUATERNION (default: the airframe's)")

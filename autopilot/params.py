@@ -72,7 +72,7 @@ class ParamRegistry:
         self._add("SYS_FAILURE_EN", settings, "failure_injection_enabled", 0, 1, True,
                   "1 allows MAV_CMD_INJECT_FAILURE")
         self._add("THR_HOVER_N", settings, "hover_thrust_n", 0, 3 * af.f_max_n, False,
-                  "collective thrust demand, N (smc, ftc_wls)")
+                  "collective thrust demand, N (smc, ftc_wls, ftc_relaxed)")
         for i, axis in enumerate(AXES):
             lim = 180.0 if axis == "Y" else 60.0
             self._add(f"SP_{'ROLL PITCH YAW'.split()[i]}_DEG", settings.setpoint_deg, i, -lim, lim, False,
@@ -104,7 +104,7 @@ class ParamRegistry:
         for i, axis in enumerate(AXES):
             self._add(f"SMC_K2_{axis}", smc.k2, i, 0, 1e3, doc="K2, eq (48)")
         for i, name in enumerate(("R", "P", "Y", "T")):
-            self._add(f"ALLOC_W_{name}", alloc.weights, i, 1e-6, big, doc="WLS weight (ftc_wls)")
+            self._add(f"ALLOC_W_{name}", alloc.weights, i, 1e-6, big, doc="WLS weight (ftc_wls, ftc_relaxed)")
         for i, name in enumerate(("JX", "JY", "JZ")):
             self._add(f"AF_{name}", af.inertia_kg_m2, i, 1e-5, 10, doc="inertia the law assumes, kg m²")
         self._add("AF_L1", af, "l1_m", 1e-3, 5, doc="arm l1, m")

@@ -2,7 +2,7 @@
 
 Start the vehicle first (two terminals, after `source .venv/bin/activate`):
     tri-sim --realtime          # the tri1 stand: gravity on the pivot, real motors and servo
-    tri-autopilot --realtime    # tri1's physical FTC (ftc_wls)
+    tri-autopilot --realtime    # tri1's default: the relaxed-hover FTC (ftc_relaxed)
 then: python examples/fly_and_inject.py  (it listens where the autopilot sends: udpin:0.0.0.0:14550)
 Roll and pitch follow the sequence; once the servo sticks, yaw spins up (no allocation can hold it, see
 docs/physics.md §3) while roll and pitch are kept. The script disarms the vehicle when it ends.
@@ -26,10 +26,17 @@ def quaternion(roll_deg, pitch_deg, yaw_deg):
             math.cos(r) * math.cos(p) * math.sin(y) - math.sin(r) * math.sin(p) * math.cos(y)]
 
 
-def wait_ack(conn, command) -> str:
-    """The MAV_RESULT by name (e.g. MAV_RESULT_ACCEPTED), or a note that no ACK came."""
-    ack = conn.recv_match(type="COMMAND_ACK", condition=f"COMMAND_ACK.command=={command}", blocking=True, timeout=3)
-    return "no answer within 3 s" if ack is None else mav.enums["MAV_RESULT"][ack.result].name
+def command(conn, command_id, *params) -> str:
+    """COMMAND_LONG as the MAVLink command protocol sends it: re-sent with the confirmation counted up when no
+    ACK comes within a second (UDP may lose either), three tries. The MAV_RESULT by name, or a note."""
+    params = (list(params) + [0.0] * 7)[:7]
+    for confirmation in range(3):
+        conn.mav.command_long_send(1, 1, command_id, confirmation, *params)
+        ack = conn.recv_match(type="COMMAND_ACK", condition=f"COMMAND_ACK.command=={command_id}", blocking=True,
+                              timeout=1)
+        if ack is not None:
+            return mav.enums["MAV_RESULT"][ack.result].name
+    return "no answer to 3 tries"
 
 
 def main(endpoint="udpin:0.0.0.0:14550"):
@@ -39,13 +46,11 @@ def main(endpoint="udpin:0.0.0.0:14550"):
     print(f"connected to system {conn.target_system}")
     conn.recv_match(type="SYS_STATUS", blocking=True, timeout=5,  # pre-arm checks passed (the bit MAVSDK reads)
                     condition=f"SYS_STATUS.onboard_control_sensors_health & {mav.MAV_SYS_STATUS_PREARM_CHECK}")
-    conn.mav.command_long_send(1, 1, mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
-    print("arm:", wait_ack(conn, mav.MAV_CMD_COMPONENT_ARM_DISARM))
+    print("arm:", command(conn, mav.MAV_CMD_COMPONENT_ARM_DISARM, 1))
     try:
         fly(conn)
     finally:
-        conn.mav.command_long_send(1, 1, mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0, 0, 0, 0, 0, 0, 0)
-        print("disarm:", wait_ack(conn, mav.MAV_CMD_COMPONENT_ARM_DISARM))
+        print("disarm:", command(conn, mav.MAV_CMD_COMPONENT_ARM_DISARM, 0))
 
 
 def fly(conn):
@@ -59,9 +64,8 @@ def fly(conn):
             conn.mav.param_set_send(1, 1, b"SIM_SRV_STK_DEG", -2.5, mav.MAV_PARAM_TYPE_REAL32)
             conn.mav.param_set_send(1, 1, b"SIM_SRV_STK_EN", 1, mav.MAV_PARAM_TYPE_INT32)
             time.sleep(0.2)
-            conn.mav.command_long_send(1, 1, mav.MAV_CMD_INJECT_FAILURE, 0, mav.FAILURE_UNIT_SYSTEM_SERVO,
-                                       mav.FAILURE_TYPE_STUCK, 1, 0, 0, 0, 0)
-            print("inject servo stuck:", wait_ack(conn, mav.MAV_CMD_INJECT_FAILURE))
+            print("inject servo stuck:", command(conn, mav.MAV_CMD_INJECT_FAILURE, mav.FAILURE_UNIT_SYSTEM_SERVO,
+                                                 mav.FAILURE_TYPE_STUCK, 1))
         end = time.monotonic() + 3.0
         att = None
         while time.monotonic() < end:

@@ -216,7 +216,7 @@ def pytest_runtest_makereport(item, call):
 def pytest_addoption(parser):
     group = parser.getgroup("tri_sitl", "tri-ftc SITL fixtures")
     group.addoption("--tri-controller", default=None, metavar="NAME",
-                    help="run every tri_sitl test with this controller (ftc, smc, ftc_wls) unless it names one")
+                    help="run every tri_sitl test with this controller (ftc, smc, ftc_wls, ftc_relaxed) unless it names one")
 
 
 @pytest.fixture

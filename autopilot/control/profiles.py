@@ -115,7 +115,7 @@ class AllocationWeights:
 class Defaults:
     """What flies this airframe when the user names nothing (`tri-autopilot --airframe tri1`)."""
 
-    controller: str = "ftc_wls"
+    controller: str = "ftc_relaxed"
     estimator: str = "mahony"
 
 

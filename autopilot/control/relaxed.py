@@ -19,9 +19,10 @@ that it stays valid at any spin rate:
   (docs/physics.md item 10).
 * **Yaw, relaxed passively (Beyer et al. 2022).** Healthy, the yaw axis runs the same NTSM on the
   Euler yaw error and the allocation turns the servo for it. Its weight w falls from 1 to 0 as the
-  low-passed yaw sliding rate |x2_ψ| grows from `SPIN_LO` to `SPIN_HI` (what the sensors show when yaw
+  low-passed yaw rate error |ψ̇ − ψ̇_d| grows from `SPIN_LO` to `SPIN_HI` (what the sensors show when yaw
   no longer follows), so a stuck servo ends in a steady spin with zero yaw demand; the yaw integrator
-  stops with it, and yaw control returns by itself when the spin dies away.
+  stops with it, and yaw control returns by itself when the spin dies away. Healthy, the same weight
+  caps a large turn's yaw rate near 2 rad/s.
 * **Allocation**: (τx, τy, w τz, F) by the box-constrained WLS of `allocation.py` (roll = pitch
   > thrust > yaw), then a lead of the motor lag τ_m (the body-frame torques turn at the spin rate; 30 ms
   of lag is ≈ 40° of phase at 27 rad/s): f_cmd = f + τ_lead ḟ, clipped to [0, f_max].
@@ -40,9 +41,9 @@ from .output import ControlOutput, safe_output
 from .profiles import Airframe, FtcGains
 from .setpoint import AttitudeSetpoint
 
-SPIN_LO_RAD_S = 1.0  # yaw sliding rate below which yaw is fully controlled …
+SPIN_LO_RAD_S = 1.0  # yaw rate error below which yaw is fully controlled …
 SPIN_HI_RAD_S = 3.0  # … and above which it is given up (the commander's COM_SPIN_RATE)
-SPIN_FILTER_S = 0.2  # low-pass of |x2_ψ| for the yaw weight
+SPIN_FILTER_S = 0.2  # low-pass of |ψ̇ − ψ̇_d| for the yaw weight
 H_Z_MIN = 0.3  # below this the thrust points more than 73° away from its target: the inversion is clamped
 LEAD_FILTER_S = 0.005  # low-pass of the force derivative in the motor-lag lead
 
@@ -84,7 +85,7 @@ class RelaxedFtc:
 
 @njit(cache=True)
 def yaw_weight(spin_rad_s):
-    """1 while yaw follows, 0 once the yaw sliding rate shows a spin; linear in between."""
+    """1 while yaw follows, 0 once the yaw rate error shows a spin; linear in between."""
     return min(1.0, max(0.0, (SPIN_HI_RAD_S - spin_rad_s) / (SPIN_HI_RAD_S - SPIN_LO_RAD_S)))
 
 
@@ -189,7 +190,8 @@ def relaxed_step(eta, omega, eta_d, eta_dot_d, eta_ddot_d, n_d, n_dot_d, thrust_
     x2_psi = e_psi_dot + c2[2] / c1[2] * e_psi
     s_psi = c1[2] * e_psi + c2[2] * integral_e[2] + beta[2] * sgnpow(x2_psi, r)
     u_psi = eta_ddot_d[2] - c2[2] / c1[2] * e_psi_dot - c1[2] / (r * beta[2]) * sgnpow(x2_psi, 2.0 - r)
-    spin = spin + min(1.0, dt_s / SPIN_FILTER_S) * (abs(x2_psi) - spin)
+    spin = spin + min(1.0, dt_s / SPIN_FILTER_S) * (abs(e_psi_dot) - spin)  # the yaw rate error, not x2_ψ:
+    # with a large yaw error x2_ψ = ė_ψ + (c2/c1) e_ψ alone would pass SPIN_HI and freeze a healthy turn
     weight = yaw_weight(spin)
 
     tau = (inertia[0] * (w_dot_x - gyro[0]), inertia[1] * (w_dot_y - gyro[1]), inertia[2] * (u_psi - gyro[2]))

@@ -28,4 +28,4 @@ def test_bad_input_is_one_clear_line(args, message):
 def test_the_airframe_names_its_controller():
     from autopilot.control.profiles import load_profile
 
-    assert (load_profile("tri1").defaults.controller, load_profile("paper").defaults.controller) == ("ftc_wls", "ftc")
+    assert (load_profile("tri1").defaults.controller, load_profile("paper").defaults.controller) == ("ftc_relaxed", "ftc")

@@ -82,6 +82,15 @@ def test_healthy_it_yaws_with_the_servo():
     assert np.ptp(run.servo_deg) > 1.0  # the servo did the yawing
 
 
+def test_healthy_it_turns_half_a_circle_without_mistaking_the_turn_for_a_spin():
+    """A 180° yaw step: the turn's rate stays near the weight's knee (≈ 2 rad/s) and the turn completes."""
+    thrust = load_profile("tri1").airframe.hover_thrust_n
+    run = _stand_run("ftc_relaxed", 20.0, setpoint=lambda t: step_setpoint(t, 2.0, (0.0, 0.0, 179.0), thrust))
+    err = run.error_deg()
+    assert np.abs(err[run.window(15.0)][:, 2]).max() < 0.5, "the turn did not complete"
+    assert np.abs(_yaw_rate(run)).max() < 3.5 and np.abs(err[:, :2]).max() < 1.0
+
+
 def test_the_tilt_error_is_the_body_frame_thrust_direction_error():
     """h = Rᵀ n_d: small roll and pitch errors appear as (h_y, −h_x) ≈ (Δφ, Δθ) whatever the yaw."""
     for yaw in (0.0, 1.0, -2.5):
