@@ -33,12 +33,11 @@ import math
 
 from numba import njit
 
-from .allocation import WlsAllocator, wls_allocate
+from .allocation import wls_allocate
 from .compiled import gyro_coupling, wrap_pi
-from .ftc import law_gains, sgnpow, _vec
+from .ftc import WlsFtc, law_gains, sgnpow, _vec
 from .model import Vec3
 from .output import ControlOutput, safe_output
-from .profiles import Airframe, FtcGains
 from .setpoint import AttitudeSetpoint
 
 SPIN_LO_RAD_S = 1.0  # yaw rate error below which yaw is fully controlled …
@@ -48,26 +47,17 @@ H_Z_MIN = 0.3  # below this the thrust points more than 73° away from its targe
 LEAD_FILTER_S = 0.005  # low-pass of the force derivative in the motor-lag lead
 
 
-class RelaxedFtc:
-    """The physical FTC that flies on after the servo sticks: state ∫e, the yaw weight, the lead."""
+class RelaxedFtc(WlsFtc):
+    """The physical FTC that flies on after the servo sticks: WlsFtc's gains and allocator, its own law
+    (`relaxed_step`); state ∫e, the low-passed yaw rate error that sets the yaw weight, the lead's filter."""
 
     name = "ftc_relaxed"
 
-    def __init__(self, airframe: Airframe, gains: FtcGains, weights: list[float]):
-        self.airframe = airframe
-        self.gains = gains
-        self.allocator = WlsAllocator(airframe, weights)
-        self.reset()
-
     def reset(self) -> None:
-        self.integral_e = [0.0, 0.0, 0.0]
+        super().reset()
         self.spin_rad_s = 0.0
         self.forces_n = (0.0, 0.0, 0.0)
         self.force_rate = (0.0, 0.0, 0.0)
-
-    @property
-    def yaw_weight(self) -> float:
-        return yaw_weight(self.spin_rad_s)
 
     def step(self, eta: Vec3, omega: Vec3, sp: AttitudeSetpoint, dt_s: float) -> ControlOutput:
         af = self.airframe
