@@ -31,6 +31,8 @@ from .connection import GcsClient, GcsError, mav
 from .report import FlightTrace, RunData, tilt_deg
 
 RECORD_EVERY = 5  # record every 5th 2 ms step: 100 Hz, the rate SITL logs at
+GROUNDED_M = 0.05  # a disarmed vehicle this close to its start's height …
+GROUNDED_M_S = 0.2  # … and this slow vertically has come down
 ARM_RETRY_S = 0.5  # pre-arm checks wait for the estimators to converge: retry this often (sim time)
 ARM_NOT_BEFORE_S = 5.0  # sim time: the attitude filter settles first (pre-arm passes before it has)
 ARM_TIMEOUT_S = 30.0  # … for this long (SITL: wall time until SYS_STATUS says armable)
@@ -113,8 +115,9 @@ def fly_mission_inprocess(sc: Scenario, controller: str) -> tuple[RunData, float
             rows.append((world.t_s, *world.position_ned(), *world.quaternion(), *world.eta(), *target_attitude(sp),
                          *_estimate_in(stack, world.config.home), *(out.forces_n if out else (0.0, 0.0, 0.0)),
                          math.degrees(out.tilt_cmd_rad) if out else 0.0, math.degrees(world.servo_rad)))
-        if started and airborne and not stack.armed:
-            break
+        if started and airborne and not stack.armed and world.position_ned()[2] > -GROUNDED_M \
+                and abs(world.velocity_ned()[2]) < GROUNDED_M_S:
+            break  # disarmed at rest on the ground (a flight terminated in the air falls there first: its impact counts)
     speed_x = world.t_s / (time.perf_counter() - wall)
     a = np.array(rows)
     t = a[:, 0]
