@@ -97,6 +97,11 @@ class ParamRegistry:
         self._add("FTC_BL", ftc, "boundary_layer", 0, 10, doc="boundary layer of f*, 0 = paper")
         self._add("FTC_TILT_LO", ftc, "tilt_lo_deg", -89, 89, doc="λ̂ projection box, deg")
         self._add("FTC_TILT_HI", ftc, "tilt_hi_deg", -89, 89, doc="λ̂ projection box, deg")
+        rx = profile.relaxed
+        self._add("FTC_RLX_SPIN_LO", rx, "spin_lo_rad_s", 0, 50, doc="ftc_relaxed: yaw fully held below this yaw "
+                  "rate error, rad/s")
+        self._add("FTC_RLX_SPIN_HI", rx, "spin_hi_rad_s", 0.01, 100, doc="ftc_relaxed: yaw given up above it, rad/s")
+        self._add("FTC_RLX_LEAD", rx, "lead_scale", 0, 3, doc="ftc_relaxed: motor-lag lead, × the motor time constant")
         for i, axis in enumerate(AXES):
             self._add(f"SMC_LAM_{axis}", smc.lam, i, 0, 1e3, doc="Λ, eq (47)")
         for i, axis in enumerate(AXES):

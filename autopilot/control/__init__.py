@@ -19,7 +19,7 @@ def make_controller(name: str, profile: Profile):
     if name == "ftc_wls":
         return WlsFtc(profile.airframe, profile.ftc, profile.allocation.weights)
     if name == "ftc_relaxed":
-        return RelaxedFtc(profile.airframe, profile.ftc, profile.allocation.weights)
+        return RelaxedFtc(profile.airframe, profile.ftc, profile.allocation.weights, profile.relaxed)
     raise ValueError(f"unknown controller '{name}' (choose from {', '.join(CONTROLLERS)})")
 
 

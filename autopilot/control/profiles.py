@@ -107,6 +107,15 @@ class SmcGains:
 
 
 @dataclass
+class RelaxedGains:
+    """ftc_relaxed's own knobs (`[relaxed]`, optional): where its yaw weight falls from 1 to 0, and the lead."""
+
+    spin_lo_rad_s: float = 1.0  # |ψ̇ − ψ̇_d| (low-passed) below this: yaw fully controlled …
+    spin_hi_rad_s: float = 3.0  # … above this: yaw given up (the commander's COM_SPIN_RATE)
+    lead_scale: float = 1.0  # lead of the motor lag, × the airframe's motor_tau_s (0: no lead)
+
+
+@dataclass
 class AllocationWeights:
     weights: list[float]
 
@@ -126,11 +135,12 @@ class Profile:
     smc: SmcGains
     allocation: AllocationWeights = field(default_factory=lambda: AllocationWeights([1000.0, 1000.0, 1.0, 10.0]))
     defaults: Defaults = field(default_factory=Defaults)
+    relaxed: RelaxedGains = field(default_factory=RelaxedGains)
 
 
 _SECTIONS = {"airframe": Airframe, "ftc": FtcGains, "smc": SmcGains, "allocation": AllocationWeights,
-             "defaults": Defaults}
-_OPTIONAL = ("allocation", "defaults")
+             "defaults": Defaults, "relaxed": RelaxedGains}
+_OPTIONAL = ("allocation", "defaults", "relaxed")
 
 
 def _build(cls, table: dict, where: str):
@@ -254,6 +264,9 @@ def validate_profile(profile: Profile, source: str = "profile") -> None:
         raise ProfileError(f"{source}: c1, c2 and beta must be positive")
     if not g.tilt_lo_deg < g.tilt_hi_deg:
         raise ProfileError(f"{source}: tilt_lo_deg must be below tilt_hi_deg")
+    rx = profile.relaxed
+    if not (0.0 <= rx.spin_lo_rad_s < rx.spin_hi_rad_s) or rx.lead_scale < 0.0:
+        raise ProfileError(f"{source} [relaxed]: need 0 ≤ spin_lo_rad_s < spin_hi_rad_s and lead_scale ≥ 0")
 
 
 def load_profile(name_or_path: str) -> Profile:

@@ -19,13 +19,13 @@ that it stays valid at any spin rate:
   (docs/physics.md item 10).
 * **Yaw, relaxed passively (Beyer et al. 2022).** Healthy, the yaw axis runs the same NTSM on the
   Euler yaw error and the allocation turns the servo for it. Its weight w falls from 1 to 0 as the
-  low-passed yaw rate error |ψ̇ − ψ̇_d| grows from `SPIN_LO` to `SPIN_HI` (what the sensors show when yaw
-  no longer follows), so a stuck servo ends in a steady spin with zero yaw demand; the yaw integrator
-  stops with it, and yaw control returns by itself when the spin dies away. Healthy, the same weight
-  caps a large turn's yaw rate near 2 rad/s.
+  low-passed yaw rate error |ψ̇ − ψ̇_d| grows from `FTC_RLX_SPIN_LO` (1 rad/s) to `FTC_RLX_SPIN_HI`
+  (3 rad/s) — what the sensors show when yaw no longer follows — so a stuck servo ends in a steady
+  spin with zero yaw demand; the yaw integrator stops with it, and yaw control returns by itself when
+  the spin dies away. Healthy, the same weight caps a large turn's yaw rate near 2 rad/s.
 * **Allocation**: (τx, τy, w τz, F) by the box-constrained WLS of `allocation.py` (roll = pitch
-  > thrust > yaw), then a lead of the motor lag τ_m (the body-frame torques turn at the spin rate; 30 ms
-  of lag is ≈ 40° of phase at 27 rad/s): f_cmd = f + τ_lead ḟ, clipped to [0, f_max].
+  > thrust > yaw), then a lead of the motor lag τ_m × `FTC_RLX_LEAD` (the body-frame torques turn at
+  the spin rate; 30 ms of lag is ≈ 40° of phase at 27 rad/s): f_cmd = f + τ_lead ḟ, clipped to [0, f_max].
 """
 from __future__ import annotations
 
@@ -38,10 +38,9 @@ from .compiled import gyro_coupling, wrap_pi
 from .ftc import WlsFtc, law_gains, sgnpow, _vec
 from .model import Vec3
 from .output import ControlOutput, safe_output
+from .profiles import Airframe, FtcGains, RelaxedGains
 from .setpoint import AttitudeSetpoint
 
-SPIN_LO_RAD_S = 1.0  # yaw rate error below which yaw is fully controlled …
-SPIN_HI_RAD_S = 3.0  # … and above which it is given up (the commander's COM_SPIN_RATE)
 SPIN_FILTER_S = 0.2  # low-pass of |ψ̇ − ψ̇_d| for the yaw weight
 H_Z_MIN = 0.3  # below this the thrust points more than 73° away from its target: the inversion is clamped
 LEAD_FILTER_S = 0.005  # low-pass of the force derivative in the motor-lag lead
@@ -52,6 +51,10 @@ class RelaxedFtc(WlsFtc):
     (`relaxed_step`); state ∫e, the low-passed yaw rate error that sets the yaw weight, the lead's filter."""
 
     name = "ftc_relaxed"
+
+    def __init__(self, airframe: Airframe, gains: FtcGains, weights: list[float], relaxed: RelaxedGains):
+        self.relaxed = relaxed
+        super().__init__(airframe, gains, weights)
 
     def reset(self) -> None:
         super().reset()
@@ -65,7 +68,7 @@ class RelaxedFtc(WlsFtc):
         forces, tilt, tau, s, fstar, new_state, finite = relaxed_step(
             _vec(eta), _vec(omega), _vec(sp.eta_rad), _vec(sp.eta_dot_rad_s), _vec(sp.eta_ddot_rad_s2),
             _vec(sp.body_z_ned), _vec(sp.body_z_rate_ned), float(sp.thrust_n), state, float(dt_s),
-            _vec(af.inertia_kg_m2), law_gains(self.gains), float(af.motor_tau_s), self.allocator.kernel_args())
+            _vec(af.inertia_kg_m2), law_gains(self.gains), self._knobs(), self.allocator.kernel_args())
         if not finite:
             return safe_output((0.0, 0.0))
         integral, self.spin_rad_s, self.forces_n, self.force_rate = new_state
@@ -73,10 +76,16 @@ class RelaxedFtc(WlsFtc):
         return ControlOutput(forces, tilt, tau, s, (0.0, 0.0), fstar)
 
 
+    def _knobs(self) -> tuple[float, float, float]:
+        """(spin_lo, spin_hi, lead_s) as the kernel takes them, read each step (PARAM_SET reaches the law)."""
+        rx = self.relaxed
+        return float(rx.spin_lo_rad_s), float(rx.spin_hi_rad_s), float(rx.lead_scale * self.airframe.motor_tau_s)
+
+
 @njit(cache=True)
-def yaw_weight(spin_rad_s):
+def yaw_weight(spin_rad_s, spin_lo, spin_hi):
     """1 while yaw follows, 0 once the yaw rate error shows a spin; linear in between."""
-    return min(1.0, max(0.0, (SPIN_HI_RAD_S - spin_rad_s) / (SPIN_HI_RAD_S - SPIN_LO_RAD_S)))
+    return min(1.0, max(0.0, (spin_hi - spin_rad_s) / (spin_hi - spin_lo)))
 
 
 @njit(cache=True)
@@ -120,11 +129,12 @@ def cross(a, b):
 
 @njit(cache=True)
 def relaxed_step(eta, omega, eta_d, eta_dot_d, eta_ddot_d, n_d, n_dot_d, thrust_n, state, dt_s, inertia, gains,
-                 lead_s, alloc):
+                 knobs, alloc):
     """One step: reduced-attitude NTSM (tilt), NTSM with passive weight (yaw), WLS, lead.
     Returns (f, α, τ_d, s, f*, the new state, finite)."""
     c1, c2, beta, r, b0, b1, b2, eps, boundary_layer, fstar_max = gains
     integral_e, spin, f_prev, f_rate = state
+    spin_lo, spin_hi, lead_s = knobs
     b, b_inv, f_max, tan_max, sqrt_w = alloc
     wx, wy, wz = omega
 
@@ -181,8 +191,8 @@ def relaxed_step(eta, omega, eta_d, eta_dot_d, eta_ddot_d, n_d, n_dot_d, thrust_
     s_psi = c1[2] * e_psi + c2[2] * integral_e[2] + beta[2] * sgnpow(x2_psi, r)
     u_psi = eta_ddot_d[2] - c2[2] / c1[2] * e_psi_dot - c1[2] / (r * beta[2]) * sgnpow(x2_psi, 2.0 - r)
     spin = spin + min(1.0, dt_s / SPIN_FILTER_S) * (abs(e_psi_dot) - spin)  # the yaw rate error, not x2_ψ:
-    # with a large yaw error x2_ψ = ė_ψ + (c2/c1) e_ψ alone would pass SPIN_HI and freeze a healthy turn
-    weight = yaw_weight(spin)
+    # with a large yaw error x2_ψ = ė_ψ + (c2/c1) e_ψ alone would pass spin_hi and freeze a healthy turn
+    weight = yaw_weight(spin, spin_lo, spin_hi)
 
     tau = (inertia[0] * (w_dot_x - gyro[0]), inertia[1] * (w_dot_y - gyro[1]), inertia[2] * (u_psi - gyro[2]))
 

@@ -118,3 +118,21 @@ def test_nan_inputs_give_the_safe_output_and_keep_the_state():
         out = ctl.step(eta, (0.0, 0.0, 30.0), sp, 0.002)
         assert not out.finite and out.forces_n == (0.0, 0.0, 0.0)
         assert all(math.isfinite(x) for x in (*ctl.integral_e, ctl.spin_rad_s, *ctl.forces_n, *ctl.force_rate))
+
+
+def test_its_knobs_are_parameters_and_an_inconsistent_pair_is_refused():
+    """FTC_RLX_SPIN_LO/HI and FTC_RLX_LEAD reach the law on its next step; lo ≥ hi is refused, old value kept."""
+    from autopilot.params import ParamError, ParamRegistry, Settings
+
+    profile = load_profile("tri1")
+    registry = ParamRegistry(profile, Settings())
+    ctl = make_controller("ftc_relaxed", profile)
+    spinning = ((0.0, 0.0, 0.0), (0.0, 0.0, 2.0), AttitudeSetpoint(thrust_n=11.8), 0.002)
+    for _ in range(500):  # 1 s at a yaw rate error of 2 rad/s: between the knees, the yaw torque is weighted
+        weighted = ctl.step(*spinning)
+    registry.set("FTC_RLX_SPIN_HI", 1.5)  # now 2 rad/s is beyond the upper knee: yaw given up
+    given_up = ctl.step(*spinning)
+    assert abs(weighted.tilt_cmd_rad - given_up.tilt_cmd_rad) > 1e-3
+    with pytest.raises(ParamError):
+        registry.set("FTC_RLX_SPIN_LO", 2.0)
+    assert registry.get("FTC_RLX_SPIN_LO") == 1.0 and profile.relaxed.spin_hi_rad_s == 1.5
