@@ -1,5 +1,5 @@
-"""The relaxed-hover FTC: the paper's adaptive NTSM law on the reduced attitude — flies on when the tail
-servo sticks, with no fault flag (DESIGN §11, docs/physics.md item 10).
+"""The relaxed-hover FTC: the paper's non-singular terminal sliding-mode law on the reduced attitude — flies
+on when the tail servo sticks, with no fault flag (DESIGN §11, docs/physics.md item 10).
 
 With the servo stuck there are three fixed thrust directions for four demands, so yaw must be given
 up: the vehicle keeps the direction and size of its thrust and spins about it. This law is written so
@@ -74,7 +74,6 @@ class RelaxedFtc(WlsFtc):
         integral, self.spin_rad_s, self.forces_n, self.force_rate = new_state
         self.integral_e = list(integral)
         return ControlOutput(forces, tilt, tau, s, (0.0, 0.0), fstar)
-
 
     def _knobs(self) -> tuple[float, float, float]:
         """(spin_lo, spin_hi, lead_s) as the kernel takes them, read each step (PARAM_SET reaches the law)."""
