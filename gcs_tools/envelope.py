@@ -87,9 +87,7 @@ def fly_angle(stuck_deg: float, scenario: Path = HOVER_SCENARIO, controller: str
     pos = trace.position_ned_m
     error = np.hypot(pos[window, 0] - point[0], pos[window, 1] - point[1])
     covered = window.any() and trace.t_s[-1] >= t_f + FAULT_TRANSIENT_S + HOLD_JUDGED_S
-    rate = run.yaw_rate_rad_s()
-    rate_window = (run.t_s >= t_f + FAULT_TRANSIENT_S) & (run.t_s <= t_f + FAULT_TRANSIENT_S + HOLD_JUDGED_S)
-    spin = float(rate[rate_window].mean()) if rate_window.any() else None
+    spin = float(run.yaw_rate_rad_s()[window].mean()) if window.any() else None  # run and trace share t
     hold_max = float(error.max()) if len(error) else None
     touchdown = max(trace.touchdown_speeds_m_s) if trace.touchdown_speeds_m_s else None
     max_tilt = float(trace.tilt_deg[trace.t_s >= t_f].max()) if (trace.t_s >= t_f).any() else None

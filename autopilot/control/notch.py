@@ -19,7 +19,6 @@ SPIN_NOTCH_MIN_RAD_S = 3.0  # below this the notch is off (a healthy vehicle tur
 class SpinNotch:
     """A second-order notch (RBJ biquad, direct form I) per channel, centre frequency set every step."""
 
-    channels: int = 2
     q: float = 1.0  # quality factor: the notch is as wide as its centre frequency
     _x: list = field(default_factory=list)  # per channel (x[n−1], x[n−2], y[n−1], y[n−2])
     active: bool = False

@@ -34,7 +34,8 @@ import math
 from numba import njit
 
 from .allocation import wls_allocate
-from .compiled import gyro_coupling, wrap_pi
+from .compiled import (euler_rate_matrix_inv, euler_to_quat, gyro_coupling, matTvec, matvec, quat_to_rotation,
+                       wrap_pi)
 from .ftc import WlsFtc, law_gains, sgnpow, _vec
 from .model import Vec3
 from .output import ControlOutput, safe_output
@@ -88,37 +89,23 @@ def yaw_weight(spin_rad_s, spin_lo, spin_hi):
 
 
 @njit(cache=True)
+def euler_to_rotation(eta):
+    """R(η), body → NED, of ZYX Euler angles (model.py's quaternion route, compiled)."""
+    return quat_to_rotation(euler_to_quat(eta))
+
+
+@njit(cache=True)
 def body_z_in_world(eta):
-    """Third column of R(η) (body → NED, ZYX): where the body z axis points, and with it the thrust."""
-    sf, cf = math.sin(eta[0]), math.cos(eta[0])
-    st, ct = math.sin(eta[1]), math.cos(eta[1])
-    sp, cp = math.sin(eta[2]), math.cos(eta[2])
-    return (cf * st * cp + sf * sp, cf * st * sp - sf * cp, cf * ct)
+    """Third column of R(η): where the body z axis points, and with it the thrust."""
+    r = euler_to_rotation(eta)
+    return (r[0][2], r[1][2], r[2][2])
 
 
 @njit(cache=True)
 def body_z_rate(eta, eta_dot):
-    """d/dt of `body_z_in_world` along η̇: the set-point's own motion (feed-forward)."""
-    sf, cf = math.sin(eta[0]), math.cos(eta[0])
-    st, ct = math.sin(eta[1]), math.cos(eta[1])
-    sp, cp = math.sin(eta[2]), math.cos(eta[2])
-    df, dt, dp = eta_dot
-    return (df * (-sf * st * cp + cf * sp) + dt * cf * ct * cp + dp * (-cf * st * sp + sf * cp),
-            df * (-sf * st * sp - cf * cp) + dt * cf * ct * sp + dp * (cf * st * cp + sf * sp),
-            -df * sf * ct - dt * cf * st)
-
-
-@njit(cache=True)
-def to_body(eta, v):
-    """Rᵀ(η) v: a world (NED) vector in body axes."""
-    sf, cf = math.sin(eta[0]), math.cos(eta[0])
-    st, ct = math.sin(eta[1]), math.cos(eta[1])
-    sp, cp = math.sin(eta[2]), math.cos(eta[2])
-    r00, r10, r20 = ct * cp, ct * sp, -st
-    r01, r11, r21 = sf * st * cp - cf * sp, sf * st * sp + cf * cp, sf * ct
-    r02, r12, r22 = cf * st * cp + sf * sp, cf * st * sp - sf * cp, cf * ct
-    return (r00 * v[0] + r10 * v[1] + r20 * v[2], r01 * v[0] + r11 * v[1] + r21 * v[2],
-            r02 * v[0] + r12 * v[1] + r22 * v[2])
+    """d/dt of `body_z_in_world` along η̇: Ṙe3 = R (ω × e3) with the body rates ω = R(η)⁻¹ η̇ of eq (3)."""
+    w = matvec(euler_rate_matrix_inv(eta), eta_dot)
+    return matvec(euler_to_rotation(eta), (w[1], -w[0], 0.0))
 
 
 @njit(cache=True)
@@ -138,12 +125,13 @@ def relaxed_step(eta, omega, eta_d, eta_dot_d, eta_ddot_d, n_d, n_dot_d, thrust_
     wx, wy, wz = omega
 
     # --- tilt: the reduced attitude in the body frame ---------------------------------------------------
+    rot = euler_to_rotation(eta)
     if math.isfinite(n_d[0]) and math.isfinite(n_d[1]) and math.isfinite(n_d[2]):
-        h = to_body(eta, n_d)  # desired body z (the position loop's thrust direction), seen from the body
-        g = to_body(eta, n_dot_d)  # its feed-forward motion
+        h = matTvec(rot, n_d)  # desired body z (the position loop's thrust direction), seen from the body
+        g = matTvec(rot, n_dot_d)  # its feed-forward motion
     else:  # an attitude set-point: the direction of η_d
-        h = to_body(eta, body_z_in_world(eta_d))
-        g = to_body(eta, body_z_rate(eta_d, eta_dot_d))
+        h = matTvec(rot, body_z_in_world(eta_d))
+        g = matTvec(rot, body_z_rate(eta_d, eta_dot_d))
     hw = cross(h, omega)
     h_dot = (hw[0] + g[0], hw[1] + g[1], hw[2] + g[2])  # ḣ = h × ω + Rᵀṅ_d
     e = (h[1], -h[0])

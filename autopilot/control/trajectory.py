@@ -103,9 +103,12 @@ def jerk_limited_step(p: float, v: float, a: float, target: float, v_max: float,
         return target, 0.0, 0.0, 0.0
     sign = 1.0 if d > 0.0 or (d == 0.0 and v >= 0.0) else -1.0  # work toward +: d̃ = |d|, ṽ = σv, ã = σa
     va, aa, dist = sign * v, sign * a, abs(d)
-    if va < -SNAP_M_S:  # moving away (past the target, or a target behind): come to rest first, then turn back
+    moving_away = va < -SNAP_M_S  # past the target, or a target behind: come to rest first, then turn back
+    if moving_away:
         sign, va, aa = -sign, -va, -aa
-        dist = stopping_distance(va, max(-a_max, min(a_max, aa)), a_max, j_max) + 1e-6
+    stop_now = stopping_distance(va, max(-a_max, min(a_max, aa)), a_max, j_max) if va > 0.0 else 0.0
+    if moving_away:
+        dist = stop_now + 1e-6
     hi = min(j_max, max((a_max - aa) / dt, -j_max))  # keeps |a| ≤ A (or brings it back at −J)
     lo = max(-j_max, min((-a_max - aa) / dt, j_max))
 
@@ -136,12 +139,11 @@ def jerk_limited_step(p: float, v: float, a: float, target: float, v_max: float,
         return best, found
 
     best, found = choose(dist)
-    overshoot_stop = stopping_distance(va, max(-a_max, min(a_max, aa)), a_max, j_max) if va > 0.0 else 0.0
-    if not found and overshoot_stop > dist + SNAP_M:
+    if not found and stop_now > dist + SNAP_M:
         # Too fast to stop at the target (e.g. a new leg began mid-climb): stop at rest as soon as braking
         # allows, acceleration back to 0 as the speed reaches 0, and come back from there. Holding full
         # braking to v = 0 instead reverses at −A and overshoots the other way, again and again.
-        best, _ = choose(overshoot_stop + 1e-6)
+        best, _ = choose(stop_now + 1e-6)
     jerk = sign * best
     p, v, a = _advance(p, v, a, jerk, dt)
     return p, v, a, jerk

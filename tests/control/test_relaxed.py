@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from autopilot.control import AttitudeSetpoint, load_profile, make_controller
-from autopilot.control.relaxed import body_z_in_world, to_body
+from autopilot.control.model import matTvec
+from autopilot.control.relaxed import body_z_in_world, euler_to_rotation
 from autopilot.control.setpoint import step_setpoint
 from autopilot.estimator import MahonyEstimator
 from sim.disturbances import Disturbance
@@ -94,7 +95,7 @@ def test_healthy_it_turns_half_a_circle_without_mistaking_the_turn_for_a_spin():
 def test_the_tilt_error_is_the_body_frame_thrust_direction_error():
     """h = Rᵀ n_d: small roll and pitch errors appear as (h_y, −h_x) ≈ (Δφ, Δθ) whatever the yaw."""
     for yaw in (0.0, 1.0, -2.5):
-        h = to_body((0.01, -0.02, yaw), body_z_in_world((0.0, 0.0, 0.3)))
+        h = matTvec(euler_to_rotation((0.01, -0.02, yaw)), body_z_in_world((0.0, 0.0, 0.3)))
         assert h[1] == pytest.approx(0.01, abs=1e-3) and -h[0] == pytest.approx(-0.02, abs=1e-3)
 
 
