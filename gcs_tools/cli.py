@@ -159,6 +159,42 @@ def cmd_scenario(args) -> int:
     return 0 if report.get("runs") or report.get("sweep") else 1
 
 
+def cmd_campaign(args) -> int:
+    from .campaign.report import build_campaign_report
+
+    if args.action == "report":
+        build_campaign_report(Path(args.dir))
+        print((Path(args.dir) / "report.md").read_text())
+        return 0
+    from .campaign.plan import load_campaign
+    from .campaign.runner import run_campaign
+
+    campaign = load_campaign(args.file)
+    summary = run_campaign(campaign, Path(args.out), args.workers, args.backend, args.address, args.restart,
+                           log=lambda t: print(t, file=sys.stderr, flush=True), equivalence=args.equivalence)
+    if summary["interrupted"]:
+        return 130
+    print((Path(args.out) / "report.md").read_text())
+    return 0
+
+
+def _fraction(text: str) -> float:
+    value = _finite(text)
+    if not 0.0 <= value <= 1.0:
+        raise argparse.ArgumentTypeError(f"must be a fraction in 0..1, got {text}")
+    return value
+
+
+def _workers(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: '{text}'") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be ≥ 1, got {text}")
+    return value
+
+
 def cmd_envelope(args) -> int:
     from .envelope import stuck_angles, write_envelope
 
@@ -237,6 +273,23 @@ def build_parser() -> argparse.ArgumentParser:
                    help="no processes or sockets: plant and law in one loop, several times faster (for sweeps)")
     sc.set_defaults(func=cmd_scenario)
 
+    cp = sub.add_parser("campaign", help="fault campaigns: thousands of in-process cases, a sample over UDP")
+    csub = cp.add_subparsers(dest="action", required=True)
+    cr = csub.add_parser("run", help="fly every case of a campaign file (resumes what DIR already has)")
+    cr.add_argument("file", help="campaign TOML, or the name of a shipped one (campaign_stuck_servo)")
+    cr.add_argument("--out", required=True, help="output directory (results.parquet, report.md, figures)")
+    cr.add_argument("--workers", type=_workers, default=None, help="local processes (default: one per core)")
+    cr.add_argument("--backend", choices=("local", "ray"), default="local",
+                    help="local process pool (default) or a Ray cluster (pip install 'tri-ftc[cluster]')")
+    cr.add_argument("--address", default=None,
+                    help="Ray: 'auto' (the cluster this machine is in) or HOST:PORT; default starts a local Ray")
+    cr.add_argument("--equivalence", type=_fraction, default=None,
+                    help="fraction re-flown over UDP between processes (default: the file's, else 0.01)")
+    cr.add_argument("--restart", action="store_true", help="discard what DIR holds and start over")
+    crep = csub.add_parser("report", help="rebuild report.md and the figures from DIR's results.parquet")
+    crep.add_argument("dir", help="a campaign's output directory")
+    cp.set_defaults(func=cmd_campaign)
+
     ev = sub.add_parser("envelope", help="predicted relaxed-hover envelope with the tail servo stuck (no vehicle)")
     ev.add_argument("--airframe", default="tri1", help="an airframe with a [[rotors]] table (default tri1)")
     ev.add_argument("--out", required=True, help="output directory (envelope.json, .md, .png)")
@@ -260,7 +313,7 @@ def _terminate(*_):
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    if args.command == "scenario":
+    if args.command in ("scenario", "campaign"):
         signal.signal(signal.SIGTERM, _terminate)
     try:
         return args.func(args)

@@ -784,21 +784,31 @@ def build_report(logs: dict[str, Path], out_dir: Path, name: str, fault_time_s: 
                        plan)
 
 
+def run_results(runs: list[RunData], fault_time_s: float | None = None, pre_fault_from_s: float | None = None,
+                plan: FlightPlan | None = None, hold_tol_deg: float = HOLD_TOL_DEG) -> tuple[float | None, dict]:
+    """The fault time (given, or the first one the runs detected) and every run's metrics, with the flight
+    keys for runs that flew `plan`: what a report and a campaign's table are computed from."""
+    if fault_time_s is None:
+        detected = [r.fault_time_s for r in runs if r.fault_time_s is not None]
+        fault_time_s = min(detected) if detected else None
+    for r in runs:
+        r.yaw_relaxed = r.name in YAW_RELAXING and fault_time_s is not None
+    results = {r.name: metrics(r, fault_time_s, pre_fault_from_s, hold_tol_deg) for r in runs}
+    if plan is not None:
+        for r in runs:
+            if r.flight is not None:
+                results[r.name]["flight"] = flight_metrics(r.flight, plan, fault_time_s)
+    return fault_time_s, results
+
+
 def report_runs(runs: list[RunData], out_dir: Path, name: str, fault_time_s: float | None = None,
                 sim_speed_x: float | None = None, description: str = "", reference: str | None = None,
                 pre_fault_from_s: float | None = None, plan: FlightPlan | None = None) -> dict:
     """report.json, report.md and figures for runs from logs or from the in-process simulator.
     `reference = "paper_table1"` sets the paper's numbers beside ours (only the paper's own scenario);
     `plan` with runs that carry a FlightTrace adds the flight section."""
-    if fault_time_s is None:
-        detected = [r.fault_time_s for r in runs if r.fault_time_s is not None]
-        fault_time_s = min(detected) if detected else None
-    for r in runs:
-        r.yaw_relaxed = r.name in YAW_RELAXING and fault_time_s is not None
-    results = {r.name: metrics(r, fault_time_s, pre_fault_from_s) for r in runs}
+    fault_time_s, results = run_results(runs, fault_time_s, pre_fault_from_s, plan)
     flown = {r.name: r for r in runs if r.flight is not None} if plan is not None else {}
-    for run_name, run in flown.items():
-        results[run_name]["flight"] = flight_metrics(run.flight, plan, fault_time_s)
     report = {"scenario": name, "fault_time_s": fault_time_s, "sim_speed_x": sim_speed_x, "runs": results}
     if reference:
         report["reference"] = reference

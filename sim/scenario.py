@@ -577,10 +577,14 @@ def _airframe_path(airframe: str, source: str) -> str:
     return airframe
 
 
+CAMPAIGN_PREFIX = "campaign_"  # scenarios/campaign_*.toml are campaign files (gcs_tools.campaign), not scenarios
+
+
 def shipped_scenarios() -> list[str]:
     from importlib import resources
 
-    return sorted(p.name[:-5] for p in resources.files("tri_ftc_scenarios").iterdir() if p.name.endswith(".toml"))
+    return sorted(p.name[:-5] for p in resources.files("tri_ftc_scenarios").iterdir()
+                  if p.name.endswith(".toml") and not p.name.startswith(CAMPAIGN_PREFIX))
 
 
 def load_scenario(path: str | Path) -> Scenario:

@@ -5,7 +5,8 @@ import pytest
 
 from sim.scenario import ScenarioError, load_scenario, scenario_from_dict
 
-SCENARIOS = sorted((Path(__file__).resolve().parents[2] / "scenarios").glob("*.toml"))
+SCENARIOS = sorted(p for p in (Path(__file__).resolve().parents[2] / "scenarios").glob("*.toml")
+                   if not p.name.startswith("campaign_"))  # campaign files: tests/gcs_tools/campaign
 
 
 @pytest.mark.parametrize("path", SCENARIOS, ids=lambda p: p.stem)
