@@ -13,7 +13,8 @@ from pathlib import Path
 import numpy as np
 
 from .plan import AXES, Success
-from .results import EQUIVALENCE_TABLE, META, TABLE, read_table
+from .results import (EQUIVALENCE_JOURNAL, EQUIVALENCE_TABLE, JOURNAL, META, TABLE, Journal, read_table,
+                      write_table)
 
 EQUIVALENCE_METRICS = ("post_max_roll_deg", "post_max_pitch_deg", "post_max_yaw_deg", "post_rms_roll_deg",
                        "post_rms_pitch_deg", "spin_mean_rad_s", "horizontal_error_max_after_fault_m",
@@ -22,7 +23,9 @@ MAX_BINS = 12  # a drawn (continuous) axis is binned into at most this many inte
 
 
 def _who(row: dict) -> str:
-    return f"{row['controller']} ({row['plant']})"
+    """A controller within its group (a group is one base scenario family: the ideal model, the stand, a
+    hover, a mission), which is what a threshold or a distribution is comparable across."""
+    return f"{row['controller']} ({row.get('group') or row['plant']})"
 
 
 def _numeric_axes(rows: list[dict], axes: list[str]) -> list[str]:
@@ -125,7 +128,7 @@ def equivalence_rows(rows: list[dict], udp_rows: list[dict]) -> list[dict]:
         for m in EQUIVALENCE_METRICS:
             a, b = r.get(m), u.get(m)
             diff[m] = None if a is None or b is None else round(abs(a - b), 4)
-        out.append({"index": u["index"], "controller": r["controller"], "plant": r["plant"],
+        out.append({"index": u["index"], "who": _who(r), "controller": r["controller"], "plant": r["plant"],
                     "status": u["status"], "survived_inprocess": bool(r["survived"]),
                     "survived_udp": bool(u.get("survived")), "diff": diff,
                     "inprocess": {m: r.get(m) for m in EQUIVALENCE_METRICS},
@@ -137,6 +140,10 @@ def build_campaign_report(out_dir: str | Path) -> dict:
     """report.md, report.json and the PNGs from DIR's table (and its equivalence table, if any), with the
     campaign's axes, success criteria and description from DIR/campaign.json: no campaign file needed."""
     out_dir = Path(out_dir)
+    for journal, table in ((JOURNAL, TABLE), (EQUIVALENCE_JOURNAL, EQUIVALENCE_TABLE)):  # a killed run's last rows
+        rows = Journal(out_dir / journal, repair=False).sorted_rows() if (out_dir / journal).is_file() else []
+        if rows and (not (out_dir / table).is_file() or len(read_table(out_dir / table)) < len(rows)):
+            write_table(rows, out_dir / table)
     if not (out_dir / TABLE).is_file():
         raise FileNotFoundError(f"{out_dir / TABLE} not found: run `tri-gcs campaign run FILE --out {out_dir}` first")
     rows = read_table(out_dir / TABLE)
@@ -182,7 +189,7 @@ def _markdown(report: dict, rows: list[dict], meta: dict) -> str:
               f"{s.landing_m:g} m of its landing point, with the after-fault horizontal error ≤ "
               f"{s.horizontal_m:g} m.", ""]
     lines += ["## Per controller", "",
-              "| controller (plant) | cases | survived | diverged | error / timeout / crashed | post-fault max "
+              "| controller (group) | cases | survived | diverged | error / timeout / crashed | post-fault max "
               "roll/pitch error, median (p95) | spin, median | flights: after-fault horizontal error, median (p95) |",
               "|---|---|---|---|---|---|---|---|"]
     for who, e in report["controllers"].items():
@@ -198,7 +205,7 @@ def _markdown(report: dict, rows: list[dict], meta: dict) -> str:
               "Along each axis, over every other one: the interval of values around the best one where at least "
               "half of the cases survived, and the first value beyond each end where fewer did (— where the "
               "axis ends first). Values of drawn axes are bin centres.", "",
-              "| controller (plant) | axis | survives | fails at | survived / cases by value |", "|---|---|---|---|---|"]
+              "| controller (group) | axis | survives | fails at | survived / cases by value |", "|---|---|---|---|---|"]
     for who, e in report["controllers"].items():
         for axis, a in e["axes"].items():
             iv = a["interval"]
@@ -223,11 +230,11 @@ def _markdown(report: dict, rows: list[dict], meta: dict) -> str:
             d = [e["diff"][m] for e in eq if e["diff"][m] is not None]
             if d:
                 lines.append(f"| {m} | {max(d):.3f} | {float(np.median(d)):.3f} |")
-        lines += ["", "| case | controller (plant) | survived in-process / UDP | post-fault max roll, pitch "
+        lines += ["", "| case | controller (group) | survived in-process / UDP | post-fault max roll, pitch "
                   "(in-process → UDP) | spin (in-process → UDP) |", "|---|---|---|---|---|"]
         for e in eq:
             a, b = e["inprocess"], e["udp"]
-            lines.append(f"| {e['index']} | {e['controller']} ({e['plant']}) | {'yes' if e['survived_inprocess'] else 'no'}"
+            lines.append(f"| {e['index']} | {e['who']} | {'yes' if e['survived_inprocess'] else 'no'}"
                          f" / {'yes' if e['survived_udp'] else 'no'}"
                          + (f" ({e['status']}: {e['error']})" if e["status"] != "ok" else "") + " | "
                          f"{_fmt(a['post_max_roll_deg'], '°')}, {_fmt(a['post_max_pitch_deg'], '°')} → "
@@ -235,7 +242,7 @@ def _markdown(report: dict, rows: list[dict], meta: dict) -> str:
                          f"{_fmt(a['spin_mean_rad_s'], '', 1)} → {_fmt(b['spin_mean_rad_s'], '', 1)} |")
     bad = [r for r in rows if r["status"] != "ok"]
     if bad:
-        lines += ["", "## Cases not flown to the end", "", "| case | controller (plant) | status | error |",
+        lines += ["", "## Cases not flown to the end", "", "| case | controller (group) | status | error |",
                   "|---|---|---|---|"]
         for r in bad[:50]:
             lines.append(f"| {r['index']} | {_who(r)} | {r['status']} | {r['error']} |")

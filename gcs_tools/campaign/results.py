@@ -140,7 +140,8 @@ def failed_row(status: str, error: str) -> dict:
 class Journal:
     """An append-only JSON-lines file of finished rows, keyed by case index."""
 
-    def __init__(self, path: Path):
+    def __init__(self, path: Path, repair: bool = True):
+        """`repair`: cut a torn last line off the file (only its writer may; a reader leaves it)."""
         self.path = Path(path)
         self.rows: dict[int, dict] = {}
         if self.path.is_file():
@@ -152,7 +153,7 @@ class Journal:
                 except json.JSONDecodeError:
                     continue
                 self.rows[int(row["index"])] = row
-            if keep != text:
+            if repair and keep != text:
                 self.path.write_text(keep)
         self._file = None
 

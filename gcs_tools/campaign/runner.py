@@ -26,6 +26,7 @@ from .results import (EQUIVALENCE_JOURNAL, EQUIVALENCE_TABLE, JOURNAL, META, TAB
                       run_case, write_table)
 
 BACKENDS = ("local", "ray")
+TABLE_EVERY_S = 30.0  # results.parquet is rewritten from the journal this often while cases finish
 
 
 class CampaignRunError(ValueError):
@@ -72,9 +73,14 @@ def run_campaign(campaign: Campaign, out_dir: str | Path, workers: int | None = 
         f"({backend}{'' if backend == 'ray' else f', {workers} workers'}) -> {out_dir}")
     bar = _progress(len(campaign.cases), done_before, progress)
 
+    last_table = [time.monotonic()]
+
     def record(case: Case, row: dict) -> None:
         journal.append(clean({**inputs(case), **row}))
         bar(row)
+        if time.monotonic() - last_table[0] > TABLE_EVERY_S:  # a report can be built while it runs
+            write_table(journal.sorted_rows(), out_dir / TABLE)
+            last_table[0] = time.monotonic()
 
     started = time.perf_counter()
     interrupted = False

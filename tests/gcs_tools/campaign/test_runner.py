@@ -73,12 +73,17 @@ def wait_for_rows(journal: Path, count: int, proc, timeout_s: float = 120.0) -> 
 
 def test_resume_after_kill_9_gives_the_same_table(tmp_path, local_table):
     proc = cli("run", SMALL, "--out", tmp_path, "--workers", "2")
-    done = wait_for_rows(tmp_path / JOURNAL, 2, proc)
+    wait_for_rows(tmp_path / JOURNAL, 2, proc)
     os.killpg(proc.pid, signal.SIGKILL)  # the driver and its workers, mid-campaign
     proc.wait()
+    done = (tmp_path / JOURNAL).read_text().count("\n")
     assert 2 <= done < 8
     with open(tmp_path / JOURNAL, "a") as f:
         f.write('{"index": 7, "status": "ok", "surv')  # a line torn by the kill: dropped and flown again
+    partial = subprocess.run([sys.executable, "-m", "gcs_tools.cli", "campaign", "report", str(tmp_path)],
+                             capture_output=True, text=True, timeout=120)  # the report of what the kill left
+    assert partial.returncode == 0, partial.stderr
+    assert f"{done} of 8 cases flown in-process (**{8 - done} not yet" in partial.stdout
     again = cli("run", SMALL, "--out", tmp_path, "--workers", "2")
     out, err = again.communicate(timeout=300)
     assert again.returncode == 0, err[-2000:]
