@@ -349,9 +349,15 @@ def fly_inprocess(sc: Scenario, controller: str) -> tuple[RunData, float]:
             r = w.read_sensors()
             return estimator.update(r.gyro, r.accel, r.mag, w.config.dt_s)
 
-    def setpoint(t):
-        return AttitudeSetpoint(tuple(math.radians(a) for a in sc.setpoint_deg_at(t)),
-                                thrust_n=registry.settings.hover_thrust_n)
+    made: dict = {}
+
+    def setpoint(t):  # the schedule is piecewise constant: one set-point object per entry
+        eta_deg = sc.setpoint_deg_at(t)
+        sp = made.get(eta_deg)
+        if sp is None:
+            sp = made[eta_deg] = AttitudeSetpoint(tuple(math.radians(a) for a in eta_deg),
+                                                  thrust_n=registry.settings.hover_thrust_n)
+        return sp
 
     started = time.perf_counter()
     trace = closed_loop(world, make_controller(controller, profile), setpoint, sc.duration_s,

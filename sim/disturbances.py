@@ -10,6 +10,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+BLOCK = 500  # periods of ρ computed per numpy call (1 s at 500 Hz)
+NORMAL_CHUNK = 3000  # standard normals drawn per call of the seeded generator
+
 
 @dataclass
 class Disturbance:
@@ -22,30 +25,48 @@ class Disturbance:
     def __post_init__(self):
         self._rng = np.random.default_rng(self.seed)
         self._ou = [0.0, 0.0, 0.0]
-        self._noise = iter(())
+        self._normals = np.zeros(0)  # drawn NORMAL_CHUNK at a time; consumed three per period (x, y, z)
+        self._block = None  # ρ for the next BLOCK periods, computed at once
+        self._block_t = self._block_dt = math.nan
+        self._block_i = 0
 
-    def _normal(self) -> float:
-        try:
-            return next(self._noise)
-        except StopIteration:
-            self._noise = iter(self._rng.standard_normal(3000).tolist())
-            return next(self._noise)
+    def _take_normals(self, count: int) -> np.ndarray:
+        while len(self._normals) < count:
+            self._normals = np.concatenate([self._normals, self._rng.standard_normal(NORMAL_CHUNK)])
+        taken, self._normals = self._normals[:count], self._normals[count:]
+        return taken
 
     def advance(self, t_s: float, dt_s: float) -> tuple[float, float, float]:
-        """ρ at time t_s; advances the random part by dt_s (call once per control period)."""
-        rho = [0.0, 0.0, 0.0]
+        """ρ at time t_s; advances the random part by dt_s (call once per control period). Consecutive
+        periods are served from a block computed with numpy: the same values, one call per BLOCK periods."""
+        i = self._block_i
+        if self._block is None or i >= BLOCK or dt_s != self._block_dt or abs(t_s - (self._block_t + i * dt_s)) > 1e-9:
+            self._block = self._compute_block(t_s, dt_s)
+            self._block_t, self._block_dt, i = t_s, dt_s, 0
+        self._block_i = i + 1
+        return self._block[i]
+
+    def _compute_block(self, t0_s: float, dt_s: float) -> list[tuple[float, float, float]]:
+        """ρ over BLOCK periods from t0_s: the sum of sines, the steps, then the OU process
+        x_k = a x_(k-1) + b σ z_k (a = exp(−dt/τ), b = √(1 − a²)), in that order for every period."""
+        t = t0_s + dt_s * np.arange(BLOCK)
+        rho = np.zeros((BLOCK, 3))
         for s in self.sines:
-            value = math.sin(2 * math.pi * s["freq_hz"] * t_s + s.get("phase_rad", 0.0))
+            value = np.sin(2 * math.pi * s["freq_hz"] * t + s.get("phase_rad", 0.0))
             for i in range(3):
-                rho[i] += s["amplitude"][i] * value
+                rho[:, i] += s["amplitude"][i] * value
         for s in self.steps:
-            if t_s >= s["t_s"]:
-                for i in range(3):
-                    rho[i] += s["value"][i]
+            on = t >= s["t_s"]
+            for i in range(3):
+                rho[on, i] += s["value"][i]
         if any(self.random_std):
+            from scipy.signal import lfilter
+
             a = math.exp(-dt_s / self.random_corr_s)
             b = math.sqrt(1.0 - a * a)
+            z = self._take_normals(3 * BLOCK).reshape(BLOCK, 3)
             for i in range(3):
-                self._ou[i] = a * self._ou[i] + b * self.random_std[i] * self._normal()
-                rho[i] += self._ou[i]
-        return rho[0], rho[1], rho[2]
+                ou = lfilter([b * self.random_std[i]], [1.0, -a], z[:, i], zi=[a * self._ou[i]])[0]
+                self._ou[i] = float(ou[-1])
+                rho[:, i] += ou
+        return [tuple(row) for row in rho.tolist()]

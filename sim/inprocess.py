@@ -4,6 +4,7 @@ The controller sees only (η, ω) — true or from an estimator callback — nev
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Callable
 
@@ -40,26 +41,22 @@ def closed_loop(world: World, controller, setpoint: Callable[[float], AttitudeSe
     """Run `controller` on `world` for `duration_s`; stops early when an angle error leaves ±diverge_deg."""
     dt = world.config.dt_s
     n = int(round(duration_s / dt))
-    rows = np.zeros((n, 20))
+    rows = np.zeros((n, 17))
     diverged = None
-    limit = np.radians(diverge_deg)
+    limit = math.radians(diverge_deg)
     k = 0
+    sp = setpoint(world.t_s)
     for k in range(n):
-        t = world.t_s
-        sp = setpoint(t)
         eta, omega = measure(world) if measure else (world.eta(), world.omega())
         out = controller.step(eta, omega, sp, dt)
         world.step(out.forces_n, out.tilt_cmd_rad)
         true_eta = world.eta()
-        rows[k, 0] = world.t_s
-        rows[k, 1:4] = true_eta
-        rows[k, 4:7] = setpoint(world.t_s).eta_rad
-        rows[k, 7:10] = out.forces_n
-        rows[k, 10] = out.tilt_cmd_rad
-        rows[k, 11] = world.servo_rad
-        rows[k, 12:14] = out.lambda_hat
-        rows[k, 14:17] = out.sliding
-        if max(abs(wrap_pi(a - b)) for a, b in zip(true_eta, rows[k, 4:7])) > limit:
+        sp = setpoint(world.t_s)  # recorded beside the state it is compared with, and the next step's
+        eta_d = sp.eta_rad
+        rows[k] = (world.t_s, *true_eta, *eta_d, *out.forces_n, out.tilt_cmd_rad, world.servo_rad, *out.lambda_hat,
+                   *out.sliding)
+        if (abs(wrap_pi(true_eta[0] - eta_d[0])) > limit or abs(wrap_pi(true_eta[1] - eta_d[1])) > limit
+                or abs(wrap_pi(true_eta[2] - eta_d[2])) > limit):
             diverged = world.t_s
             break
     rows = rows[: k + 1]

@@ -426,6 +426,50 @@ def specific_force_ned(plant, buf, p, rotors, wind_n, wind_e, wind_d):
     return d[3], d[4], d[5] - g
 
 
+# --- the IMU's view of the state -------------------------------------------------------------------------
+@njit(cache=True)
+def saturate(x, top):
+    """A reading clipped at the full scale; NaN stays NaN (a diverged plant must not read as full scale)."""
+    return x if x != x else max(-top, min(top, x))
+
+
+@njit(cache=True)
+def euler_quaternion(phi, theta, psi):
+    """The unit quaternion (w, x, y, z) body->NED of ZYX Euler angles."""
+    cr, sr = math.cos(phi / 2), math.sin(phi / 2)
+    cp, sp = math.cos(theta / 2), math.sin(theta / 2)
+    cy, sy = math.cos(psi / 2), math.sin(psi / 2)
+    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy)
+
+
+@njit(cache=True)
+def imu_reading(rot, wx, wy, wz, fn, fe, fd, z, row, bias, sg, sa, sm, top, mag_ned):
+    """Body-frame gyro, accelerometer and magnetometer of the true rates and the NED specific force and
+    field, with white noise σ × z[row] (9 standard normals), a gyro bias, and the gyro's full scale."""
+    ax, ay, az = mat_t_vec(rot, fn, fe, fd)
+    mx, my, mz = mat_t_vec(rot, mag_ned[0], mag_ned[1], mag_ned[2])
+    return ((saturate(wx + bias[0] + sg * z[row, 0], top), saturate(wy + bias[1] + sg * z[row, 1], top),
+             saturate(wz + bias[2] + sg * z[row, 2], top)),
+            (ax + sa * z[row, 3], ay + sa * z[row, 4], az + sa * z[row, 5]),
+            (mx + sm * z[row, 6], my + sm * z[row, 7], mz + sm * z[row, 8]))
+
+
+@njit(cache=True)
+def imu_sample(plant, buf, p, rotors, wind_n, wind_e, wind_d, z, row, bias, sg, sa, sm, top, mag_ned):
+    """`imu_reading` of the plant's own state: its attitude and rates, and the specific force."""
+    x = buf[B_STATE:]
+    if plant == FREE:
+        rot = quat_to_rotation(x[6], x[7], x[8], x[9])
+        wx, wy, wz = x[10], x[11], x[12]
+    else:
+        qw, qx, qy, qz = euler_quaternion(x[0], x[1], x[2])
+        rot = quat_to_rotation(qw, qx, qy, qz)
+        wx, wy, wz = x[3], x[4], x[5]
+    fn, fe, fd = specific_force_ned(plant, buf, p, rotors, wind_n, wind_e, wind_d)
+    return imu_reading(rot, wx, wy, wz, fn, fe, fd, z, row, bias, sg, sa, sm, top, mag_ned)
+
+
 def healthy_schedule(substeps: int) -> np.ndarray:
     """The schedule of a period without actuator faults: full thrust factors, servo free."""
     s = np.zeros((substeps, S_SIZE))

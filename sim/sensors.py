@@ -11,10 +11,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from autopilot.control.model import matTvec
 from autopilot.geo import GeoPoint, geodetic_from_ned
 
 EARTH_MAG_NED_GAUSS = (0.21, 0.0, 0.43)  # mid-latitude field, declination 0
+IMU_BLOCK = 1000  # IMU readings' normals drawn per call of the seeded generator
 BARO_RATE_HZ = 50.0
 GPS_RATE_HZ = 10.0
 GPS_SATELLITES = 12
@@ -74,40 +74,38 @@ class Imu:
 
     def __post_init__(self):
         self._rng = np.random.default_rng(self.seed + 7919)
-        self._block = iter(())
+        self._block = np.zeros((0, 9))  # standard normals, a row per reading, drawn IMU_BLOCK rows at a time
+        self._row = 0
         self._queue: deque[SensorReading] = deque()
 
-    def _nine(self):
-        try:
-            return next(self._block)
-        except StopIteration:
-            self._block = iter(self._rng.standard_normal((1000, 9)).tolist())
-            return next(self._block)
+    def next_normals(self) -> tuple[np.ndarray, int]:
+        """The block and the row of this reading's 9 standard normals (gyro, accel, mag)."""
+        if self._row >= len(self._block):
+            self._block, self._row = self._rng.standard_normal((IMU_BLOCK, 9)), 0
+        self._row += 1
+        return self._block, self._row - 1
+
+    def noise_args(self) -> tuple:
+        """The noise as `physics.imu_reading` takes it: bias, σ gyro/accel/mag, full scale (rad/s), field."""
+        n = self.noise
+        return (tuple(map(float, n.gyro_bias_rad_s)), float(n.gyro_rad_s), float(n.accel_m_s2), float(n.mag_gauss),
+                math.radians(n.gyro_range_deg_s), EARTH_MAG_NED_GAUSS)
 
     def read(self, time_usec: int, rot_body_to_ned, omega, specific_force_ned) -> SensorReading:
-        """Noisy body-frame readings of the true state, delayed by `delay_steps` calls."""
-        n = self.noise
-        z = self._nine()
-        acc = matTvec(rot_body_to_ned, specific_force_ned)
-        mag = matTvec(rot_body_to_ned, EARTH_MAG_NED_GAUSS)
-        bias, sg, sa, sm = n.gyro_bias_rad_s, n.gyro_rad_s, n.accel_m_s2, n.mag_gauss
-        top = math.radians(n.gyro_range_deg_s)
-        reading = SensorReading(  # written out, not as generators: this runs every period
-            time_usec,
-            (_saturate(omega[0] + bias[0] + sg * z[0], top), _saturate(omega[1] + bias[1] + sg * z[1], top),
-             _saturate(omega[2] + bias[2] + sg * z[2], top)),
-            (acc[0] + sa * z[3], acc[1] + sa * z[4], acc[2] + sa * z[5]),
-            (mag[0] + sm * z[6], mag[1] + sm * z[7], mag[2] + sm * z[8]),
-        )
+        """Noisy body-frame readings of a true state given as rotation, rates and NED specific force."""
+        from .physics import imu_reading
+
+        rot = tuple(tuple(map(float, r)) for r in rot_body_to_ned)
+        gyro, accel, mag = imu_reading(rot, *map(float, omega), *map(float, specific_force_ned),
+                                       *self.next_normals(), *self.noise_args())
+        return self.deliver(SensorReading(time_usec, gyro, accel, mag))
+
+    def deliver(self, reading: SensorReading) -> SensorReading:
+        """The reading `delay_steps` calls ago (this one when there is no delay)."""
         self._queue.append(reading)
-        if len(self._queue) > n.delay_steps:
+        if len(self._queue) > self.noise.delay_steps:
             return self._queue.popleft()
         return self._queue[0]
-
-
-def _saturate(x: float, top: float) -> float:
-    """A reading clipped at the full scale; NaN stays NaN (a diverged plant must not read as full scale)."""
-    return x if x != x else max(-top, min(top, x))
 
 
 def normal_stream(rng, n: int):

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from autopilot.control.model import euler_to_quat, quat_to_euler, quat_to_rotation
+from autopilot.control.model import euler_to_quat, quat_to_euler
 from autopilot.control.profiles import Airframe
 from autopilot.geo import DEFAULT_HOME, GeoPoint
 
@@ -199,8 +199,11 @@ class World:
                                           *self.wind.velocity_ned_m_s)
 
     def read_sensors(self) -> SensorReading:
-        return self.imu.read(int(round(self.t_s * 1e6)), quat_to_rotation(self.quaternion()), self.omega(),
-                             self.specific_force_ned())
+        """The IMU now: one `physics.imu_sample` call on the plant's own state."""
+        gyro, accel, mag = physics.imu_sample(self._plant, self._buf, self.params.packed(), self.params.rotors,
+                                              *self.wind.velocity_ned_m_s, *self.imu.next_normals(),
+                                              *self.imu.noise_args())
+        return self.imu.deliver(SensorReading(int(round(self.t_s * 1e6)), gyro, accel, mag))
 
     def altitude_amsl_m(self) -> float:
         return self.config.home.alt_m - self.position_ned()[2]

@@ -95,7 +95,7 @@ def run_campaign(campaign: Campaign, out_dir: str | Path, workers: int | None = 
         journal.close()
         bar.close()
     wall = time.perf_counter() - started
-    rows = journal.sorted_rows()
+    rows = Journal(out_dir / JOURNAL).sorted_rows()  # the file is the truth (a Ctrl-C may land mid-append)
     if rows:
         write_table(rows, out_dir / TABLE)
     flown = len(rows) - done_before
