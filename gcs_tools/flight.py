@@ -47,8 +47,9 @@ def feed(world: World, stack: FlightStack) -> None:
     r = world.read_sensors()
     baro, fresh = world.read_baro()
     stack.on_sensors(world.t_s, r.gyro, r.accel, r.mag, baro.pressure_alt_m if fresh else math.nan)
-    stack.on_truth(world.quaternion(), world.omega(), geodetic_from_ned(world.position_ned(), world.config.home),
-                   world.velocity_ned())
+    truth_point = (geodetic_from_ned(world.position_ned(), world.config.home) if stack.settings.estimator == 0
+                   else None)  # only the truth estimator reads the position (SITL sends it anyway)
+    stack.on_truth(world.quaternion(), world.omega(), truth_point, world.velocity_ned())
     if world.gps_due():
         g = world.read_gps()
         stack.on_gps(GpsFix(world.t_s, GeoPoint(g.lat_deg, g.lon_deg, g.alt_m), g.vel_ned_m_s, g.eph_m, g.epv_m,

@@ -407,7 +407,7 @@ def _first_beyond(t: np.ndarray, err: np.ndarray, tol_deg: float) -> list:
     """Per axis, the first time |error| exceeds tol_deg (None: never)."""
     out = []
     for i in range(3):
-        idx = np.where(np.abs(err[:, i]) > tol_deg)[0]
+        idx = np.where(~(np.abs(err[:, i]) <= tol_deg))[0]  # NaN is beyond every tolerance
         out.append(round(float(t[idx[0]]), 3) if len(idx) else None)
     return out
 
@@ -422,7 +422,7 @@ def metrics(run: RunData, fault_time_s: float | None, pre_fault_from_s: float | 
     judged = err.copy()  # what divergence and "lost" are judged on: a yaw-relaxing run's yaw is free after t_f
     if relaxed:
         judged[run.t_s >= t_f, 2] = 0.0
-    out_of_bounds = np.where(np.abs(judged).max(axis=1) > DIVERGE_DEG)[0]
+    out_of_bounds = np.where(~(np.abs(judged).max(axis=1) <= DIVERGE_DEG))[0]  # a NaN state is out of bounds
     diverged_at = float(run.t_s[out_of_bounds[0]]) if len(out_of_bounds) else None
     valid = run.t_s < diverged_at if diverged_at is not None else np.ones(len(run.t_s), bool)
     if pre_fault_from_s is None:

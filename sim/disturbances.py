@@ -29,6 +29,8 @@ class Disturbance:
         self._block = None  # ρ for the next BLOCK periods, computed at once
         self._block_t = self._block_dt = math.nan
         self._block_i = 0
+        self._block_z = self._block_ou = None
+        self._ou_before = [0.0, 0.0, 0.0]
 
     def _take_normals(self, count: int) -> np.ndarray:
         while len(self._normals) < count:
@@ -38,35 +40,50 @@ class Disturbance:
 
     def advance(self, t_s: float, dt_s: float) -> tuple[float, float, float]:
         """ρ at time t_s; advances the random part by dt_s (call once per control period). Consecutive
-        periods are served from a block computed with numpy: the same values, one call per BLOCK periods."""
+        periods are served from a block computed with numpy: the same values, one call per BLOCK periods;
+        any other call (a jump in time, another dt) recomputes from the random state it left."""
         i = self._block_i
         if self._block is None or i >= BLOCK or dt_s != self._block_dt or abs(t_s - (self._block_t + i * dt_s)) > 1e-9:
+            self._rewind(i)
             self._block = self._compute_block(t_s, dt_s)
             self._block_t, self._block_dt, i = t_s, dt_s, 0
         self._block_i = i + 1
-        return self._block[i]
+        rho = self._block[i]
+        if self.steps:  # against the caller's own t_s: a block's times differ in the last bit
+            x, y, z = rho
+            for s in self.steps:
+                if t_s >= s["t_s"]:
+                    x, y, z = x + s["value"][0], y + s["value"][1], z + s["value"][2]
+            rho = (x, y, z)
+        return rho
+
+    def _rewind(self, used: int) -> None:
+        """Put the random state back where the periods served from the current block left it."""
+        if self._block is None or self._block_z is None or used >= BLOCK:
+            return
+        self._ou = list(self._block_ou[used - 1]) if used > 0 else self._ou_before
+        self._normals = np.concatenate([self._block_z[used:].ravel(), self._normals])
 
     def _compute_block(self, t0_s: float, dt_s: float) -> list[tuple[float, float, float]]:
-        """ρ over BLOCK periods from t0_s: the sum of sines, the steps, then the OU process
-        x_k = a x_(k-1) + b σ z_k (a = exp(−dt/τ), b = √(1 − a²)), in that order for every period."""
+        """ρ's sines and OU process over BLOCK periods from t0_s, in that order for every period; the OU
+        x_k = a x_(k-1) + b σ z_k (a = exp(−dt/τ), b = √(1 − a²))."""
         t = t0_s + dt_s * np.arange(BLOCK)
         rho = np.zeros((BLOCK, 3))
         for s in self.sines:
             value = np.sin(2 * math.pi * s["freq_hz"] * t + s.get("phase_rad", 0.0))
             for i in range(3):
                 rho[:, i] += s["amplitude"][i] * value
-        for s in self.steps:
-            on = t >= s["t_s"]
-            for i in range(3):
-                rho[on, i] += s["value"][i]
+        self._block_z = None
         if any(self.random_std):
             from scipy.signal import lfilter
 
             a = math.exp(-dt_s / self.random_corr_s)
             b = math.sqrt(1.0 - a * a)
-            z = self._take_normals(3 * BLOCK).reshape(BLOCK, 3)
+            self._ou_before = list(self._ou)
+            self._block_z = z = self._take_normals(3 * BLOCK).reshape(BLOCK, 3)
+            self._block_ou = np.empty((BLOCK, 3))
             for i in range(3):
-                ou = lfilter([b * self.random_std[i]], [1.0, -a], z[:, i], zi=[a * self._ou[i]])[0]
-                self._ou[i] = float(ou[-1])
-                rho[:, i] += ou
+                self._block_ou[:, i] = lfilter([b * self.random_std[i]], [1.0, -a], z[:, i], zi=[a * self._ou[i]])[0]
+            self._ou = self._block_ou[-1].tolist()
+            rho += self._block_ou
         return [tuple(row) for row in rho.tolist()]

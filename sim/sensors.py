@@ -77,6 +77,7 @@ class Imu:
         self._block = np.zeros((0, 9))  # standard normals, a row per reading, drawn IMU_BLOCK rows at a time
         self._row = 0
         self._queue: deque[SensorReading] = deque()
+        self._noise_key = None
 
     def next_normals(self) -> tuple[np.ndarray, int]:
         """The block and the row of this reading's 9 standard normals (gyro, accel, mag)."""
@@ -86,10 +87,15 @@ class Imu:
         return self._block, self._row - 1
 
     def noise_args(self) -> tuple:
-        """The noise as `physics.imu_reading` takes it: bias, σ gyro/accel/mag, full scale (rad/s), field."""
+        """The noise as `physics.imu_reading` takes it: bias, σ gyro/accel/mag, full scale (rad/s), field;
+        built again only when a field changed (SIM_GYR_RANGE changes one live)."""
         n = self.noise
-        return (tuple(map(float, n.gyro_bias_rad_s)), float(n.gyro_rad_s), float(n.accel_m_s2), float(n.mag_gauss),
-                math.radians(n.gyro_range_deg_s), EARTH_MAG_NED_GAUSS)
+        key = (n.gyro_bias_rad_s, n.gyro_rad_s, n.accel_m_s2, n.mag_gauss, n.gyro_range_deg_s)
+        if key != self._noise_key:
+            self._noise_key = key
+            self._noise_args = (tuple(map(float, n.gyro_bias_rad_s)), float(n.gyro_rad_s), float(n.accel_m_s2),
+                                float(n.mag_gauss), math.radians(n.gyro_range_deg_s), EARTH_MAG_NED_GAUSS)
+        return self._noise_args
 
     def read(self, time_usec: int, rot_body_to_ned, omega, specific_force_ned) -> SensorReading:
         """Noisy body-frame readings of a true state given as rotation, rates and NED specific force."""

@@ -37,7 +37,9 @@ drawn), `fault_kind` (servo_stuck | servo_drift | servo_oscillation | motor_loss
 three axes), and `params.NAME` for any autopilot parameter. Random draws: `{uniform = [lo, hi]}`,
 `{normal = [mean, std]}`, `{integers = [lo, hi]}` (inclusive), `{choice = [...]}`.
 
-A case has one fault: the base scenario's first, changed by the axes. Each case becomes a scenario through
+A case has one fault: the base scenario's first, changed by the axes; an axis that does not apply to
+its kind (a stuck angle for a motor fault) is ignored there, and the table's columns show what the case
+is. `params.SIM_*` is refused: in-process runs take the world from the axes, not from sim parameters. Each case becomes a scenario through
 `sim.scenario.scenario_from_dict`, so it meets every check a scenario file meets, before anything runs.
 """
 from __future__ import annotations
@@ -111,6 +113,7 @@ class Campaign:
     success: Success = field(default_factory=Success)
     heatmap: tuple[str, str] | None = None
     axes: list[str] = field(default_factory=list)  # every axis some group varies, in file order
+    drawn_axes: list[str] = field(default_factory=list)  # those drawn in [random] (the report bins them)
     digest: str = ""  # of the file's meaning: a resumed campaign must be the same campaign
 
     @property
@@ -174,9 +177,9 @@ def campaign_from_dict(data: dict, path: Path) -> Campaign:
     groups = data.get("groups", [{k: data[k] for k in ("scenario", "controllers", "grid", "random") if k in data}])
     if not isinstance(groups, list) or not groups:
         raise CampaignError(f"{src}: [[groups]] must be a non-empty list of tables")
-    cases, axes = [], []
+    cases, axes, drawn = [], [], []
     for g, group in enumerate(groups):
-        cases += _group_cases(src, path.parent, g, group, seed, len(cases), axes)
+        cases += _group_cases(src, path.parent, g, group, seed, len(cases), axes, drawn)
     if not cases:
         raise CampaignError(f"{src}: the campaign has no cases")
     report = data.get("report", {})
@@ -185,15 +188,17 @@ def campaign_from_dict(data: dict, path: Path) -> Campaign:
     if heatmap is not None:
         if not (isinstance(heatmap, list) and len(heatmap) == 2 and all(isinstance(a, str) for a in heatmap)):
             raise CampaignError(f"{src} [report] heatmap: expected two axis names, got {heatmap!r}")
+        numeric = [a for a in axes if a not in _STR_AXES]
         for a in heatmap:
-            if a not in axes:
-                raise CampaignError(f"{src} [report] heatmap: '{a}' is not an axis this campaign varies "
-                                    f"({', '.join(axes) or 'none'})")
+            if a not in numeric:
+                raise CampaignError(f"{src} [report] heatmap: '{a}' is not a numeric axis this campaign varies "
+                                    f"({', '.join(numeric) or 'none'})")
         heatmap = tuple(heatmap)
     digest = hashlib.sha256(json.dumps([data, [(c.data, c.source) for c in cases]], sort_keys=True,
                                        default=str).encode()).hexdigest()[:16]
-    return Campaign(name, path, seed, cases, data.get("description", ""), timeout, equivalence, success, heatmap,
-                    axes, digest)
+    description = _typed(src, "description", data.get("description", ""), str)
+    return Campaign(name, path, seed, cases, description, timeout, equivalence, success, heatmap, axes,
+                    [a for a in axes if a in drawn], digest)
 
 
 def _keys(where: str, table, allowed: set[str]) -> None:
@@ -220,6 +225,9 @@ def _success(src: str, table) -> Success:
 
 
 def _axis_name(where: str, key: str) -> str:
+    if key.startswith(PARAM_PREFIX + "SIM_"):
+        raise CampaignError(f"{where}: {key}: simulator parameters are not applied in-process (vary the world "
+                            "with the axes: wind_m_s, mass_scale, inertia_scale, fault_kind, …)")
     if key in AXES or (key.startswith(PARAM_PREFIX) and len(key) > len(PARAM_PREFIX)):
         return key
     raise CampaignError(f"{where}: unknown axis '{key}' (known: {', '.join(AXES)}, params.NAME)")
@@ -245,10 +253,11 @@ def _check_axis_value(where: str, key: str, value):
 def _grid_values(where: str, key: str, spec) -> list:
     if isinstance(spec, dict):
         _keys(f"{where} {key}", spec, {"from", "to", "step"})
-        try:
-            lo, hi, step = (float(spec[k]) for k in ("from", "to", "step"))
-        except KeyError as exc:
-            raise CampaignError(f"{where} {key}: a range needs from, to and step (missing {exc})") from None
+        missing = [k for k in ("from", "to", "step") if k not in spec]
+        if missing:
+            raise CampaignError(f"{where} {key}: a range needs from, to and step (missing {', '.join(missing)})")
+        kinds = int if key in _INT_AXES else (int, float)
+        lo, hi, step = (float(_typed(f"{where} {key}", k, spec[k], kinds)) for k in ("from", "to", "step"))
         if not (math.isfinite(lo) and math.isfinite(hi) and step > 0 and hi >= lo):
             raise CampaignError(f"{where} {key}: need from ≤ to and step > 0, got {lo:g}, {hi:g}, {step:g}")
         count = int(math.floor((hi - lo) / step + 1e-9)) + 1
@@ -274,6 +283,8 @@ def _draw_spec(where: str, key: str, spec) -> tuple[str, list]:
     if len(args) != 2 or not all(isinstance(a, (int, float)) and not isinstance(a, bool) and math.isfinite(a)
                                  for a in args):
         raise CampaignError(f"{where} {key}: {kind} needs two finite numbers, got {args!r}")
+    if kind == "integers" and not all(isinstance(a, int) for a in args):
+        raise CampaignError(f"{where} {key}: integers needs two integers, got {args!r}")
     if kind in ("uniform", "integers") and args[1] < args[0]:
         raise CampaignError(f"{where} {key}: {kind} needs lo ≤ hi, got {args!r}")
     if kind == "normal" and args[1] < 0:
@@ -294,10 +305,11 @@ def _draw(rng: np.random.Generator, kind: str, args: list):
     return args[int(rng.integers(len(args)))]
 
 
-def _group_cases(src: str, folder: Path, g: int, group: dict, seed: int, first_index: int, axes: list) -> list[Case]:
+def _group_cases(src: str, folder: Path, g: int, group: dict, seed: int, first_index: int, axes: list,
+                 drawn: list) -> list[Case]:
     where = f"{src} group {g + 1}"
     _keys(where, group, _GROUP)
-    gname = group.get("name", f"group{g + 1}")
+    gname = _typed(where, "name", group.get("name", f"group{g + 1}"), str)
     where = f"{src} group '{gname}'"
     grid_table, random_table = group.get("grid", {}), group.get("random", {})
     for table_name, table in (("grid", grid_table), ("random", random_table)):
@@ -315,6 +327,7 @@ def _group_cases(src: str, folder: Path, g: int, group: dict, seed: int, first_i
     for a in [*grid, *draws]:
         if a not in axes:
             axes.append(a)
+    drawn += [a for a in draws if a not in drawn]
     if "scenario" not in group and "scenario" not in grid and "scenario" not in draws:
         raise CampaignError(f"{where}: needs a base scenario (scenario = \"NAME\" or a path)")
     bases: dict[str, tuple[dict, str, Scenario]] = {}

@@ -38,11 +38,13 @@ def _numeric_axes(rows: list[dict], axes: list[str]) -> list[str]:
     return out
 
 
-def _bins(values: np.ndarray) -> np.ndarray:
-    """Bin centres for an axis: its distinct values when they repeat (a grid), else MAX_BINS equal
-    intervals (a drawn axis, where nearly every case has its own value)."""
+def _bins(values: np.ndarray, drawn: bool | None = None) -> np.ndarray:
+    """Bin centres for an axis: a grid's values as they are; a drawn axis's (`drawn`, or when unknown one
+    where the values rarely repeat) in MAX_BINS equal intervals once there are more distinct values."""
     distinct = np.unique(values)
-    if len(distinct) <= MAX_BINS or len(distinct) <= 0.5 * len(values):
+    if drawn is None:
+        drawn = len(distinct) > 0.5 * len(values)
+    if not drawn or len(distinct) <= MAX_BINS:
         return distinct
     edges = np.linspace(distinct[0], distinct[-1], MAX_BINS + 1)
     return 0.5 * (edges[:-1] + edges[1:])
@@ -52,13 +54,19 @@ def _bin_of(values: np.ndarray, centres: np.ndarray) -> np.ndarray:
     return np.abs(values[:, None] - centres[None, :]).argmin(axis=1)
 
 
-def success_by_value(rows: list[dict], axis: str) -> list[tuple[float, int, int]]:
-    """(value or bin centre, cases, survived) along one axis, over every other axis."""
-    rows = [r for r in rows if r.get(axis) is not None]
+def flown(rows: list[dict]) -> list[dict]:
+    """The rows that say something about the controller: cases that ran to their end (not an error, a
+    time-out or a crashed worker, which the report lists apart)."""
+    return [r for r in rows if r.get("status", "ok") == "ok"]
+
+
+def success_by_value(rows: list[dict], axis: str, drawn: bool | None = None) -> list[tuple[float, int, int]]:
+    """(value or bin centre, cases, survived) along one axis, over every other axis, of the flown cases."""
+    rows = [r for r in flown(rows) if r.get(axis) is not None]
     if not rows:
         return []
     values = np.array([float(r[axis]) for r in rows])
-    centres = _bins(values)
+    centres = _bins(values, drawn)
     which = _bin_of(values, centres)
     ok = np.array([bool(r["survived"]) for r in rows])
     return [(round(float(c), 6), int((which == i).sum()), int(ok[which == i].sum()))
@@ -89,7 +97,7 @@ def _quantile(values: list, q: float):
     return round(float(np.quantile(values, q)), 3) if values else None
 
 
-def summarise(rows: list[dict], axes: list[str]) -> dict:
+def summarise(rows: list[dict], axes: list[str], drawn_axes: list[str] | None = None) -> dict:
     """Per controller/plant: counts, survival, error quantiles, and the interval survived on each axis."""
     out = {}
     for who in sorted({_who(r) for r in rows}):
@@ -110,7 +118,7 @@ def summarise(rows: list[dict], axes: list[str]) -> dict:
             entry["horizontal_error_max_after_fault_m"] = {"median": _quantile(horizontal, 0.5),
                                                            "p95": _quantile(horizontal, 0.95)}
         for axis in _numeric_axes(mine, axes):
-            profile = success_by_value(mine, axis)
+            profile = success_by_value(mine, axis, None if drawn_axes is None else axis in drawn_axes)
             entry["axes"][axis] = {"interval": survived_interval(profile), "by_value": profile}
         out[who] = entry
     return out
@@ -129,7 +137,7 @@ def equivalence_rows(rows: list[dict], udp_rows: list[dict]) -> list[dict]:
             a, b = r.get(m), u.get(m)
             diff[m] = None if a is None or b is None else round(abs(a - b), 4)
         out.append({"index": u["index"], "who": _who(r), "controller": r["controller"], "plant": r["plant"],
-                    "status": u["status"], "survived_inprocess": bool(r["survived"]),
+                    "status": u["status"], "status_inprocess": r["status"], "survived_inprocess": bool(r["survived"]),
                     "survived_udp": bool(u.get("survived")), "diff": diff,
                     "inprocess": {m: r.get(m) for m in EQUIVALENCE_METRICS},
                     "udp": {m: u.get(m) for m in EQUIVALENCE_METRICS}, "error": u.get("error")})
@@ -150,14 +158,16 @@ def build_campaign_report(out_dir: str | Path) -> dict:
     meta = json.loads((out_dir / META).read_text()) if (out_dir / META).is_file() else {}
     axes = [a for a in meta.get("axes", AXES) if rows and a in rows[0]]
     heatmap = tuple(meta.get("heatmap") or _numeric_axes(rows, axes)[:2]) or None
-    summary = summarise(rows, axes)
+    drawn = meta.get("drawn_axes")
+    summary = summarise(rows, axes, drawn)
     udp = read_table(out_dir / EQUIVALENCE_TABLE) if (out_dir / EQUIVALENCE_TABLE).is_file() else []
     equivalence = equivalence_rows(rows, udp)
     figures = []
     if heatmap and len(heatmap) == 2:
-        figures.append(_heatmaps(rows, heatmap, out_dir / "success_map.png"))
+        figures.append(_heatmaps(flown(rows), heatmap, out_dir / "success_map.png", drawn))
     for axis in _numeric_axes(rows, axes):
-        figures.append(_success_curve(rows, axis, out_dir / f"success_{axis.replace('.', '_')}.png"))
+        figures.append(_success_curve(rows, axis, out_dir / f"success_{axis.replace('.', '_')}.png",
+                                      None if drawn is None else axis in drawn))
     figures += _cdfs(rows, out_dir)
     report = {"campaign": meta.get("name", out_dir.name), "cases": meta.get("cases", len(rows)), "done": len(rows),
               "statuses": {s: sum(r["status"] == s for r in rows) for s in sorted({r["status"] for r in rows})},
@@ -204,7 +214,8 @@ def _markdown(report: dict, rows: list[dict], meta: dict) -> str:
     lines += ["", "## Failure thresholds", "",
               "Along each axis, over every other one: the interval of values around the best one where at least "
               "half of the cases survived, and the first value beyond each end where fewer did (— where the "
-              "axis ends first). Values of drawn axes are bin centres.", "",
+              "axis ends first). Values of drawn axes are bin centres. Only cases flown to their end count here "
+              "and in the figures (errors, time-outs and crashes are listed at the end).", "",
               "| controller (group) | axis | survives | fails at | survived / cases by value |", "|---|---|---|---|---|"]
     for who, e in report["controllers"].items():
         for axis, a in e["axes"].items():
@@ -222,9 +233,12 @@ def _markdown(report: dict, rows: list[dict], meta: dict) -> str:
     if not eq:
         lines.append("No case of this campaign was re-flown over UDP (equivalence = 0).")
     else:
-        agree = sum(e["survived_inprocess"] == e["survived_udp"] for e in eq)
+        both = [e for e in eq if e["status"] == "ok" and e["status_inprocess"] == "ok"]
+        agree = sum(e["survived_inprocess"] == e["survived_udp"] for e in both)
         lines += [f"{len(eq)} cases re-flown by tri-sim and tri-autopilot in lockstep over UDP (MAVLink 2, the "
-                  f"metrics from the MCAP log). The survival verdict agreed in **{agree} of {len(eq)}**.", "",
+                  f"metrics from the MCAP log). The survival verdict agreed in **{agree} of {len(both)}** flown "
+                  f"to their end both ways" + (f" ({len(eq) - len(both)} did not: listed below)"
+                                                if len(both) < len(eq) else "") + ".", "",
                   "| metric | max \\|UDP − in-process\\| | median |", "|---|---|---|"]
         for m in EQUIVALENCE_METRICS:
             d = [e["diff"][m] for e in eq if e["diff"][m] is not None]
@@ -260,7 +274,7 @@ def _plt():
     return plt
 
 
-def _heatmaps(rows: list[dict], heatmap: tuple[str, str], path: Path) -> Path | None:
+def _heatmaps(rows: list[dict], heatmap: tuple[str, str], path: Path, drawn: list[str] | None) -> Path | None:
     """Survived fraction over the two axes, one panel per controller/plant that varies both."""
     x_axis, y_axis = heatmap
     panels = [w for w in sorted({_who(r) for r in rows})
@@ -276,7 +290,7 @@ def _heatmaps(rows: list[dict], heatmap: tuple[str, str], path: Path) -> Path | 
     for ax, who in zip(axs.flat, panels):
         mine = [r for r in rows if _who(r) == who and r.get(x_axis) is not None and r.get(y_axis) is not None]
         xs, ys = np.array([float(r[x_axis]) for r in mine]), np.array([float(r[y_axis]) for r in mine])
-        cx, cy = _bins(xs), _bins(ys)
+        cx, cy = (_bins(v, None if drawn is None else a in drawn) for v, a in ((xs, x_axis), (ys, y_axis)))
         ix, iy = _bin_of(xs, cx), _bin_of(ys, cy)
         total, ok = np.zeros((len(cy), len(cx))), np.zeros((len(cy), len(cx)))
         for i, j, r in zip(iy, ix, mine):
@@ -302,12 +316,12 @@ def _edges(centres: np.ndarray) -> np.ndarray:
     return np.concatenate([[2 * centres[0] - mid[0]], mid, [2 * centres[-1] - mid[-1]]])
 
 
-def _success_curve(rows: list[dict], axis: str, path: Path) -> Path | None:
+def _success_curve(rows: list[dict], axis: str, path: Path, drawn: bool | None) -> Path | None:
     plt = _plt()
     fig, ax = plt.subplots(figsize=(7, 3.6))
     drawn = False
     for who in sorted({_who(r) for r in rows}):
-        profile = success_by_value([r for r in rows if _who(r) == who], axis)
+        profile = success_by_value([r for r in rows if _who(r) == who], axis, drawn)
         if len(profile) >= 2:
             ax.plot([p[0] for p in profile], [p[2] / p[1] for p in profile], "o-", markersize=3, label=who)
             drawn = True

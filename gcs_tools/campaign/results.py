@@ -63,7 +63,8 @@ def inputs(case: Case) -> dict:
            "wind_m_s": round(math.hypot(mean[0], mean[1]), 6),
            "mass_scale": float(world.get("mass_scale", 1.0)),
            "inertia_scale": float(world.get("inertia_scale", [1.0])[0]), "seed": int(data.get("seed", 0))}
-    return {**row, **{k: v for k, v in case.values.items() if k != "scenario"}}
+    return {**{k: v for k, v in case.values.items() if k != "scenario"}, **row}  # what the case is wins over
+    # what an axis asked (a stuck angle means nothing for a motor fault: its column is empty there)
 
 
 def outcome_columns(result: dict, success: Success) -> dict:
@@ -195,9 +196,16 @@ def write_table(rows: list[dict], path: Path) -> None:
     for row in rows:
         columns += [k for k in row if k not in columns]
     table = pa.Table.from_pylist([{c: row.get(c) for c in columns} for row in rows])
-    tmp = Path(path).with_suffix(".parquet.tmp")
-    pq.write_table(table, tmp)
-    os.replace(tmp, path)  # a reader never sees half a table
+    import tempfile
+
+    fd, tmp = tempfile.mkstemp(dir=Path(path).parent, prefix=".results-", suffix=".tmp")
+    os.close(fd)
+    try:
+        pq.write_table(table, tmp)
+        os.replace(tmp, path)  # a reader never sees half a table
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
 
 
 def read_table(path: Path) -> list[dict]:

@@ -33,18 +33,55 @@ class CampaignRunError(ValueError):
     """A campaign that cannot start: the directory holds another one, an unknown backend, no Ray."""
 
 
-def _ignore_sigint() -> None:
-    """Workers leave Ctrl-C to the driver, which stops them: a case is never recorded as interrupted."""
+def _worker_signals() -> None:
+    """Workers leave Ctrl-C to the driver, which stops them with SIGTERM, whose default (not the CLI's
+    handler, inherited by fork) ends them at once: a case is never recorded as interrupted."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
+_LOCKS: dict = {}  # directory -> the open lock file, held while this process runs its campaign
+
+
+def _lock(out_dir: Path) -> None:
+    """One runner per directory: a second `campaign run` on it is refused while the first runs."""
+    import fcntl
+
+    key = str(out_dir.resolve())
+    if key in _LOCKS:
+        return
+    handle = open(out_dir / ".lock", "w")
+    try:
+        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        handle.close()
+        raise CampaignRunError(f"{out_dir} is in use by another `tri-gcs campaign run`; wait for it or stop it") from None
+    _LOCKS[key] = handle
+
+
+def _unlock(out_dir: Path) -> None:
+    handle = _LOCKS.pop(str(out_dir.resolve()), None)
+    if handle is not None:
+        handle.close()
 
 
 def open_directory(campaign: Campaign, out_dir: Path, restart: bool = False) -> Journal:
     """The campaign's directory: new, or the same campaign's to resume; another campaign's is refused."""
     out_dir.mkdir(parents=True, exist_ok=True)
+    _lock(out_dir)
+    try:
+        return _prepare(campaign, out_dir, restart)
+    except BaseException:
+        _unlock(out_dir)
+        raise
+
+
+def _prepare(campaign: Campaign, out_dir: Path, restart: bool) -> Journal:
     meta_path = out_dir / META
     meta = {"name": campaign.name, "file": str(campaign.path), "digest": campaign.digest, "cases": len(campaign.cases),
             "seed": campaign.seed, "description": campaign.description, "axes": campaign.axes,
-            "heatmap": list(campaign.heatmap) if campaign.heatmap else None, "success": asdict(campaign.success)}
+            "heatmap": list(campaign.heatmap) if campaign.heatmap else None, "drawn_axes": campaign.drawn_axes,
+            "success": asdict(campaign.success)}
     if meta_path.is_file() and not restart:
         old = json.loads(meta_path.read_text())
         if old.get("digest") != campaign.digest:
@@ -79,8 +116,11 @@ def run_campaign(campaign: Campaign, out_dir: str | Path, workers: int | None = 
         journal.append(clean({**inputs(case), **row}))
         bar(row)
         if time.monotonic() - last_table[0] > TABLE_EVERY_S:  # a report can be built while it runs
-            write_table(journal.sorted_rows(), out_dir / TABLE)
             last_table[0] = time.monotonic()
+            try:
+                write_table(journal.sorted_rows(), out_dir / TABLE)
+            except OSError:  # the journal is the record; the table is written again at the end
+                pass
 
     started = time.perf_counter()
     interrupted = False
@@ -94,6 +134,7 @@ def run_campaign(campaign: Campaign, out_dir: str | Path, workers: int | None = 
     finally:
         journal.close()
         bar.close()
+        _unlock(out_dir)
     wall = time.perf_counter() - started
     rows = Journal(out_dir / JOURNAL).sorted_rows()  # the file is the truth (a Ctrl-C may land mid-append)
     if rows:
@@ -176,7 +217,7 @@ def _pool_pass(queue: deque, campaign: Campaign, workers: int, record, case_runn
     without a row (or hands each to `on_break`)."""
     args = (campaign.case_timeout_s, campaign.success)
     suspects: list[Case] = []
-    pool = ProcessPoolExecutor(max_workers=workers, initializer=_ignore_sigint)
+    pool = ProcessPoolExecutor(max_workers=workers, initializer=_worker_signals)
     inflight: dict = {}
     try:
         while queue or inflight:
@@ -238,7 +279,9 @@ def _run_ray(pending: list[Case], campaign: Campaign, workers: int, address: str
                 case = inflight.pop(ref)
                 try:
                     row = ray.get(ref)
-                except ray.exceptions.RayError as exc:  # the worker died under it (a case's own error is its row)
+                except ray.exceptions.RayTaskError as exc:  # the runner raised (as the local pool's "error")
+                    row = failed_row("error", str(exc).splitlines()[0])
+                except ray.exceptions.RayError as exc:  # the worker died under it
                     row = failed_row("crashed", f"{type(exc).__name__}: {str(exc).splitlines()[0]}")
                 record(case, row)
     except KeyboardInterrupt:

@@ -94,11 +94,18 @@ def test_apply_case_wind_mismatch_and_params():
     ("[grid]\nfault_time_s = [10.0]\n[random]\nfault_time_s = {uniform = [5, 10]}\n", "in both [grid] and [random]"),
     ("[grid]\n\"params.NO_SUCH\" = [1.0]\n", "NO_SUCH"),
     ("[grid]\nfault_time_s = [90.0]\n", "case 0 (fault_time_s = 90.0, ftc): |fault_time_s = 90 s is not inside the run"),
-    ("[report]\nheatmap = [\"stuck_angle_deg\", \"wind_m_s\"]\n", "heatmap: 'stuck_angle_deg' is not an axis"),
+    ("[report]\nheatmap = [\"stuck_angle_deg\", \"wind_m_s\"]\n", "heatmap: 'stuck_angle_deg' is not a numeric axis"),
     ("[success]\nlanding_m = -1\n", "[success] landing_m: must be positive"),
+    ("[grid]\n\"params.SIM_WIND_N\" = [1.0]\n", "params.SIM_WIND_N: simulator parameters are not applied"),
+    ("[grid]\nstuck_angle_deg = {from = true, to = 2.0, step = 1.0}\n", "from has the wrong type"),
+    ("[grid]\nseed = {from = 0, to = 2, step = 0.5}\n", "step has the wrong type"),
+    ("[random]\nseed = {integers = [1.5, 3]}\n", "integers needs two integers"),
+    ("[grid]\nfault_kind = [\"none\"]\nstuck_angle_deg = [1.0]\n[report]\nheatmap = [\"fault_kind\", "
+     "\"stuck_angle_deg\"]\n", "'fault_kind' is not a numeric axis"),
+    ("description = 5\n", "description has the wrong type"),
 ])
 def test_bad_campaign_files_name_the_key(tmp_path, extra, message):
-    text = BASE + extra if not extra.startswith("colour") else extra + BASE
+    text = extra + BASE if extra.startswith(("colour", "description")) else BASE + extra
     with pytest.raises(CampaignError) as err:
         campaign(text, tmp_path)
     for fragment in message.split("|"):
@@ -138,3 +145,19 @@ def test_shipped_stuck_servo_campaign_covers_the_issue():
     assert min(winds) < 1.0 and max(winds) > 7.0
     scales = [x.data["world"].get("inertia_scale", [1.0])[0] for x in c.cases]
     assert min(scales) < 0.85 and max(scales) > 1.15
+
+
+def test_group_name_must_be_text(tmp_path):
+    with pytest.raises(CampaignError, match="group 1: name has the wrong type"):
+        campaign('[[groups]]\nname = 1\nscenario = "paper_table1"\n', tmp_path)
+
+
+def test_inputs_show_what_the_case_is_not_what_an_axis_asked(tmp_path):
+    from gcs_tools.campaign.results import inputs
+
+    c = campaign(BASE + '[grid]\nfault_kind = ["motor_loss", "none"]\nstuck_angle_deg = [5.0]\n', tmp_path)
+    rows = {inputs(x)["fault_kind"]: inputs(x) for x in c.cases}
+    assert rows["motor_loss"]["stuck_angle_deg"] is None and rows["motor_loss"]["fault_time_s"] == 30.0
+    assert rows["none"]["stuck_angle_deg"] is None and rows["none"]["fault_time_s"] is None
+    assert c.drawn_axes == [] and campaign(BASE + "[random]\nmass_scale = {uniform = [1, 2]}\n".replace(
+        "mass_scale", "inertia_scale"), tmp_path).drawn_axes == ["inertia_scale"]

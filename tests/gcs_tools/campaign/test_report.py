@@ -68,3 +68,25 @@ def test_report_is_rebuilt_from_the_table(tmp_path):
     missing = subprocess.run([sys.executable, "-m", "gcs_tools.cli", "campaign", "report", str(tmp_path / "none")],
                              capture_output=True, text=True, timeout=120)
     assert missing.returncode == 2 and "results.parquet not found" in missing.stderr
+
+
+def test_a_run_that_goes_nan_is_lost_not_survived():
+    import numpy as np
+
+    from gcs_tools.campaign.plan import Success
+    from gcs_tools.campaign.results import outcome_columns
+    from gcs_tools.report import RunData, run_results
+
+    t = np.arange(0.0, 20.0, 0.01)
+    eta = np.zeros((len(t), 3))
+    eta[t >= 12.0] = np.nan  # the plant's state went NaN after the fault
+    run = RunData("ftc", t, eta, np.zeros_like(eta), "truth", {}, 10.0, -2.5)
+    _, results = run_results([run], 10.0)
+    row = outcome_columns(results["ftc"], Success())
+    assert row["diverged"] and row["diverged_at_s"] == 12.0 and not row["survived"]
+
+
+def test_failed_cases_are_not_counted_as_controller_failures():
+    rows = [{"index": i, "controller": "A", "plant": "ideal", "stuck_angle_deg": float(i % 2), "survived": i % 2 == 0,
+             "status": "ok" if i < 4 else "timeout"} for i in range(8)]
+    assert success_by_value(rows, "stuck_angle_deg") == [(0.0, 2, 2), (1.0, 2, 0)]  # the time-outs left out

@@ -171,3 +171,19 @@ stuck_angle_deg = [-5.0]
         assert eq["udp"][metric] is not None and eq["diff"][metric] < 0.2, eq
     assert (out / "equivalence" / "case_00000" / "ftc.mcap").is_file()
     assert "agreed in **1 of 1**" in (out / "report.md").read_text()
+
+
+def test_a_directory_in_use_is_refused(tmp_path):
+    from gcs_tools.campaign.runner import _lock, _unlock
+
+    out = tmp_path / "busy"
+    proc = cli("run", SMALL, "--out", out, "--workers", "1")
+    try:
+        wait_for_rows(out / JOURNAL, 1, proc)
+        with pytest.raises(CampaignRunError, match="in use by another"):
+            _lock(out)
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+    _lock(out)  # free again once its runner is gone
+    _unlock(out)
