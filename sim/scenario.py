@@ -587,23 +587,36 @@ def shipped_scenarios() -> list[str]:
                   if p.name.endswith(".toml") and not p.name.startswith(CAMPAIGN_PREFIX))
 
 
-def load_scenario(path: str | Path) -> Scenario:
-    """A scenario file, or the name of a shipped one (`paper_table1`), which every install has."""
+def shipped_or_given(path: str | Path) -> Path:
+    """`path`, or, when it is a bare name with no such file, the shipped file of that name (every install
+    has `scenarios/*.toml` as the package tri_ftc_scenarios)."""
     path = Path(path)
     if not path.is_file() and path.suffix != ".toml" and len(path.parts) == 1:
         from importlib import resources
 
         shipped = resources.files("tri_ftc_scenarios").joinpath(f"{path.name}.toml")
-        if not shipped.is_file():
-            raise ScenarioError(f"no scenario file '{path}' and no shipped scenario of that name "
-                                f"(shipped: {', '.join(shipped_scenarios())})")
-        path = Path(str(shipped))
+        if shipped.is_file():
+            return Path(str(shipped))
+    return path
+
+
+def read_toml(path: Path, error: type[ValueError], what: str) -> dict:
+    """A TOML file's table; a missing file or a syntax error is `error`, with the path."""
     if not path.is_file():
-        raise ScenarioError(f"scenario file not found: {path}")
+        raise error(f"{what} file not found: {path}")
     try:
-        data = tomllib.loads(path.read_text())
+        return tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{path}: {exc}") from None
-    sc = scenario_from_dict(data, str(path))
+        raise error(f"{path}: {exc}") from None
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """A scenario file, or the name of a shipped one (`paper_table1`), which every install has."""
+    given = Path(path)
+    path = shipped_or_given(given)
+    if not path.is_file() and given.suffix != ".toml" and len(given.parts) == 1:
+        raise ScenarioError(f"no scenario file '{given}' and no shipped scenario of that name "
+                            f"(shipped: {', '.join(shipped_scenarios())})")
+    sc = scenario_from_dict(read_toml(path, ScenarioError, "scenario"), str(path))
     sc.path = path
     return sc

@@ -54,7 +54,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sim.scenario import Scenario, ScenarioError, load_scenario, scenario_from_dict
+from sim.scenario import Scenario, ScenarioError, load_scenario, read_toml, scenario_from_dict, shipped_or_given
 
 
 class CampaignError(ValueError):
@@ -142,19 +142,8 @@ def case_seed(campaign_seed: int, *draw: int) -> int:
 
 def load_campaign(path: str | Path) -> Campaign:
     """A campaign file, or the name of a shipped one; every case is built and checked here."""
-    path = Path(path)
-    if not path.is_file() and path.suffix != ".toml" and len(path.parts) == 1:
-        from importlib import resources
-
-        shipped = resources.files("tri_ftc_scenarios").joinpath(f"{path.name}.toml")
-        if shipped.is_file():
-            path = Path(str(shipped))
-    if not path.is_file():
-        raise CampaignError(f"campaign file not found: {path}")
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise CampaignError(f"{path}: {exc}") from None
+    path = shipped_or_given(path)
+    data = read_toml(path, CampaignError, "campaign")
     return campaign_from_dict(data, path)
 
 

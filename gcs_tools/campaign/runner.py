@@ -38,6 +38,8 @@ def _worker_signals() -> None:
     handler, inherited by fork) ends them at once: a case is never recorded as interrupted."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    for handle in _LOCKS.values():  # the directory's lock is the driver's alone: a worker left behind by a
+        handle.close()  # killed driver must not keep a resume out
 
 
 _LOCKS: dict = {}  # directory -> the open lock file, held while this process runs its campaign
@@ -207,9 +209,9 @@ def _run_local(pending: list[Case], campaign: Campaign, workers: int, record, ca
         for case in suspects:  # the pool broke under these: each alone finds the one that breaks it
             rows = {}
             _pool_pass(deque([case]), campaign, 1, lambda c, r: rows.__setitem__(c.index, r), case_runner,
-                       on_break=lambda c: rows.__setitem__(c.index, failed_row(
-                           "crashed", "the worker process died while flying this case, also when flown alone")))
-            record(case, rows[case.index])
+                       on_break=lambda c: None)
+            record(case, rows.get(case.index) or failed_row(
+                "crashed", "the worker process died while flying this case, also when flown alone"))
 
 
 def _pool_pass(queue: deque, campaign: Campaign, workers: int, record, case_runner, on_break=None) -> list[Case]:
@@ -217,13 +219,23 @@ def _pool_pass(queue: deque, campaign: Campaign, workers: int, record, case_runn
     without a row (or hands each to `on_break`)."""
     args = (campaign.case_timeout_s, campaign.success)
     suspects: list[Case] = []
+    broken = False
     pool = ProcessPoolExecutor(max_workers=workers, initializer=_worker_signals)
     inflight: dict = {}
     try:
         while queue or inflight:
             while queue and len(inflight) < 2 * workers:
                 case = queue.popleft()
-                inflight[pool.submit(case_runner, case, *args)] = case
+                try:
+                    inflight[pool.submit(case_runner, case, *args)] = case
+                except BrokenProcessPool:  # a worker died before its future said so: this case never ran
+                    queue.appendleft(case)
+                    broken = True
+                    break
+            if broken:
+                suspects += inflight.values()
+                inflight.clear()
+                break
             done, _ = wait(inflight, return_when=FIRST_COMPLETED)
             for future in done:
                 case = inflight.pop(future)
