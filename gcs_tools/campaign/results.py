@@ -28,18 +28,23 @@ AXIS_NAMES = ("roll", "pitch", "yaw")
 TIMING_COLUMNS = ("wall_time_s", "sim_speed_x")
 
 
-class CaseTimeout(Exception):
-    pass
+class CaseTimeout(BaseException):
+    """Not an Exception: no `except Exception` on the way may swallow it."""
+
+
+TIMEOUT_REPEAT_S = 0.5  # the alarm fires again this often until the case has stopped
 
 
 @contextmanager
 def time_limit(seconds: float):
-    """SIGALRM after `seconds` of wall time raises CaseTimeout in this (the worker's main) thread."""
+    """SIGALRM after `seconds` of wall time raises CaseTimeout in this (the worker's main) thread, and
+    again every TIMEOUT_REPEAT_S: a handler that runs where Python ignores exceptions (a __del__ during
+    garbage collection) cannot let the case run on."""
     def expire(*_):
         raise CaseTimeout(f"timed out after {seconds:g} s of wall time")
 
     previous = signal.signal(signal.SIGALRM, expire)
-    signal.setitimer(signal.ITIMER_REAL, seconds)
+    signal.setitimer(signal.ITIMER_REAL, seconds, TIMEOUT_REPEAT_S)
     try:
         yield
     finally:
