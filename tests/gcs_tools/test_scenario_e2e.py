@@ -67,7 +67,11 @@ def test_inprocess_run_agrees_with_the_sitl_run(paper_report, tmp_path):
     for key in ("max_abs_deg", "rms_deg"):
         assert local["runs"]["ftc"]["post_fault"][key] == pytest.approx(sitl["runs"]["ftc"]["post_fault"][key],
                                                                         abs=0.02)
-    assert local["runs"]["smc"]["diverged_at_s"] == pytest.approx(sitl["runs"]["smc"]["diverged_at_s"], abs=0.05)
+    # the SMC's loss, counted from the injection each run had (over MAVLink it lands a few sim-ms late,
+    # more the faster the lockstep runs)
+    after = {name: r["runs"]["smc"]["diverged_at_s"] - r["runs"]["smc"]["fault_detected_at_s"]
+             for name, r in (("in-process", local), ("sitl", sitl))}
+    assert after["in-process"] == pytest.approx(after["sitl"], abs=0.05), after
 
 
 @pytest.mark.parametrize("kwargs,message", [
