@@ -14,7 +14,7 @@ import signal
 import sys
 import time
 from dataclasses import asdict, replace
-from collections import deque
+from collections import Counter, deque
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
@@ -105,6 +105,15 @@ def run_campaign(campaign: Campaign, out_dir: str | Path, workers: int | None = 
         raise CampaignRunError(f"backend must be one of {', '.join(BACKENDS)}, got '{backend}'")
     out_dir = Path(out_dir)
     journal = open_directory(campaign, out_dir, restart)
+    try:
+        return _run_locked(campaign, out_dir, journal, workers, backend, address, log, progress, case_runner,
+                           equivalence, report)
+    finally:
+        _unlock(out_dir)  # held until the equivalence sample and the report are written too
+
+
+def _run_locked(campaign: Campaign, out_dir: Path, journal: Journal, workers, backend, address, log, progress,
+                case_runner, equivalence, report) -> dict:
     pending = [c for c in campaign.cases if c.index not in journal.rows]
     workers = max(1, workers or os.cpu_count() or 1)
     done_before = len(journal.rows)
@@ -136,14 +145,13 @@ def run_campaign(campaign: Campaign, out_dir: str | Path, workers: int | None = 
     finally:
         journal.close()
         bar.close()
-        _unlock(out_dir)
     wall = time.perf_counter() - started
     rows = Journal(out_dir / JOURNAL).sorted_rows()  # the file is the truth (a Ctrl-C may land mid-append)
     if rows:
         write_table(rows, out_dir / TABLE)
     flown = len(rows) - done_before
     summary = {"cases": len(campaign.cases), "done": len(rows), "flown_now": flown, "wall_s": round(wall, 2),
-               "interrupted": interrupted, "statuses": _count(rows, "status"),
+               "interrupted": interrupted, "statuses": dict(Counter(r.get("status") for r in rows)),
                "survived": sum(bool(r.get("survived")) for r in rows)}
     if interrupted:
         log(f"[{campaign.name}] stopped: {len(rows)} of {len(campaign.cases)} cases done and kept in {out_dir / JOURNAL};"
@@ -166,13 +174,6 @@ def run_campaign(campaign: Campaign, out_dir: str | Path, workers: int | None = 
         build_campaign_report(out_dir)
         log(f"[{campaign.name}] report: {out_dir / 'report.md'}")
     return summary
-
-
-def _count(rows: list[dict], key: str) -> dict:
-    counts: dict = {}
-    for r in rows:
-        counts[r.get(key)] = counts.get(r.get(key), 0) + 1
-    return counts
 
 
 def _progress(total: int, initial: int, enabled: bool | None):
@@ -208,22 +209,21 @@ def _run_local(pending: list[Case], campaign: Campaign, workers: int, record, ca
         suspects = _pool_pass(queue, campaign, workers, record, case_runner)
         for case in suspects:  # the pool broke under these: each alone finds the one that breaks it
             rows = {}
-            _pool_pass(deque([case]), campaign, 1, lambda c, r: rows.__setitem__(c.index, r), case_runner,
-                       on_break=lambda c: None)
+            _pool_pass(deque([case]), campaign, 1, lambda c, r: rows.__setitem__(c.index, r), case_runner)
             record(case, rows.get(case.index) or failed_row(
                 "crashed", "the worker process died while flying this case, also when flown alone"))
 
 
-def _pool_pass(queue: deque, campaign: Campaign, workers: int, record, case_runner, on_break=None) -> list[Case]:
-    """Fly cases from the queue until it is empty or the pool breaks; returns the cases a break left
-    without a row (or hands each to `on_break`)."""
+def _pool_pass(queue: deque, campaign: Campaign, workers: int, record, case_runner) -> list[Case]:
+    """Fly cases from the queue until it is empty or the pool breaks; returns the cases in flight when it
+    broke (left without a row; those not yet submitted stay in the queue)."""
     args = (campaign.case_timeout_s, campaign.success)
     suspects: list[Case] = []
     broken = False
     pool = ProcessPoolExecutor(max_workers=workers, initializer=_worker_signals)
     inflight: dict = {}
     try:
-        while queue or inflight:
+        while (queue or inflight) and not broken:
             while queue and len(inflight) < 2 * workers:
                 case = queue.popleft()
                 try:
@@ -233,8 +233,6 @@ def _pool_pass(queue: deque, campaign: Campaign, workers: int, record, case_runn
                     broken = True
                     break
             if broken:
-                suspects += inflight.values()
-                inflight.clear()
                 break
             done, _ = wait(inflight, return_when=FIRST_COMPLETED)
             for future in done:
@@ -243,24 +241,17 @@ def _pool_pass(queue: deque, campaign: Campaign, workers: int, record, case_runn
                     row = future.result()
                 except BrokenProcessPool:
                     suspects.append(case)
+                    broken = True
                     continue
                 except Exception as exc:  # a runner that raised (run_case itself turns errors into rows)
                     row = failed_row("error", f"{type(exc).__name__}: {exc}")
                 record(case, row)
-            if suspects:
-                suspects += inflight.values()
-                inflight.clear()
-                break
     except KeyboardInterrupt:
         _terminate(pool)
         raise
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
-    if on_break is not None:
-        for case in suspects:
-            on_break(case)
-        return []
-    return suspects
+    return suspects + list(inflight.values())
 
 
 def _terminate(pool: ProcessPoolExecutor) -> None:
