@@ -172,6 +172,11 @@ def plan_from_items(items: list[MissionItem], home: GeoPoint) -> FlightPlan:
                       items[-1].seq if items else -1, holds)
 
 
+def scenario_plan(sc) -> FlightPlan | None:
+    """The plan a flight scenario's errors are measured against (None for an attitude experiment)."""
+    return plan_from_items(sc.mission_items(), sc.world_config().home) if sc.has_mission else None
+
+
 def distance_to_polyline(points_ne: np.ndarray, polyline_ned: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Per point: the horizontal distance to the nearest segment of the polyline, and the polyline's down
     position at that nearest point (interpolated along the segment)."""

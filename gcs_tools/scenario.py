@@ -34,7 +34,7 @@ from . import inject
 from .connection import GcsClient, GcsError, mav
 from .flight import fly_mission, fly_mission_inprocess
 from .log import TelemetryLogger
-from .report import RunData, build_report, plan_from_items, report_runs
+from .report import RunData, build_report, report_runs, scenario_plan
 
 # 100 Hz per stream: at 5x real time the logger then parses ~5000 messages per wall second, which one
 # core keeps up with while the sim and the autopilot share the other (2-core CI machine).
@@ -294,7 +294,7 @@ def run_scenario(path: str | Path, out_dir: str | Path, controllers: list[str] |
 def _report_case(sc: Scenario, out_dir: Path, controllers: list[str], log, title: str, inprocess: bool,
                  tag: str = "", flown: dict | None = None) -> dict:
     """`flown`: in-process results already computed (controller -> (RunData, speed)), e.g. by a pool."""
-    plan = plan_from_items(sc.mission_items(), sc.world_config().home) if sc.has_mission else None
+    plan = scenario_plan(sc)
     if inprocess:
         flown = flown or {c: fly_inprocess(sc, c) for c in controllers}
         for controller, (_, speed) in flown.items():

@@ -591,13 +591,18 @@ def shipped_or_given(path: str | Path) -> Path:
     """`path`, or, when it is a bare name with no such file, the shipped file of that name (every install
     has `scenarios/*.toml` as the package tri_ftc_scenarios)."""
     path = Path(path)
-    if not path.is_file() and path.suffix != ".toml" and len(path.parts) == 1:
+    if _bare_name(path):
         from importlib import resources
 
         shipped = resources.files("tri_ftc_scenarios").joinpath(f"{path.name}.toml")
         if shipped.is_file():
             return Path(str(shipped))
     return path
+
+
+def _bare_name(path: Path) -> bool:
+    """A name like `paper_table1`: no such file, no .toml suffix, no folder."""
+    return not path.is_file() and path.suffix != ".toml" and len(path.parts) == 1
 
 
 def read_toml(path: Path, error: type[ValueError], what: str) -> dict:
@@ -614,7 +619,7 @@ def load_scenario(path: str | Path) -> Scenario:
     """A scenario file, or the name of a shipped one (`paper_table1`), which every install has."""
     given = Path(path)
     path = shipped_or_given(given)
-    if not path.is_file() and given.suffix != ".toml" and len(given.parts) == 1:
+    if path == given and _bare_name(given):  # a name, and nothing shipped by it
         raise ScenarioError(f"no scenario file '{given}' and no shipped scenario of that name "
                             f"(shipped: {', '.join(shipped_scenarios())})")
     sc = scenario_from_dict(read_toml(path, ScenarioError, "scenario"), str(path))

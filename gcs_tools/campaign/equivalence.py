@@ -11,7 +11,7 @@ import time
 from pathlib import Path
 
 from .plan import Case, Success
-from .results import EQUIVALENCE_JOURNAL, EQUIVALENCE_TABLE, Journal, clean, inputs, outcome_columns, write_table
+from .results import EQUIVALENCE_JOURNAL, EQUIVALENCE_TABLE, Journal, clean, inputs, judged, write_table
 
 
 def _self_contained(case: Case) -> dict:
@@ -29,7 +29,7 @@ def fly_udp(case: Case, out_dir: Path, success: Success) -> dict:
     """One case over UDP between processes; the row's metrics come from its MCAP log."""
     import tomli_w
 
-    from gcs_tools.report import load_run, plan_from_items, run_results
+    from gcs_tools.report import load_run, scenario_plan
     from gcs_tools.scenario import _run_controllers
     from sim.scenario import load_scenario
 
@@ -42,10 +42,9 @@ def fly_udp(case: Case, out_dir: Path, success: Success) -> dict:
     try:
         sc = load_scenario(path)
         logs, speeds, items_reached = _run_controllers(sc, folder, [case.controller], log=lambda *_: None)
-        plan = plan_from_items(sc.mission_items(), sc.world_config().home) if sc.has_mission else None
+        plan = scenario_plan(sc)
         run = load_run(logs[case.controller], case.controller, plan, items_reached.get(case.controller))
-        _, results = run_results([run], sc.fault_time_s, sc.pre_fault_from_s, plan, success.attitude_deg)
-        row.update(outcome_columns(results[case.controller], success))
+        row.update(judged(run, sc, plan, success))
         row["sim_speed_x"] = round(speeds[0], 2)
     except Exception as exc:  # a failed SITL run is a row too: the report says so
         row.update(status="error", error=f"{type(exc).__name__}: {exc}", survived=False)

@@ -60,6 +60,12 @@ def flown(rows: list[dict]) -> list[dict]:
     return [r for r in rows if r.get("status", "ok") == "ok"]
 
 
+def roll_pitch_max(row: dict) -> float | None:
+    """The larger of a case's post-fault max |roll| and |pitch| error (None when it has neither)."""
+    values = [v for v in (row.get("post_max_roll_deg"), row.get("post_max_pitch_deg")) if v is not None]
+    return max(values) if values else None
+
+
 def success_by_value(rows: list[dict], axis: str, drawn: bool | None = None) -> list[tuple[float, int, int]]:
     """(value or bin centre, cases, survived) along one axis, over every other axis, of the flown cases."""
     rows = [r for r in flown(rows) if r.get(axis) is not None]
@@ -102,10 +108,8 @@ def summarise(rows: list[dict], axes: list[str], drawn_axes: list[str] | None = 
     out = {}
     for who in sorted({_who(r) for r in rows}):
         mine = [r for r in rows if _who(r) == who]
-        ok = [r for r in mine if r["status"] == "ok"]
-        tilt = [max(v for v in (r.get("post_max_roll_deg"), r.get("post_max_pitch_deg")) if v is not None)
-                if any(r.get(k) is not None for k in ("post_max_roll_deg", "post_max_pitch_deg")) else None
-                for r in ok]
+        ok = flown(mine)
+        tilt = [roll_pitch_max(r) for r in ok]
         entry = {"cases": len(mine), "survived": sum(bool(r["survived"]) for r in mine),
                  "diverged": sum(bool(r.get("diverged")) for r in ok),
                  "not_flown": {s: sum(r["status"] == s for r in mine) for s in ("error", "timeout", "crashed")},
@@ -343,20 +347,16 @@ def _cdfs(rows: list[dict], out_dir: Path) -> list[Path]:
     """Empirical CDFs per controller/plant: post-fault max roll/pitch error; for flights, horizontal error."""
     out = []
     for name, key, label, flights in (
-            ("cdf_attitude.png", None, "post-fault max |roll|, |pitch| error (deg, until divergence)", False),
-            ("cdf_horizontal.png", "horizontal_error_max_after_fault_m", "after-fault max horizontal error (m)",
-             True)):
+            ("cdf_attitude.png", roll_pitch_max, "post-fault max |roll|, |pitch| error (deg, until divergence)",
+             False),
+            ("cdf_horizontal.png", lambda r: r.get("horizontal_error_max_after_fault_m"),
+             "after-fault max horizontal error (m)", True)):
         plt = _plt()
         fig, ax = plt.subplots(figsize=(7, 3.6))
         drawn = False
         for who in sorted({_who(r) for r in rows}):
-            mine = [r for r in rows if _who(r) == who and r["status"] == "ok" and (not flights or r.get("flight"))]
-            if key is None:
-                values = [max(v for v in (r.get("post_max_roll_deg"), r.get("post_max_pitch_deg")) if v is not None)
-                          for r in mine if any(r.get(k) is not None for k in ("post_max_roll_deg",
-                                                                                 "post_max_pitch_deg"))]
-            else:
-                values = [r[key] for r in mine if r.get(key) is not None]
+            mine = [r for r in flown(rows) if _who(r) == who and (not flights or r.get("flight"))]
+            values = [v for v in map(key, mine) if v is not None]
             if values:
                 v = np.sort(values)
                 ax.step(v, np.arange(1, len(v) + 1) / len(v), where="post", label=f"{who}, {len(v)} cases")

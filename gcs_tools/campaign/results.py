@@ -68,8 +68,8 @@ def inputs(case: Case) -> dict:
            "wind_m_s": round(math.hypot(mean[0], mean[1]), 6),
            "mass_scale": float(world.get("mass_scale", 1.0)),
            "inertia_scale": float(world.get("inertia_scale", [1.0])[0]), "seed": int(data.get("seed", 0))}
-    return {**{k: v for k, v in case.values.items() if k != "scenario"}, **row}  # what the case is wins over
-    # what an axis asked (a stuck angle means nothing for a motor fault: its column is empty there)
+    # what the case is wins over what an axis asked (a stuck angle means nothing for a motor fault)
+    return {**{k: v for k, v in case.values.items() if k != "scenario"}, **row}
 
 
 def outcome_columns(result: dict, success: Success) -> dict:
@@ -113,10 +113,18 @@ def survived(row: dict, success: Success) -> bool:
                 and (horizontal is None or horizontal <= success.horizontal_m))
 
 
+def judged(run, sc, plan, success: Success) -> dict:
+    """A flown run's columns: the report's own metrics for the scenario, then the verdict."""
+    from gcs_tools.report import run_results
+
+    _, results = run_results([run], sc.fault_time_s, sc.pre_fault_from_s, plan, success.attitude_deg)
+    return outcome_columns(results[run.name], success)
+
+
 def run_case(case: Case, timeout_s: float, success: Success) -> dict:
     """Fly one case in-process and return its row. Never raises for the case's own failure: an error or
     a time-out is the row's status, with its message, so the campaign goes on."""
-    from gcs_tools.report import plan_from_items, run_results
+    from gcs_tools.report import scenario_plan
     from gcs_tools.scenario import fly_inprocess
 
     started = time.perf_counter()
@@ -125,9 +133,7 @@ def run_case(case: Case, timeout_s: float, success: Success) -> dict:
         with time_limit(timeout_s):
             sc = case.scenario()
             run, speed = fly_inprocess(sc, case.controller)
-            plan = plan_from_items(sc.mission_items(), sc.world_config().home) if sc.has_mission else None
-            _, results = run_results([run], sc.fault_time_s, sc.pre_fault_from_s, plan, success.attitude_deg)
-        row.update(outcome_columns(results[case.controller], success))
+            row.update(judged(run, sc, scenario_plan(sc), success))
         row["sim_time_s"] = round(float(run.t_s[-1]), 3) if len(run.t_s) else 0.0
         row["sim_speed_x"] = round(speed, 2)
     except CaseTimeout as exc:
