@@ -41,25 +41,26 @@ def closed_loop(world: World, controller, setpoint: Callable[[float], AttitudeSe
     """Run `controller` on `world` for `duration_s`; stops early when an angle error leaves ±diverge_deg."""
     dt = world.config.dt_s
     n = int(round(duration_s / dt))
-    rows = np.zeros((n, 17))
+    rows = []
     diverged = None
     limit = math.radians(diverge_deg)
-    k = 0
+    check = math.isfinite(limit)
     sp = setpoint(world.t_s)
-    for k in range(n):
-        eta, omega = measure(world) if measure else (world.eta(), world.omega())
+    true_eta = world.eta()
+    for _ in range(n):
+        eta, omega = measure(world) if measure else (true_eta, world.omega())
         out = controller.step(eta, omega, sp, dt)
         world.step(out.forces_n, out.tilt_cmd_rad)
         true_eta = world.eta()
         sp = setpoint(world.t_s)  # recorded beside the state it is compared with, and the next step's
         eta_d = sp.eta_rad
-        rows[k] = (world.t_s, *true_eta, *eta_d, *out.forces_n, out.tilt_cmd_rad, world.servo_rad, *out.lambda_hat,
-                   *out.sliding)
-        if (abs(wrap_pi(true_eta[0] - eta_d[0])) > limit or abs(wrap_pi(true_eta[1] - eta_d[1])) > limit
-                or abs(wrap_pi(true_eta[2] - eta_d[2])) > limit):
+        rows.append((world.t_s, *true_eta, *eta_d, *out.forces_n, out.tilt_cmd_rad, world.servo_rad, *out.lambda_hat,
+                     *out.sliding))
+        if check and (abs(wrap_pi(true_eta[0] - eta_d[0])) > limit or abs(wrap_pi(true_eta[1] - eta_d[1])) > limit
+                      or abs(wrap_pi(true_eta[2] - eta_d[2])) > limit):
             diverged = world.t_s
             break
-    rows = rows[: k + 1]
+    rows = np.array(rows, dtype=np.float64).reshape(-1, 17)
     deg = np.degrees
     return Trace(rows[:, 0], deg(rows[:, 1:4]), deg(rows[:, 4:7]), rows[:, 7:10], deg(rows[:, 10]),
                  deg(rows[:, 11]), rows[:, 12:14], rows[:, 14:17], diverged)

@@ -18,6 +18,7 @@ import math
 import numpy as np
 from numba import njit
 
+from .live import LiveArgs
 from .model import Vec3
 from .profiles import Airframe
 
@@ -63,23 +64,17 @@ class WlsAllocator:
     def __init__(self, af: Airframe, weights: list[float]):
         self.af = af
         self.weights = weights
-        self._geometry = None
-        self._refresh()
+        self._args = LiveArgs(self._kernel_args, af, weights)
 
-    def _refresh(self) -> None:
+    def _kernel_args(self) -> tuple:
         af = self.af
-        key = (af.l1_m, af.l2_m, af.l3_m, af.k_m, af.f_max_n, af.tilt_max_deg, tuple(self.weights))
-        if key != self._geometry:
-            self._b = virtual_input_matrix(af)
-            self._b_inv = np.linalg.inv(self._b)
-            self._limits = (float(af.f_max_n), math.tan(math.radians(af.tilt_max_deg)))
-            self._sqrt_w = np.sqrt(np.asarray(self.weights, dtype=np.float64))
-            self._geometry = key
+        b = virtual_input_matrix(af)
+        return (b, np.linalg.inv(b), float(af.f_max_n), math.tan(math.radians(af.tilt_max_deg)),
+                np.sqrt(np.asarray(self.weights, dtype=np.float64)))
 
     def kernel_args(self) -> tuple:
         """(B, B⁻¹, f_max, tan α_max, √w): what `wls_allocate` takes after the demand, up to date."""
-        self._refresh()
-        return self._b, self._b_inv, *self._limits, self._sqrt_w
+        return self._args.get()
 
     def allocate(self, torque_n_m: Vec3, thrust_n: float) -> tuple[Vec3, float]:
         b, b_inv, f_max, tan_max, sqrt_w = self.kernel_args()

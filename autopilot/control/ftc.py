@@ -22,6 +22,7 @@ import numpy as np
 from numba import njit
 
 from .allocation import WlsAllocator, wls_allocate
+from .live import LiveArgs
 from .compiled import (euler_rate_matrix, euler_rate_matrix_dot, euler_rate_matrix_inv, gyro_coupling, matvec, solve3,
                        torque_map_lambda, wrap_pi)
 from .model import Vec3, fault_lambdas
@@ -154,7 +155,7 @@ class PaperFtc:
         self.airframe = airframe
         self.gains = gains
         self.initial_tilt_rad = initial_tilt_rad
-        self._bounds_key = None
+        self._args = LiveArgs(self._kernel_args, airframe, gains)
         self.reset()
 
     def reset(self) -> None:
@@ -165,16 +166,19 @@ class PaperFtc:
         af = self.airframe
         return tilt_from_lambda(self.lambda_hat[0], self.lambda_hat[1], af.l3_m, af.k_m, math.radians(af.tilt_max_deg))
 
-    def step(self, eta: Vec3, omega: Vec3, sp: AttitudeSetpoint, dt_s: float) -> ControlOutput:
+    def _kernel_args(self) -> tuple:
+        """(J, gains, σ, the projection box of eqs 26–27, geometry) as `paper_ftc_step` takes them."""
         af, g = self.airframe, self.gains
-        key = (af.l2_m, af.l3_m, af.k_m, g.tilt_lo_deg, g.tilt_hi_deg)
-        if key != self._bounds_key:  # recomputed only when a parameter it depends on changed
-            self._bounds, self._bounds_key = lambda_bounds(af, g), key
         geometry = (float(af.l1_m), float(af.l2_m), float(af.l3_m), float(af.k_m), math.radians(af.tilt_max_deg))
+        return (_vec(af.inertia_kg_m2), law_gains(g), (float(g.sigma1), float(g.sigma2)), lambda_bounds(af, g),
+                geometry)
+
+    def step(self, eta: Vec3, omega: Vec3, sp: AttitudeSetpoint, dt_s: float) -> ControlOutput:
+        inertia, gains, sigmas, bounds, geometry = self._args.get()
         forces, tilt, tau, s, fstar, lambda_hat, integral, finite = paper_ftc_step(
             _vec(eta), _vec(omega), _vec(sp.eta_rad), _vec(sp.eta_dot_rad_s), _vec(sp.eta_ddot_rad_s2),
             _vec(self.integral_e), (float(self.lambda_hat[0]), float(self.lambda_hat[1])), float(dt_s),
-            _vec(af.inertia_kg_m2), law_gains(g), (float(g.sigma1), float(g.sigma2)), self._bounds, geometry)
+            inertia, gains, sigmas, bounds, geometry)
         if not finite:
             return safe_output(self.lambda_hat)
         out = ControlOutput(forces, tilt, tau, s, (self.lambda_hat[0], self.lambda_hat[1]), fstar)
@@ -222,16 +226,17 @@ class WlsFtc:
         self.airframe = airframe
         self.gains = gains
         self.allocator = WlsAllocator(airframe, weights)
+        self._law_args = LiveArgs(lambda: (_vec(airframe.inertia_kg_m2), law_gains(gains)), airframe, gains)
         self.reset()
 
     def reset(self) -> None:
         self.integral_e = [0.0, 0.0, 0.0]
 
     def step(self, eta: Vec3, omega: Vec3, sp: AttitudeSetpoint, dt_s: float) -> ControlOutput:
+        inertia, gains = self._law_args.get()
         forces, tilt, tau, s, fstar, integral, finite = wls_ftc_step(
             _vec(eta), _vec(omega), _vec(sp.eta_rad), _vec(sp.eta_dot_rad_s), _vec(sp.eta_ddot_rad_s2),
-            float(sp.thrust_n), _vec(self.integral_e), float(dt_s), _vec(self.airframe.inertia_kg_m2),
-            law_gains(self.gains), self.allocator.kernel_args())
+            float(sp.thrust_n), _vec(self.integral_e), float(dt_s), inertia, gains, self.allocator.kernel_args())
         if not finite:
             return safe_output((0.0, 0.0))
         self.integral_e = list(integral)

@@ -36,7 +36,8 @@ from numba import njit
 from .allocation import wls_allocate
 from .compiled import (euler_rate_matrix_inv, euler_to_quat, gyro_coupling, matTvec, matvec, quat_to_rotation,
                        wrap_pi)
-from .ftc import WlsFtc, law_gains, sgnpow, _vec
+from .ftc import WlsFtc, sgnpow, _vec
+from .live import LiveArgs
 from .model import Vec3
 from .output import ControlOutput, safe_output
 from .profiles import Airframe, FtcGains, RelaxedGains
@@ -56,6 +57,7 @@ class RelaxedFtc(WlsFtc):
     def __init__(self, airframe: Airframe, gains: FtcGains, weights: list[float], relaxed: RelaxedGains):
         self.relaxed = relaxed
         super().__init__(airframe, gains, weights)
+        self._knobs = LiveArgs(self._knob_args, airframe, relaxed)
 
     def reset(self) -> None:
         super().reset()
@@ -64,20 +66,20 @@ class RelaxedFtc(WlsFtc):
         self.force_rate = (0.0, 0.0, 0.0)
 
     def step(self, eta: Vec3, omega: Vec3, sp: AttitudeSetpoint, dt_s: float) -> ControlOutput:
-        af = self.airframe
+        inertia, gains = self._law_args.get()
         state = (_vec(self.integral_e), float(self.spin_rad_s), _vec(self.forces_n), _vec(self.force_rate))
         forces, tilt, tau, s, fstar, new_state, finite = relaxed_step(
             _vec(eta), _vec(omega), _vec(sp.eta_rad), _vec(sp.eta_dot_rad_s), _vec(sp.eta_ddot_rad_s2),
             _vec(sp.body_z_ned), _vec(sp.body_z_rate_ned), float(sp.thrust_n), state, float(dt_s),
-            _vec(af.inertia_kg_m2), law_gains(self.gains), self._knobs(), self.allocator.kernel_args())
+            inertia, gains, self._knobs.get(), self.allocator.kernel_args())
         if not finite:
             return safe_output((0.0, 0.0))
         integral, self.spin_rad_s, self.forces_n, self.force_rate = new_state
         self.integral_e = list(integral)
         return ControlOutput(forces, tilt, tau, s, (0.0, 0.0), fstar)
 
-    def _knobs(self) -> tuple[float, float, float]:
-        """(spin_lo, spin_hi, lead_s) as the kernel takes them, read each step (PARAM_SET reaches the law)."""
+    def _knob_args(self) -> tuple[float, float, float]:
+        """(spin_lo, spin_hi, lead_s) as the kernel takes them."""
         rx = self.relaxed
         return float(rx.spin_lo_rad_s), float(rx.spin_hi_rad_s), float(rx.lead_scale * self.airframe.motor_tau_s)
 

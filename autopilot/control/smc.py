@@ -8,6 +8,7 @@ from numba import njit
 from .allocation import smc_allocate
 from .compiled import euler_rate_matrix, euler_rate_matrix_dot, euler_rate_matrix_inv, gyro_coupling, matvec, wrap_pi
 from .ftc import PITCH_LIMIT_RAD, _vec
+from .live import LiveArgs
 from .model import Vec3
 from .output import ControlOutput, safe_output
 from .profiles import Airframe, SmcGains
@@ -22,16 +23,18 @@ class SmcBaseline:
     def __init__(self, airframe: Airframe, gains: SmcGains):
         self.airframe = airframe
         self.gains = gains
+        self._args = LiveArgs(lambda: (_vec(airframe.inertia_kg_m2), (_vec(gains.lam), _vec(gains.k1), _vec(gains.k2)),
+                                       (float(airframe.l1_m), float(airframe.l2_m), float(airframe.l3_m),
+                                        float(airframe.k_m))), airframe, gains)
 
     def reset(self) -> None:
         """Stateless; present so every controller can be reset alike."""
 
     def step(self, eta: Vec3, omega: Vec3, sp: AttitudeSetpoint, dt_s: float) -> ControlOutput:
-        af, g = self.airframe, self.gains
+        inertia, gains, geometry = self._args.get()
         forces, tilt, tau, s0, finite = smc_step(
             _vec(eta), _vec(omega), _vec(sp.eta_rad), _vec(sp.eta_dot_rad_s), _vec(sp.eta_ddot_rad_s2),
-            float(sp.thrust_n), _vec(af.inertia_kg_m2), (_vec(g.lam), _vec(g.k1), _vec(g.k2)),
-            (float(af.l1_m), float(af.l2_m), float(af.l3_m), float(af.k_m)))
+            float(sp.thrust_n), inertia, gains, geometry)
         return ControlOutput(forces, tilt, tau, s0, (0.0, 0.0)) if finite else safe_output((0.0, 0.0))
 
 
