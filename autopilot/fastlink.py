@@ -47,16 +47,30 @@ class Layout:
         self.slots = [(starts[w], cls.lengths[w]) for w in cls.orders]  # per constructor argument
         self.wire_args = [cls.orders.index(w) for w in range(len(cls.orders))]  # per wire field: its argument
         self.wire_lengths = list(cls.lengths)
+        # Decoding fills a new instance's __dict__ directly: the attributes pymavlink's constructor sets
+        # besides the fields (taken from one real instance), then the fields from the unpacked tuple.
+        proto = cls(*[0 if n == 1 else [0] * n for _, n in self.slots])
+        self._base = {k: v for k, v in vars(proto).items() if k not in cls.fieldnames}
+        self._fields = [(name, s, n) for name, (s, n) in zip(cls.fieldnames, self.slots)]
+        self._wire_names = None
+        if all(n == 1 for n in cls.lengths):  # no arrays: the unpacked tuple is the fields in wire order
+            self._wire_names = [cls.fieldnames[a] for a in self.wire_args]
 
     def decode(self, payload: bytes, header: tuple) -> mav.MAVLink_message:
         size = self.struct.size
         if len(payload) < size:  # MAVLink 2 truncates trailing zeros
             payload = payload + bytes(size - len(payload))
         flat = self.struct.unpack_from(payload)
-        msg = self.cls(*[flat[s] if n == 1 else list(flat[s:s + n]) for s, n in self.slots])
+        msg = self.cls.__new__(self.cls)
+        attrs = msg.__dict__
+        attrs.update(self._base)
+        if self._wire_names is not None:
+            attrs.update(zip(self._wire_names, flat))
+        else:
+            for name, s, n in self._fields:
+                attrs[name] = flat[s] if n == 1 else list(flat[s:s + n])
         _, mlen, incompat, compat, seq, sysid, compid, _, _ = header
-        msg._header = mav.MAVLink_header(self.id, incompat_flags=incompat, compat_flags=compat, mlen=mlen, seq=seq,
-                                         srcSystem=sysid, srcComponent=compid)
+        msg._header = mav.MAVLink_header(self.id, incompat, compat, mlen, seq, sysid, compid)
         msg._payload = payload[:mlen]
         return msg
 

@@ -166,17 +166,17 @@ class UdpLink:
                 if self.signing_key is not None:
                     self._setup_signing(parser)
                 self.parsers[addr] = parser
-            msgs = fastlink.decode_datagram(data, parser) if self.signing_key is None else None
-            if msgs is None:  # anything but well-formed unsigned frames: pymavlink's robust parser
+            good = fastlink.decode_datagram(data, parser) if self.signing_key is None else None
+            if good is None:  # anything but well-formed unsigned frames of known messages: pymavlink's robust parser
                 try:
                     msgs = parser.parse_buffer(data) or []
                 except Exception:  # robust_parsing covers framing; this covers anything pymavlink missed
                     msgs = []
                     parser.buf = bytearray()
                     parser.buf_index = 0
-            good = [m for m in msgs if m.get_type() != "BAD_DATA" and not m.get_type().startswith("UNKNOWN")]
-            if len(good) != len(msgs) or not msgs:
-                self.bad_datagrams += 1
+                good = [m for m in msgs if m.get_type() != "BAD_DATA" and not m.get_type().startswith("UNKNOWN")]
+                if len(good) != len(msgs) or not msgs:
+                    self.bad_datagrams += 1
             if good:
                 if self.spec.mode == "udpin":
                     self.peer = addr

@@ -68,7 +68,7 @@ def sim_parameters(world: World) -> dict[str, SimParam]:
 
 
 def _apply_sim_parameters(world: World, params: dict[str, SimParam]) -> None:
-    """The live SIM_ parameters that shape the plant: wind and battery drain (cheap, every step)."""
+    """The live SIM_ parameters that shape the plant: wind, battery drain and the gyro's range."""
     spec = world.wind.spec
     spec.mean_ned_m_s = (params["SIM_WIND_N"].value, params["SIM_WIND_E"].value, params["SIM_WIND_D"].value)
     spec.gust_std_m_s = params["SIM_WIND_GUST"].value
@@ -111,6 +111,8 @@ class SimServer:
         self.resend_s = resend_s
         self.spin_s = spin_s  # lockstep: poll this long for the reply before blocking
         self.params = sim_parameters(world)
+        _apply_sim_parameters(world, self.params)
+        self._truth_at: tuple | None = None  # the truth position's NED and geodetic point, computed when it moves
         self.controls = [0.0, 0.0, 0.0, 0.0]
         self.reply_time_usec: int | None = None
         self.running = True
@@ -119,14 +121,16 @@ class SimServer:
     # --- messages ------------------------------------------------------------------------
     def _sensor_datagram(self) -> bytes:
         w = self.world
-        _apply_sim_parameters(w, self.params)
         reading = w.read_sensors()
         baro, baro_fresh = w.read_baro()
         fields = FIELDS_IMU_MAG | (FIELDS_BARO if baro_fresh else 0)
         q = w.quaternion()
         omega = w.omega()
         vn, ve, vd = w.velocity_ned()
-        truth = geodetic_from_ned(w.position_ned(), w.config.home)
+        position = w.position_ned()
+        if self._truth_at is None or self._truth_at[0] != position:  # the stand and ideal plants never move
+            self._truth_at = position, geodetic_from_ned(position, w.config.home)
+        truth = self._truth_at[1]
         m = self.link.mav
         sensor = (reading.time_usec, *reading.accel, *reading.gyro, *reading.mag, baro.pressure_hpa, 0.0,
                   baro.pressure_alt_m, baro.temperature_c, fields, 0)
@@ -191,6 +195,7 @@ class SimServer:
         reason = self.params[name].refusal(value)
         if reason is None:
             self.params[name].value = float(value)
+            _apply_sim_parameters(self.world, self.params)
         return reason
 
     def _param_set(self, msg) -> None:

@@ -121,4 +121,5 @@ class CommandProtocol:
         else:
             return mav.MAV_RESULT_DENIED
         g.next_due_s.pop(mid, None)
+        g.streams_changed()
         return mav.MAV_RESULT_ACCEPTED

@@ -42,8 +42,14 @@ class GcsLink:
         self.link = link
         self.interval_s = {mid: (1.0 / hz if hz > 0 else None) for mid, hz in DEFAULT_STREAMS_HZ.items()}
         self.next_due_s: dict[int, float] = {}
+        self.streams_changed()
         self.next_wall_s: dict[int, float] = {}
         self.upload = None
+
+    def streams_changed(self) -> None:
+        """A rate changed: the next stream tick looks at every stream again."""
+        self.stream_clock_s = -math.inf  # the clock of the last tick …
+        self.stream_wake_s = -math.inf  # … and the earliest time a stream is due after it
 
 
 class GcsServer(ParameterProtocol, CommandProtocol, MissionProtocol, StandardModesProtocol):
@@ -113,6 +119,10 @@ class GcsServer(ParameterProtocol, CommandProtocol, MissionProtocol, StandardMod
     def stream_tick(self, clock_s: float) -> None:
         """Telemetry on the autopilot's clock (sim time in lockstep)."""
         for g in self.links:
+            if g.stream_clock_s <= clock_s < g.stream_wake_s - 1e-9:  # nothing due, and the clock did not go back
+                g.stream_clock_s = clock_s
+                continue
+            wake = math.inf
             for mid, interval in g.interval_s.items():
                 if interval is None:
                     continue
@@ -120,9 +130,11 @@ class GcsServer(ParameterProtocol, CommandProtocol, MissionProtocol, StandardMod
                 if due is None or clock_s >= due - 1e-9 or clock_s < due - 2 * interval:
                     # keep the phase (due + interval) so the mean rate is exact on a 2 ms clock
                     late = due is None or clock_s - due > interval or clock_s < due - 2 * interval
-                    g.next_due_s[mid] = clock_s + interval if late else due + interval
+                    due = g.next_due_s[mid] = clock_s + interval if late else due + interval
                     for msg in telemetry.stream_messages(self.ap, mid):
                         g.link.send(msg)
+                wake = min(wake, due)
+            g.stream_clock_s, g.stream_wake_s = clock_s, wake
 
     # --- receiving ----------------------------------------------------------------------------
     def poll(self, link_index: int, budget: int = 32) -> None:

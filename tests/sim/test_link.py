@@ -235,8 +235,7 @@ def test_touchdown_and_sim_parameters_reach_the_world_in_process():
 
     world = World(load_profile("tri1").airframe, WorldConfig(plant="free"))
     server = SimServer(world, _Capture(), log=lambda text: None)
-    server.params["SIM_WIND_N"].value = 3.0
-    server.params["SIM_BAT_DRAIN"].value = 7.0
+    assert server.set_param("SIM_WIND_N", 3.0) is None and server.set_param("SIM_BAT_DRAIN", 7.0) is None
     world.state[2] = -0.5
     touchdowns = []
     for _ in range(500):
