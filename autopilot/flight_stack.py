@@ -202,8 +202,10 @@ class FlightStack:
                 self._position_step(dt_s * POSITION_DIVIDER)
             else:  # between position steps the set-point moves on at its feed-forward rate
                 sp = self.attitude_setpoint
-                sp.eta_rad = tuple(e + rate * dt_s for e, rate in zip(sp.eta_rad, sp.eta_dot_rad_s))
-                sp.body_z_ned = _unit(tuple(n + rate * dt_s for n, rate in zip(sp.body_z_ned, sp.body_z_rate_ned)))
+                e, rate = sp.eta_rad, sp.eta_dot_rad_s
+                sp.eta_rad = (e[0] + rate[0] * dt_s, e[1] + rate[1] * dt_s, e[2] + rate[2] * dt_s)
+                n, rate = sp.body_z_ned, sp.body_z_rate_ned
+                sp.body_z_ned = _unit((n[0] + rate[0] * dt_s, n[1] + rate[1] * dt_s, n[2] + rate[2] * dt_s))
         sp = self._attitude_setpoint()
         self.output = self.controller.step(self.eta, self.omega, sp, dt_s)
         return self.output

@@ -1,10 +1,12 @@
 """CPU cost of one 2 ms physics step per plant, compiled and the same source interpreted; the start-up
-cost of the compiled kernel (cold compile and warm cache); sim + FTC in one process (no sockets).
+cost of the compiled kernel (cold compile and warm cache); sim + controller in one process (no sockets), on
+the ideal model and the stand, and the whole flight stack in free flight.
 
 The interpreted numbers come from this script run again with NUMBA_DISABLE_JIT=1 (sim/physics.py as plain
 Python, fewer steps); the cold compile from a child whose NUMBA_CACHE_DIR is an empty temporary folder (the
 real cache in sim/__pycache__ is left alone). See benchmarks/README.md.
 """
+import math
 import os
 import subprocess
 import sys
@@ -15,14 +17,20 @@ from pathlib import Path
 from _common import INTERPRETED, emit, interpreted_medians, percentile_us
 
 from autopilot.control import AttitudeSetpoint, load_profile, make_controller
+from autopilot.estimator import MahonyEstimator
+from gcs_tools.scenario import fly_inprocess
 from sim.disturbances import Disturbance
 from sim.faults import Fault, FaultSet
 from sim.inprocess import closed_loop
+from sim.scenario import load_scenario
 from sim.world import World, WorldConfig
 
 STEPS = 5000
 INTERPRETED_STEPS = 300  # the same source without the JIT is ~100× slower
 PLANTS = (("ideal", "paper"), ("stand", "tri1"), ("free", "tri1"))
+INPROCESS = (("ftc", "paper", "ideal"), ("smc", "paper", "ideal"), ("ftc_wls", "tri1", "stand"),
+             ("ftc_relaxed", "tri1", "stand"))
+INPROCESS_SIM_S = 20.0
 ROOT = Path(__file__).resolve().parent.parent
 START_SNIPPET = ("from autopilot.control import load_profile; from sim.world import World, WorldConfig; "
                  "World(load_profile('tri1').airframe, WorldConfig(plant='free')).step((1.0, 1.0, 1.0), 0.0)")
@@ -75,17 +83,41 @@ def main() -> None:
              note="a fresh interpreter importing sim/physics.py with an empty NUMBA_CACHE_DIR: compiles it")
     emit("sim_start_s_warm", start_s({}, START_SNIPPET), "s",
          note="a fresh interpreter: import, build a free-plant World, one step; kernels from sim/__pycache__")
-    for controller in ("ftc", "smc"):
-        profile = load_profile("paper")
-        world = World(profile.airframe, WorldConfig(plant="ideal", inertia_scale=(1.1, 1.1, 1.1)),
-                      Disturbance(sines=[{"amplitude": [0.25, 0.2, 0.15], "freq_hz": 0.5}]),
-                      FaultSet([Fault("servo_stuck", 1, 30.0, angle_deg=-2.5)]))
-        hover = AttitudeSetpoint(thrust_n=profile.airframe.mass_kg * 9.80665)
-        t0 = time.perf_counter()
-        trace = closed_loop(world, make_controller(controller, profile), lambda t: hover, 20.0)
-        wall = time.perf_counter() - t0
-        emit(f"inprocess_speed_x_{controller}_ideal", trace.t_s[-1] / wall, "x real time", sim_s=float(trace.t_s[-1]))
+    for controller, airframe, plant in INPROCESS:
+        emit(f"inprocess_speed_x_{controller}_{plant}", inprocess_speed_x(controller, airframe, plant), "x real time",
+             sim_s=INPROCESS_SIM_S, measure="truth", note="goal (issue 12): 200x for the physical FTCs")
+    emit("inprocess_speed_x_ftc_relaxed_stand_mahony", inprocess_speed_x("ftc_relaxed", "tri1", "stand", True),
+         "x real time", sim_s=INPROCESS_SIM_S, measure="IMU + Mahony")
+    speed = free_flight_speed_x()
+    emit("inprocess_speed_x_free_flight", speed, "x real time", scenario="hover_stuck",
+         note="goal (issue 12): 150x; the whole flight stack (Mahony, position estimator, commander, position "
+              "loop, ftc_relaxed) on the free plant")
 
+
+def inprocess_speed_x(controller: str, airframe: str, plant: str, mahony: bool = False) -> float:
+    """Sim + controller in one process, the tail servo stuck at 30 s: simulated s per wall s."""
+    profile = load_profile(airframe)
+    world = World(profile.airframe, WorldConfig(plant=plant, inertia_scale=(1.1, 1.1, 1.1)),
+                  Disturbance(sines=[{"amplitude": [0.25, 0.2, 0.15], "freq_hz": 0.5}]),
+                  FaultSet([Fault("servo_stuck", 1, 10.0, angle_deg=-2.5)]))
+    hover = AttitudeSetpoint(thrust_n=profile.airframe.mass_kg * 9.80665)
+    measure = None
+    if mahony:
+        estimator = MahonyEstimator()
+
+        def measure(w):
+            r = w.read_sensors()
+            return estimator.update(r.gyro, r.accel, r.mag, w.config.dt_s)
+    t0 = time.perf_counter()
+    trace = closed_loop(world, make_controller(controller, profile), lambda t: hover, INPROCESS_SIM_S,
+                        diverge_deg=math.inf, measure=measure)
+    return float(trace.t_s[-1]) / (time.perf_counter() - t0)
+
+
+def free_flight_speed_x() -> float:
+    """`hover_stuck` flown in-process by the whole flight stack: its own speed measurement (the loop only)."""
+    _, speed = fly_inprocess(load_scenario("hover_stuck"), "ftc_relaxed")
+    return speed
 
 if __name__ == "__main__":
     main()

@@ -32,6 +32,10 @@ class Disturbance:
         self._block_z = self._block_ou = None
         self._ou_before = [0.0, 0.0, 0.0]
 
+    def is_zero(self) -> bool:
+        """No sines, no steps, no random part: ρ ≡ 0."""
+        return not self.sines and not self.steps and not any(self.random_std)
+
     def _take_normals(self, count: int) -> np.ndarray:
         while len(self._normals) < count:
             self._normals = np.concatenate([self._normals, self._rng.standard_normal(NORMAL_CHUNK)])

@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from autopilot.control.live import LiveArgs
 from autopilot.geo import GeoPoint, geodetic_from_ned
 
 EARTH_MAG_NED_GAUSS = (0.21, 0.0, 0.43)  # mid-latitude field, declination 0
@@ -77,7 +78,7 @@ class Imu:
         self._block = np.zeros((0, 9))  # standard normals, a row per reading, drawn IMU_BLOCK rows at a time
         self._row = 0
         self._queue: deque[SensorReading] = deque()
-        self._noise_key = None
+        self._noise_args = LiveArgs(self._pack_noise, self.noise)
 
     def next_normals(self) -> tuple[np.ndarray, int]:
         """The block and the row of this reading's 9 standard normals (gyro, accel, mag)."""
@@ -89,13 +90,12 @@ class Imu:
     def noise_args(self) -> tuple:
         """The noise as `physics.imu_reading` takes it: bias, σ gyro/accel/mag, full scale (rad/s), field;
         built again only when a field changed (SIM_GYR_RANGE changes one live)."""
+        return self._noise_args.get()
+
+    def _pack_noise(self) -> tuple:
         n = self.noise
-        key = (n.gyro_bias_rad_s, n.gyro_rad_s, n.accel_m_s2, n.mag_gauss, n.gyro_range_deg_s)
-        if key != self._noise_key:
-            self._noise_key = key
-            self._noise_args = (tuple(map(float, n.gyro_bias_rad_s)), float(n.gyro_rad_s), float(n.accel_m_s2),
-                                float(n.mag_gauss), math.radians(n.gyro_range_deg_s), EARTH_MAG_NED_GAUSS)
-        return self._noise_args
+        return (tuple(map(float, n.gyro_bias_rad_s)), float(n.gyro_rad_s), float(n.accel_m_s2), float(n.mag_gauss),
+                math.radians(n.gyro_range_deg_s), EARTH_MAG_NED_GAUSS)
 
     def read(self, time_usec: int, rot_body_to_ned, omega, specific_force_ned) -> SensorReading:
         """Noisy body-frame readings of a true state given as rotation, rates and NED specific force."""

@@ -25,6 +25,8 @@ from .faults import FaultSet, check_servo_angle
 from .sensors import BARO_RATE_HZ, GPS_RATE_HZ, Baro, BaroReading, Gps, GpsReading, Imu, SensorNoise, SensorReading
 from .wind import Wind, WindSpec
 
+ZERO3 = (0.0, 0.0, 0.0)
+
 
 @dataclass
 class WorldConfig:
@@ -59,6 +61,7 @@ class World:
         self.config = config or WorldConfig()
         self.params = PlantParams.from_airframe(airframe, self.config.inertia_scale, self.config.mass_scale)
         self.disturbance = disturbance or Disturbance()
+        self._rho_zero = self.disturbance.is_zero()  # then no call per step
         self.faults = faults or FaultSet()
         for fault in self.faults.faults:
             fault.check_servo_range(airframe.tilt_max_deg)
@@ -157,8 +160,8 @@ class World:
         cfg = self.config
         n = cfg.substeps
         h = cfg.dt_s / n
-        self.rho = rho = self.disturbance.advance(self.t_s, cfg.dt_s)
-        wind = self.wind.advance(cfg.dt_s) if self._plant == physics.FREE else (0.0, 0.0, 0.0)
+        self.rho = rho = ZERO3 if self._rho_zero else self.disturbance.advance(self.t_s, cfg.dt_s)
+        wind = self.wind.advance(cfg.dt_s) if self._plant == physics.FREE else ZERO3
         f1, f2, f3 = forces_cmd_n
         plant, buf, p, rotors = self._plant, self._buf, self.params.packed(), self.params.rotors
         battery = self._no_battery if self.battery is None else self.battery.state

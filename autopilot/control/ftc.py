@@ -66,6 +66,20 @@ def _vec(x) -> Vec3:
     return float(x[0]), float(x[1]), float(x[2])
 
 
+class FloatState:
+    """A controller's state vector (∫e, λ̂): kept as the float tuple its kernel takes and returns, read and
+    written from outside as a list."""
+
+    def __set_name__(self, owner, name):
+        self.attr = "_" + name
+
+    def __get__(self, obj, objtype=None):
+        return self if obj is None else list(getattr(obj, self.attr))
+
+    def __set__(self, obj, value):
+        setattr(obj, self.attr, tuple(float(v) for v in value))
+
+
 @njit(cache=True)
 def law(eta, omega, eta_d, eta_dot_d, eta_ddot_d, integral_e, inertia, c1, c2, beta, r, b0, b1, b2, eps,
         boundary_layer, fstar_max):
@@ -150,6 +164,8 @@ class PaperFtc:
     """
 
     name = "ftc"
+    integral_e = FloatState()
+    lambda_hat = FloatState()
 
     def __init__(self, airframe: Airframe, gains: FtcGains, initial_tilt_rad: float = 0.0):
         self.airframe = airframe
@@ -176,13 +192,12 @@ class PaperFtc:
     def step(self, eta: Vec3, omega: Vec3, sp: AttitudeSetpoint, dt_s: float) -> ControlOutput:
         inertia, gains, sigmas, bounds, geometry = self._args.get()
         forces, tilt, tau, s, fstar, lambda_hat, integral, finite = paper_ftc_step(
-            _vec(eta), _vec(omega), _vec(sp.eta_rad), _vec(sp.eta_dot_rad_s), _vec(sp.eta_ddot_rad_s2),
-            _vec(self.integral_e), (float(self.lambda_hat[0]), float(self.lambda_hat[1])), float(dt_s),
-            inertia, gains, sigmas, bounds, geometry)
+            _vec(eta), _vec(omega), sp.eta_rad, sp.eta_dot_rad_s, sp.eta_ddot_rad_s2, self._integral_e,
+            self._lambda_hat, float(dt_s), inertia, gains, sigmas, bounds, geometry)
         if not finite:
-            return safe_output(self.lambda_hat)
-        out = ControlOutput(forces, tilt, tau, s, (self.lambda_hat[0], self.lambda_hat[1]), fstar)
-        self.lambda_hat, self.integral_e = list(lambda_hat), list(integral)
+            return safe_output(self._lambda_hat)
+        out = ControlOutput(forces, tilt, tau, s, self._lambda_hat, fstar)
+        self._lambda_hat, self._integral_e = lambda_hat, integral
         return out
 
 
@@ -221,6 +236,7 @@ class WlsFtc:
     """The physical FTC: the same attitude law, thrust-aware box-constrained allocation (`wls_ftc_step`)."""
 
     name = "ftc_wls"
+    integral_e = FloatState()
 
     def __init__(self, airframe: Airframe, gains: FtcGains, weights: list[float]):
         self.airframe = airframe
@@ -235,11 +251,11 @@ class WlsFtc:
     def step(self, eta: Vec3, omega: Vec3, sp: AttitudeSetpoint, dt_s: float) -> ControlOutput:
         inertia, gains = self._law_args.get()
         forces, tilt, tau, s, fstar, integral, finite = wls_ftc_step(
-            _vec(eta), _vec(omega), _vec(sp.eta_rad), _vec(sp.eta_dot_rad_s), _vec(sp.eta_ddot_rad_s2),
-            float(sp.thrust_n), _vec(self.integral_e), float(dt_s), inertia, gains, self.allocator.kernel_args())
+            _vec(eta), _vec(omega), sp.eta_rad, sp.eta_dot_rad_s, sp.eta_ddot_rad_s2, sp.thrust_n, self._integral_e,
+            float(dt_s), inertia, gains, self.allocator.kernel_args())
         if not finite:
             return safe_output((0.0, 0.0))
-        self.integral_e = list(integral)
+        self._integral_e = integral
         return ControlOutput(forces, tilt, tau, s, (0.0, 0.0), fstar)
 
 

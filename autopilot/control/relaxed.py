@@ -67,15 +67,14 @@ class RelaxedFtc(WlsFtc):
 
     def step(self, eta: Vec3, omega: Vec3, sp: AttitudeSetpoint, dt_s: float) -> ControlOutput:
         inertia, gains = self._law_args.get()
-        state = (_vec(self.integral_e), float(self.spin_rad_s), _vec(self.forces_n), _vec(self.force_rate))
+        state = (self._integral_e, float(self.spin_rad_s), self.forces_n, self.force_rate)
         forces, tilt, tau, s, fstar, new_state, finite = relaxed_step(
-            _vec(eta), _vec(omega), _vec(sp.eta_rad), _vec(sp.eta_dot_rad_s), _vec(sp.eta_ddot_rad_s2),
-            _vec(sp.body_z_ned), _vec(sp.body_z_rate_ned), float(sp.thrust_n), state, float(dt_s),
+            _vec(eta), _vec(omega), sp.eta_rad, sp.eta_dot_rad_s, sp.eta_ddot_rad_s2, sp.body_z_ned,
+            sp.body_z_rate_ned, sp.thrust_n, state, float(dt_s),
             inertia, gains, self._knobs.get(), self.allocator.kernel_args())
         if not finite:
             return safe_output((0.0, 0.0))
-        integral, self.spin_rad_s, self.forces_n, self.force_rate = new_state
-        self.integral_e = list(integral)
+        self._integral_e, self.spin_rad_s, self.forces_n, self.force_rate = new_state
         return ControlOutput(forces, tilt, tau, s, (0.0, 0.0), fstar)
 
     def _knob_args(self) -> tuple[float, float, float]:

@@ -25,6 +25,18 @@ class AttitudeSetpoint:
     body_z_ned: Vec3 = NAN3
     body_z_rate_ned: Vec3 = (0.0, 0.0, 0.0)  # its feed-forward rate, 1/s
 
+    def __post_init__(self):
+        """Plain float tuples, as the controllers' kernels take them (an int or a numpy float would make Numba
+        compile another version in the middle of a flight)."""
+        self.eta_rad, self.eta_dot_rad_s, self.eta_ddot_rad_s2 = (_floats(self.eta_rad), _floats(self.eta_dot_rad_s),
+                                                                  _floats(self.eta_ddot_rad_s2))
+        self.body_z_ned, self.body_z_rate_ned = _floats(self.body_z_ned), _floats(self.body_z_rate_ned)
+        self.thrust_n = float(self.thrust_n)
+
+
+def _floats(v) -> Vec3:
+    return float(v[0]), float(v[1]), float(v[2])
+
 
 def step_setpoint(t_s: float, t_step_s: float, amplitude_deg: Vec3, thrust_n: float = 0.0) -> AttitudeSetpoint:
     """A step of `amplitude_deg` at `t_step_s` (zero derivatives: the law sees a jump in e)."""

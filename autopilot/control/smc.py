@@ -33,8 +33,8 @@ class SmcBaseline:
     def step(self, eta: Vec3, omega: Vec3, sp: AttitudeSetpoint, dt_s: float) -> ControlOutput:
         inertia, gains, geometry = self._args.get()
         forces, tilt, tau, s0, finite = smc_step(
-            _vec(eta), _vec(omega), _vec(sp.eta_rad), _vec(sp.eta_dot_rad_s), _vec(sp.eta_ddot_rad_s2),
-            float(sp.thrust_n), inertia, gains, geometry)
+            _vec(eta), _vec(omega), sp.eta_rad, sp.eta_dot_rad_s, sp.eta_ddot_rad_s2, sp.thrust_n, inertia, gains,
+            geometry)
         return ControlOutput(forces, tilt, tau, s0, (0.0, 0.0)) if finite else safe_output((0.0, 0.0))
 
 
