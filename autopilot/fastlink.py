@@ -1,4 +1,4 @@
-"""A lean MAVLink 2 codec for the messages of every 2 ms step (issue 12): pymavlink for everything else.
+"""A lean MAVLink 2 codec for the sim link's messages (issue 12): pymavlink for everything else.
 
 In lockstep each step carries HIL_SENSOR + HIL_STATE_QUATERNION one way and HIL_ACTUATOR_CONTROLS back;
 pymavlink spends most of a step's budget on them (a byte-wise parser, a generic packer). Here:
@@ -49,8 +49,10 @@ class Layout:
         self.wire_lengths = list(cls.lengths)
         # Decoding fills a new instance's __dict__ directly: the attributes pymavlink's constructor sets
         # besides the fields (taken from one real instance), then the fields from the unpacked tuple.
-        proto = cls(*[0 if n == 1 else [0] * n for _, n in self.slots])
-        self._base = {k: v for k, v in vars(proto).items() if k not in cls.fieldnames}
+        # A message with a char field keeps pymavlink's constructor, which also derives attributes from it.
+        self._constructor = "char" in cls.fieldtypes
+        proto = None if self._constructor else cls(*[0 if n == 1 else [0] * n for _, n in self.slots])
+        self._base = {} if proto is None else {k: v for k, v in vars(proto).items() if k not in cls.fieldnames}
         self._fields = [(name, s, n) for name, (s, n) in zip(cls.fieldnames, self.slots)]
         self._wire_names = None
         if all(n == 1 for n in cls.lengths):  # no arrays: the unpacked tuple is the fields in wire order
@@ -61,6 +63,10 @@ class Layout:
         if len(payload) < size:  # MAVLink 2 truncates trailing zeros
             payload = payload + bytes(size - len(payload))
         flat = self.struct.unpack_from(payload)
+        if self._constructor:  # as pymavlink's decode: strings cut at their first NUL
+            msg = self.cls(*[flat[s].rstrip(b"\x00") if isinstance(flat[s], bytes) else flat[s] if n == 1
+                             else list(flat[s:s + n]) for s, n in self.slots])
+            return self._finish(msg, payload, header)
         msg = self.cls.__new__(self.cls)
         attrs = msg.__dict__
         attrs.update(self._base)
@@ -69,6 +75,9 @@ class Layout:
         else:
             for name, s, n in self._fields:
                 attrs[name] = flat[s] if n == 1 else list(flat[s:s + n])
+        return self._finish(msg, payload, header)
+
+    def _finish(self, msg, payload: bytes, header: tuple) -> mav.MAVLink_message:
         _, mlen, incompat, compat, seq, sysid, compid, _, _ = header
         msg._header = mav.MAVLink_header(self.id, incompat, compat, mlen, seq, sysid, compid)
         msg._payload = payload[:mlen]
@@ -95,7 +104,10 @@ HIL_SENSOR = Layout(mav.MAVLink_hil_sensor_message)
 HIL_STATE_QUATERNION = Layout(mav.MAVLink_hil_state_quaternion_message)
 HIL_GPS = Layout(mav.MAVLink_hil_gps_message)
 HIL_ACTUATOR_CONTROLS = Layout(mav.MAVLink_hil_actuator_controls_message)
-LAYOUTS = {layout.id: layout for layout in (HIL_SENSOR, HIL_STATE_QUATERNION, HIL_GPS, HIL_ACTUATOR_CONTROLS)}
+BATTERY_STATUS = Layout(mav.MAVLink_battery_status_message)  # the sim's, at 10 Hz
+NAMED_VALUE_FLOAT = Layout(mav.MAVLink_named_value_float_message)  # the sim's servo angle, at 50 Hz
+LAYOUTS = {layout.id: layout for layout in (HIL_SENSOR, HIL_STATE_QUATERNION, HIL_GPS, HIL_ACTUATOR_CONTROLS,
+                                            BATTERY_STATUS, NAMED_VALUE_FLOAT)}
 
 
 def decode_datagram(data: bytes, parser) -> list | None:

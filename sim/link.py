@@ -15,7 +15,7 @@ import time
 from dataclasses import dataclass
 
 from autopilot.daemon import DEFAULT_SPIN_US
-from autopilot.fastlink import HIL_SENSOR, HIL_STATE_QUATERNION
+from autopilot.fastlink import BATTERY_STATUS, HIL_GPS, HIL_SENSOR, HIL_STATE_QUATERNION, NAMED_VALUE_FLOAT
 from autopilot.geo import geodetic_from_ned
 from autopilot.mavio import UdpLink, clamp_int16, mav, safe_int, statustext_messages, wait_readable
 
@@ -78,27 +78,26 @@ def _apply_sim_parameters(world: World, params: dict[str, SimParam]) -> None:
 
 
 
-def _gps_message(world: World, time_usec: int):
+def _gps_values(world: World, time_usec: int) -> tuple:
+    """HIL_GPS of this period, in its constructor's order (no fix while a gps_loss fault is active)."""
     g = world.read_gps()
     if not g.fix_type:
-        return mav.MAVLink_hil_gps_message(time_usec, 0, 0, 0, 0, UINT16_UNKNOWN, UINT16_UNKNOWN, UINT16_UNKNOWN,
-                                           0, 0, 0, UINT16_UNKNOWN, 0, 0, 0)
+        return (time_usec, 0, 0, 0, 0, UINT16_UNKNOWN, UINT16_UNKNOWN, UINT16_UNKNOWN, 0, 0, 0, UINT16_UNKNOWN, 0, 0, 0)
     vn, ve, vd = g.vel_ned_m_s
-    return mav.MAVLink_hil_gps_message(
-        time_usec, g.fix_type, int(round(g.lat_deg * 1e7)), int(round(g.lon_deg * 1e7)), int(round(g.alt_m * 1000)),
-        min(UINT16_UNKNOWN - 1, int(round(g.eph_m * 100))), min(UINT16_UNKNOWN - 1, int(round(g.epv_m * 100))),
-        min(UINT16_UNKNOWN - 1, int(round(g.ground_speed_m_s * 100))), clamp_int16(vn * 100), clamp_int16(ve * 100),
-        clamp_int16(vd * 100), int(round(g.course_deg * 100)) % 36000, g.satellites, 0, 0)
+    return (time_usec, g.fix_type, int(round(g.lat_deg * 1e7)), int(round(g.lon_deg * 1e7)), int(round(g.alt_m * 1000)),
+            min(UINT16_UNKNOWN - 1, int(round(g.eph_m * 100))), min(UINT16_UNKNOWN - 1, int(round(g.epv_m * 100))),
+            min(UINT16_UNKNOWN - 1, int(round(g.ground_speed_m_s * 100))), clamp_int16(vn * 100), clamp_int16(ve * 100),
+            clamp_int16(vd * 100), int(round(g.course_deg * 100)) % 36000, g.satellites, 0, 0)
 
 
-def _battery_message(world: World):
+def _battery_values(world: World) -> tuple:
+    """BATTERY_STATUS of the pack now, in its constructor's order."""
     b = world.battery
     mv = min(UINT16_UNKNOWN - 1, int(round(b.voltage_v * 1000 / b.spec.cells)))
     cells = [mv] * b.spec.cells + [UINT16_UNKNOWN] * (10 - b.spec.cells)
-    return mav.MAVLink_battery_status_message(
-        0, mav.MAV_BATTERY_FUNCTION_ALL, mav.MAV_BATTERY_TYPE_LIPO, 32767, cells,
-        min(32767, int(round(b.current_a * 100))), int(round(b.consumed_mah)), -1, b.remaining_pct, 0,
-        mav.MAV_BATTERY_CHARGE_STATE_OK, [0, 0, 0, 0], 0, 0)
+    return (0, mav.MAV_BATTERY_FUNCTION_ALL, mav.MAV_BATTERY_TYPE_LIPO, 32767, cells,
+            min(32767, int(round(b.current_a * 100))), int(round(b.consumed_mah)), -1, b.remaining_pct, 0,
+            mav.MAV_BATTERY_CHARGE_STATE_OK, [0, 0, 0, 0], 0, 0)
 
 
 class SimServer:
@@ -139,15 +138,14 @@ class SimServer:
                  0, 0, 0, 0, 0)
         data = HIL_SENSOR.pack(m, sensor) + HIL_STATE_QUATERNION.pack(m, state)
         if w.gps_due():
-            data += _gps_message(w, reading.time_usec).pack(m)
+            data += HIL_GPS.pack(m, _gps_values(w, reading.time_usec))
         if w.battery is not None and w.steps % BATTERY_EVERY_STEPS == 0:
-            data += _battery_message(w).pack(m)
+            data += BATTERY_STATUS.pack(m, _battery_values(w))
         if w.steps % 10 == 0:
-            data += mav.MAVLink_named_value_float_message(
-                reading.time_usec // 1000, b"sim_tilt", math.degrees(w.servo_rad)).pack(m)
+            data += NAMED_VALUE_FLOAT.pack(m, (reading.time_usec // 1000, b"sim_tilt", math.degrees(w.servo_rad)))
         speed = w.take_touchdown()
         if speed is not None:
-            data += mav.MAVLink_named_value_float_message(reading.time_usec // 1000, b"touchdown", speed).pack(m)
+            data += NAMED_VALUE_FLOAT.pack(m, (reading.time_usec // 1000, b"touchdown", speed))
             self._report_touchdown(speed)
         return data
 

@@ -19,6 +19,10 @@ def _values(layout, rng, zero_tail=False):
     out = []
     for i, ftype in enumerate(cls.fieldtypes):  # constructor (XML) order; array lengths are in wire order
         n = cls.array_lengths[cls.orders[i]]
+        if ftype == "char":  # a string up to the field's length
+            out.append(bytes(rng.choice(b"abcxyz_019") for _ in range(rng.randint(1, n))))
+            continue
+
         def one():
             if ftype == "float":
                 return rng.uniform(-1e3, 1e3)
@@ -31,7 +35,7 @@ def _values(layout, rng, zero_tail=False):
     if zero_tail:
         last = cls.ordered_fieldnames[-1]
         i = cls.fieldnames.index(last)
-        out[i] = [0] * len(out[i]) if isinstance(out[i], list) else 0
+        out[i] = b"" if isinstance(out[i], bytes) else [0] * len(out[i]) if isinstance(out[i], list) else 0
     return out
 
 
@@ -55,13 +59,14 @@ def test_a_datagram_of_several_messages_decodes_as_pymavlink_decodes_it():
     m = _link()
     frames = [fastlink.HIL_SENSOR.pack(m, _values(fastlink.HIL_SENSOR, rng)),
               fastlink.HIL_STATE_QUATERNION.pack(m, _values(fastlink.HIL_STATE_QUATERNION, rng)),
-              mav.MAVLink_named_value_float_message(12, b"sim_tilt", -2.5).pack(m),  # pymavlink decodes this one
+              fastlink.NAMED_VALUE_FLOAT.pack(m, (12, b"sim_tilt", -2.5)),
+              mav.MAVLink_named_value_int_message(12, b"count", 4).pack(m),  # pymavlink decodes this one
               fastlink.HIL_GPS.pack(m, _values(fastlink.HIL_GPS, rng))]
     data = b"".join(frames)
     ours = fastlink.decode_datagram(data, mav.MAVLink(None))
     reference = mav.MAVLink(None).parse_buffer(data)
     assert [msg.to_dict() for msg in ours] == [msg.to_dict() for msg in reference]
-    assert ours[2].name == "sim_tilt"
+    assert ours[2].name == "sim_tilt" and ours[3].name == "count"
 
 
 def test_anything_unusual_is_left_to_pymavlinks_robust_parser():
