@@ -19,11 +19,21 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from pathlib import Path
 
+from numba import njit
+
+from ..kernel_cache import cache_dir_of, drop_stale_cache
+from .live import LiveArgs
 from .model import GRAVITY_M_S2, Vec3
-from .notch import SpinNotch
+from .notch import NOTCH_OFF, spin_notch
 from .profiles import Airframe
 from .setpoint import AttitudeSetpoint
+
+# the kernels below inline model.py's constants and notch.py's filter: an edit of either recompiles them
+_HERE = Path(__file__).resolve().parent
+drop_stale_cache(cache_dir_of(spin_notch), "position", tuple(_HERE / name for name in ("model.py", "notch.py",
+                                                                                       "position.py")))
 
 NAN3: Vec3 = (math.nan, math.nan, math.nan)
 
@@ -89,7 +99,7 @@ def constrain_xy(v0: tuple[float, float], v1: tuple[float, float], max_norm: flo
     sx, sy = v0[0] + v1[0], v0[1] + v1[1]
     if math.hypot(sx, sy) <= max_norm:
         return sx, sy
-    n0 = math.hypot(*v0)
+    n0 = math.hypot(v0[0], v0[1])
     if n0 >= max_norm:
         return (v0[0] / n0 * max_norm, v0[1] / n0 * max_norm) if n0 > 0.0 else (0.0, 0.0)
     # |v0 + s v1| = max_norm, 0 ≤ s < 1: the positive root of a quadratic in s
@@ -137,18 +147,33 @@ def rotation_to_euler(r) -> Vec3:
     return phi, theta, psi
 
 
+def _tilt_of(acc_ned: Vec3, yaw_rad: float) -> tuple[float, float]:
+    """(φ, θ) of the attitude whose body z points along −(a − g) at this yaw."""
+    roll, pitch, _ = rotation_to_euler(bodyz_to_rotation((-acc_ned[0], -acc_ned[1], GRAVITY_M_S2 - acc_ned[2]),
+                                                         yaw_rad))
+    return roll, pitch
+
+
 def tilt_rate_feedforward(acc_ned: Vec3, jerk_ned: Vec3, yaw_rad: float, h_s: float = 0.01) -> tuple[float, float]:
     """(φ̇, θ̇) of the attitude whose body z points along −(a − g) while a changes at `jerk_ned`: the
     Euler rates an attitude law needs as η̇_d to follow the trajectory without lag (differential flatness,
     by a forward difference of `h_s` on the noise-free reference jerk)."""
-    def tilt(a):
-        body_z = (-a[0], -a[1], GRAVITY_M_S2 - a[2])
-        roll, pitch, _ = rotation_to_euler(bodyz_to_rotation(body_z, yaw_rad))
-        return roll, pitch
-
-    r0, p0 = tilt(acc_ned)
-    r1, p1 = tilt(tuple(acc_ned[i] + jerk_ned[i] * h_s for i in range(3)))
+    r0, p0 = _tilt_of(acc_ned, yaw_rad)
+    r1, p1 = _tilt_of((acc_ned[0] + jerk_ned[0] * h_s, acc_ned[1] + jerk_ned[1] * h_s, acc_ned[2] + jerk_ned[2] * h_s),
+                      yaw_rad)
     return (r1 - r0) / h_s, (p1 - p0) / h_s
+
+
+def thrust_to_euler(thrust_ned_n: Vec3, yaw_rad: float, tilt_yaw_rad: float = math.nan):
+    """Thrust vector (N, NED) and yaw -> (Euler attitude with body z = −thrust direction, |thrust|, that unit
+    direction); with `tilt_yaw_rad` roll and pitch at that yaw (`thrust_to_attitude`)."""
+    thrust = math.sqrt(thrust_ned_n[0] ** 2 + thrust_ned_n[1] ** 2 + thrust_ned_n[2] ** 2)
+    body_z = (-thrust_ned_n[0], -thrust_ned_n[1], -thrust_ned_n[2])
+    direction = (0.0, 0.0, 1.0) if thrust < 1e-9 else (body_z[0] / thrust, body_z[1] / thrust, body_z[2] / thrust)
+    if not math.isfinite(tilt_yaw_rad):
+        return rotation_to_euler(bodyz_to_rotation(body_z, yaw_rad)), thrust, direction
+    roll, pitch, _ = rotation_to_euler(bodyz_to_rotation(body_z, tilt_yaw_rad))
+    return (roll, pitch, yaw_rad), thrust, direction
 
 
 def thrust_to_attitude(thrust_ned_n: Vec3, yaw_rad: float, tilt_yaw_rad: float = math.nan) -> AttitudeSetpoint:
@@ -157,14 +182,8 @@ def thrust_to_attitude(thrust_ned_n: Vec3, yaw_rad: float, tilt_yaw_rad: float =
     With `tilt_yaw_rad` (the vehicle's yaw now), roll and pitch are those that point body z along the
     thrust at that yaw, and yaw is the set-point: an Euler-angle attitude law then tilts the right way
     while it is still turning to the yaw set-point (PX4's quaternion law gets this from its tilt priority)."""
-    thrust = math.sqrt(thrust_ned_n[0] ** 2 + thrust_ned_n[1] ** 2 + thrust_ned_n[2] ** 2)
-    body_z = (-thrust_ned_n[0], -thrust_ned_n[1], -thrust_ned_n[2])
-    direction = (0.0, 0.0, 1.0) if thrust < 1e-9 else (body_z[0] / thrust, body_z[1] / thrust, body_z[2] / thrust)
-    if not math.isfinite(tilt_yaw_rad):
-        return AttitudeSetpoint(rotation_to_euler(bodyz_to_rotation(body_z, yaw_rad)), thrust_n=thrust,
-                                body_z_ned=direction)
-    roll, pitch, _ = rotation_to_euler(bodyz_to_rotation(body_z, tilt_yaw_rad))
-    return AttitudeSetpoint((roll, pitch, yaw_rad), thrust_n=thrust, body_z_ned=direction)
+    eta, thrust, direction = thrust_to_euler(thrust_ned_n, yaw_rad, tilt_yaw_rad)
+    return AttitudeSetpoint(eta, thrust_n=thrust, body_z_ned=direction)
 
 
 def target_attitude(sp: AttitudeSetpoint) -> Vec3:
@@ -187,23 +206,30 @@ def body_z_rate(acc_ned: Vec3, jerk_ned: Vec3) -> Vec3:
     n = (s[0] / norm, s[1] / norm, s[2] / norm)
     s_dot = (-jerk_ned[0], -jerk_ned[1], -jerk_ned[2])
     along = n[0] * s_dot[0] + n[1] * s_dot[1] + n[2] * s_dot[2]
-    return tuple((s_dot[i] - n[i] * along) / norm for i in range(3))
+    return (s_dot[0] - n[0] * along) / norm, (s_dot[1] - n[1] * along) / norm, (s_dot[2] - n[2] * along) / norm
 
 
 class PositionController:
-    """One PX4 PositionControl step per call; gains and airframe are read by reference each step."""
+    """One PX4 PositionControl step per call (`position_step`, compiled); gains and airframe are read by
+    reference each step (a change reaches the next step)."""
 
     def __init__(self, airframe: Airframe, gains: PositionGains | None = None):
         self.airframe = airframe
         self.gains = gains or PositionGains()
+        self._args = LiveArgs(self._kernel_args, self.airframe, self.gains)
         self.reset()
 
     def reset(self, yaw_rad: float = 0.0) -> None:
-        self.vel_int = [0.0, 0.0, 0.0]  # integral of the velocity loop, m/s² (PX4 _vel_int)
-        self.yaw_rad = yaw_rad
-        self._vel_prev: Vec3 | None = None
-        self._vel_dot = [0.0, 0.0, 0.0]
-        self.spin_notch = SpinNotch()
+        self.vel_int = (0.0, 0.0, 0.0)  # integral of the velocity loop, m/s² (PX4 _vel_int)
+        self.yaw_rad = float(yaw_rad)
+        self._vel_prev = NAN3  # NaN: no velocity yet to differentiate
+        self._vel_dot = (0.0, 0.0, 0.0)
+        self._notch = NOTCH_OFF
+
+    def _kernel_args(self) -> tuple:
+        g, af = self.gains, self.airframe
+        gains = tuple(float(getattr(g, name)) for name in GAIN_ORDER)
+        return gains, (float(af.f_max_n), float(af.hover_thrust_n))
 
     def thrust_limits_n(self) -> tuple[float, float, float]:
         """(min, max, horizontal margin) collective thrust in N."""
@@ -216,118 +242,23 @@ class PositionController:
         """One cascade step. `accel_ned` (an estimate of v̇) feeds the D term; without it v is
         differentiated and low-passed at `vel_d_lp_hz` (PX4 MPC_VELD_LP). `yaw_now_rad`, the vehicle's
         yaw: roll and pitch are computed at it (`thrust_to_attitude`). `spin_rad_s`, the measured body z
-        rate: spinning, the horizontal acceleration demand is notched at it (`notch.SpinNotch`)."""
-        if math.isfinite(sp.yaw_rad):
-            yaw = sp.yaw_rad
-        else:
-            yaw = self.yaw_rad
-        state = (*position_ned, *velocity_ned, *(accel_ned or (0.0, 0.0, 0.0)), yaw, dt_s)
-        if not all(math.isfinite(x) for x in state) or dt_s <= 0.0:
+        rate: spinning, the horizontal acceleration demand is notched at it (`notch.spin_notch`)."""
+        gains, airframe = self._args.get()
+        state = (self.vel_int, self.yaw_rad, self._vel_prev, self._vel_dot, self._notch)
+        result = position_step(
+            _floats(position_ned), _floats(velocity_ned), NAN3 if accel_ned is None else _floats(accel_ned),
+            _floats(sp.position_ned), _floats(sp.velocity_ned), _floats(sp.acceleration_ned), float(sp.yaw_rad),
+            _floats(sp.jerk_ned), float(sp.yaw_rate_rad_s), float(dt_s), float(yaw_now_rad), float(spin_rad_s),
+            accel_ned is not None, gains, airframe, state)
+        status, (eta, eta_dot, thrust_n, direction, direction_rate, vel_sp, acc_sp, thrust_ned), new_state = result
+        if status == STEP_REFUSED:  # non-finite input: nothing advanced
             return self._safe_output()
-        g = self.gains
-        vel_dot = self._velocity_derivative(velocity_ned, dt_s) if accel_ned is None else accel_ned
-
-        # _positionControl: P on position plus velocity feed-forward, then the speed limits
-        p_gain = (g.pos_p_xy, g.pos_p_xy, g.pos_p_z)
-        vel_p = [(sp.position_ned[i] - position_ned[i]) * p_gain[i] for i in range(3)]
-        vel_sp = [_add_if_not_nan(sp.velocity_ned[i], vel_p[i]) for i in range(3)]
-        vel_p = [_nan_to_zero(v) for v in vel_p]
-        if math.isfinite(vel_sp[0]) and math.isfinite(vel_sp[1]):
-            vel_sp[0], vel_sp[1] = constrain_xy((vel_p[0], vel_p[1]), (vel_sp[0] - vel_p[0], vel_sp[1] - vel_p[1]),
-                                                g.max_vel_xy_m_s)
-        else:
-            for i in range(2):
-                if math.isfinite(vel_sp[i]):
-                    vel_sp[i] = max(-g.max_vel_xy_m_s, min(g.max_vel_xy_m_s, vel_sp[i]))
-        if math.isfinite(vel_sp[2]):
-            vel_sp[2] = max(-g.max_vel_up_m_s, min(g.max_vel_down_m_s, vel_sp[2]))
-
-        # _velocityControl: PID on velocity, added to the acceleration feed-forward
-        kp, ki, kd = (g.vel_p_xy, g.vel_p_xy, g.vel_p_z), (g.vel_i_xy, g.vel_i_xy, g.vel_i_z), (
-            g.vel_d_xy, g.vel_d_xy, g.vel_d_z)
-        vel_err = [vel_sp[i] - velocity_ned[i] for i in range(3)]  # NaN where velocity is not controlled
-        acc_sp = [
-            _nan_to_zero(_add_if_not_nan(sp.acceleration_ned[i],
-                                         vel_err[i] * kp[i] + self.vel_int[i] - vel_dot[i] * kd[i]))
-            for i in range(3)
-        ]
-        acc_sp[0], acc_sp[1] = self.spin_notch.step((acc_sp[0], acc_sp[1]), spin_rad_s, dt_s)
-        thrust = self._acceleration_control(acc_sp, yaw)
-        thr_min, thr_max, thr_margin = self.thrust_limits_n()
-
-        # anti-windup, vertical: no integration in the saturated direction (NED: thrust z < 0 is up)
-        if (thrust[2] >= -thr_min and vel_err[2] >= 0.0) or (thrust[2] <= -thr_max and vel_err[2] <= 0.0):
-            vel_err[2] = 0.0
-        # vertical priority: keep a horizontal margin, give the rest to z, then what is left to xy
-        t_xy = math.hypot(thrust[0], thrust[1])
-        allocated_xy = min(t_xy, thr_margin)
-        thrust[2] = max(thrust[2], -math.sqrt(max(thr_max * thr_max - allocated_xy * allocated_xy, 0.0)))
-        t_xy_max = math.sqrt(max(thr_max * thr_max - thrust[2] * thrust[2], 0.0))
-        if t_xy > t_xy_max:
-            thrust[0], thrust[1] = thrust[0] / t_xy * t_xy_max, thrust[1] / t_xy * t_xy_max
-        # anti-windup, horizontal: PX4's tracking on the acceleration the saturated thrust produces
-        hover_n = self.airframe.hover_thrust_n
-        produced = (thrust[0] * GRAVITY_M_S2 / hover_n, thrust[1] * GRAVITY_M_S2 / hover_n)
-        if acc_sp[0] ** 2 + acc_sp[1] ** 2 > produced[0] ** 2 + produced[1] ** 2:
-            limited = produced
-        else:
-            limited = (acc_sp[0], acc_sp[1])
-        arw_gain = 2.0 / g.vel_p_xy if g.vel_p_xy > 0.0 else 0.0
-        for i in range(2):
-            vel_err[i] -= arw_gain * (acc_sp[i] - limited[i])
-
-        attitude = thrust_to_attitude((thrust[0], thrust[1], thrust[2]), yaw, yaw_now_rad)
-        attitude.eta_dot_rad_s, attitude.body_z_rate_ned = self._rate_feedforward(
-            acc_sp, thrust, sp, yaw_now_rad if math.isfinite(yaw_now_rad) else yaw)
-        out = PositionOutput(attitude, (_nan_to_zero(vel_sp[0]), _nan_to_zero(vel_sp[1]), _nan_to_zero(vel_sp[2])),
-                             (acc_sp[0], acc_sp[1], acc_sp[2]), (thrust[0], thrust[1], thrust[2]))
-        values = (*attitude.eta_rad, attitude.thrust_n, *out.thrust_ned_n, *out.acceleration_sp_ned,
-                  *out.velocity_sp_ned)
-        if not all(math.isfinite(x) for x in values):
+        self.vel_int, yaw, self._vel_prev, self._vel_dot, self._notch = new_state
+        if status == STEP_NOT_FINITE:  # the filters moved on; the integrator and the yaw did not
             return self._safe_output()
-        for i in range(3):
-            if math.isfinite(vel_err[i]):
-                self.vel_int[i] += vel_err[i] * ki[i] * dt_s
-        self.vel_int[2] = max(-GRAVITY_M_S2, min(GRAVITY_M_S2, self.vel_int[2]))  # PX4: |∫| ≤ g
         self.yaw_rad = yaw
-        return out
-
-    def _acceleration_control(self, acc_sp: list[float], yaw: float) -> list[float]:
-        """PX4 _accelerationControl: tilt-limited body z from a − g, thrust projected on it, ≥ thrust_min."""
-        g = self.gains
-        specific = (-acc_sp[0], -acc_sp[1], GRAVITY_M_S2 - acc_sp[2])  # −(a − g): body z direction
-        norm = math.sqrt(specific[0] ** 2 + specific[1] ** 2 + specific[2] ** 2)
-        body_z = (0.0, 0.0, 1.0) if norm < 1e-9 else (specific[0] / norm, specific[1] / norm, specific[2] / norm)
-        body_z = limit_tilt(body_z, math.radians(g.tilt_max_deg))
-        hover_n = self.airframe.hover_thrust_n
-        collective = hover_n * (GRAVITY_M_S2 - acc_sp[2]) / GRAVITY_M_S2 / body_z[2]  # thrust that gives a_z
-        collective = max(collective, self.thrust_limits_n()[0])
-        return [-body_z[0] * collective, -body_z[1] * collective, -body_z[2] * collective]
-
-    def _rate_feedforward(self, acc_sp, thrust, sp: PositionSetpoint, yaw_rad: float) -> tuple[Vec3, Vec3]:
-        """(η̇_d, ṅ_d) from the reference's jerk while the thrust vector is the unsaturated one; yaw rate as
-        set. ṅ_d: the rate of the thrust direction itself (`body_z_rate`)."""
-        yaw_rate = sp.yaw_rate_rad_s if math.isfinite(sp.yaw_rate_rad_s) else 0.0
-        still = (0.0, 0.0, yaw_rate), (0.0, 0.0, 0.0)
-        jerk = sp.jerk_ned
-        if not all(math.isfinite(j) for j in jerk):
-            return still
-        wanted = (acc_sp[0], acc_sp[1], acc_sp[2] - GRAVITY_M_S2)  # the direction of the unlimited thrust
-        norms = math.sqrt(sum(w * w for w in wanted)) * math.sqrt(sum(t * t for t in thrust))
-        if norms < 1e-9 or sum(w * t for w, t in zip(wanted, thrust)) / norms < math.cos(math.radians(1.0)):
-            return still  # tilt or thrust limited: the reference is not what is flown
-        roll_rate, pitch_rate = tilt_rate_feedforward(tuple(acc_sp), jerk, yaw_rad)
-        return (roll_rate, pitch_rate, yaw_rate), body_z_rate(tuple(acc_sp), jerk)
-
-    def _velocity_derivative(self, velocity_ned: Vec3, dt_s: float) -> list[float]:
-        prev = self._vel_prev
-        self._vel_prev = velocity_ned
-        if prev is None:
-            return self._vel_dot
-        alpha = 1.0 - math.exp(-2.0 * math.pi * self.gains.vel_d_lp_hz * dt_s)
-        for i in range(3):
-            self._vel_dot[i] += alpha * ((velocity_ned[i] - prev[i]) / dt_s - self._vel_dot[i])
-        return self._vel_dot
+        attitude = AttitudeSetpoint(eta, eta_dot, thrust_n=thrust_n, body_z_ned=direction, body_z_rate_ned=direction_rate)
+        return PositionOutput(attitude, vel_sp, acc_sp, thrust_ned)
 
     def _safe_output(self) -> PositionOutput:
         """Level at the last yaw with hover thrust (within limits), state not advanced."""
@@ -338,3 +269,167 @@ class PositionController:
         yaw = self.yaw_rad if math.isfinite(self.yaw_rad) else 0.0
         return PositionOutput(AttitudeSetpoint((0.0, 0.0, yaw), thrust_n=hover), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0),
                               (0.0, 0.0, -hover), finite=False)
+
+
+def _floats(v) -> Vec3:
+    return float(v[0]), float(v[1]), float(v[2])
+
+
+GAIN_ORDER = ("pos_p_xy", "pos_p_z", "vel_p_xy", "vel_i_xy", "vel_d_xy", "vel_p_z", "vel_i_z", "vel_d_z", "vel_d_lp_hz",
+              "max_vel_xy_m_s", "max_vel_up_m_s", "max_vel_down_m_s", "tilt_max_deg", "thrust_min_frac",
+              "thrust_max_frac", "thrust_xy_margin_frac")
+STEP_OK, STEP_NOT_FINITE, STEP_REFUSED = 0, 1, 2
+
+# --- the cascade, compiled: one call per position step ----------------------------------------------------------
+_constrain_xy = njit(cache=True)(constrain_xy)
+_limit_tilt = njit(cache=True)(limit_tilt)
+_bodyz_to_rotation = njit(cache=True)(bodyz_to_rotation)
+_rotation_to_euler = njit(cache=True)(rotation_to_euler)
+_add = njit(cache=True)(_add_if_not_nan)
+_zero = njit(cache=True)(_nan_to_zero)
+_spin_notch = njit(cache=True)(spin_notch)
+
+
+@njit(cache=True)
+def _tilt(acc_ned, yaw_rad):
+    roll, pitch, _ = _rotation_to_euler(_bodyz_to_rotation((-acc_ned[0], -acc_ned[1], GRAVITY_M_S2 - acc_ned[2]),
+                                                           yaw_rad))
+    return roll, pitch
+
+
+@njit(cache=True)
+def _rate_feedforward(acc_sp, thrust, jerk, yaw_rate_sp, yaw_rad):
+    """(η̇_d, ṅ_d) from the reference's jerk while the thrust vector is the unsaturated one; yaw rate as set.
+    ṅ_d: the rate of the thrust direction itself (`body_z_rate`)."""
+    yaw_rate = yaw_rate_sp if math.isfinite(yaw_rate_sp) else 0.0
+    still = (0.0, 0.0, yaw_rate), (0.0, 0.0, 0.0)
+    if not (math.isfinite(jerk[0]) and math.isfinite(jerk[1]) and math.isfinite(jerk[2])):
+        return still
+    wanted = (acc_sp[0], acc_sp[1], acc_sp[2] - GRAVITY_M_S2)  # the direction of the unlimited thrust
+    norms = (math.sqrt(wanted[0] * wanted[0] + wanted[1] * wanted[1] + wanted[2] * wanted[2])
+             * math.sqrt(thrust[0] * thrust[0] + thrust[1] * thrust[1] + thrust[2] * thrust[2]))
+    if norms < 1e-9 or (wanted[0] * thrust[0] + wanted[1] * thrust[1] + wanted[2] * thrust[2]) / norms < COS_1DEG:
+        return still  # tilt or thrust limited: the reference is not what is flown
+    h_s = 0.01  # tilt_rate_feedforward's forward difference
+    r0, p0 = _tilt(acc_sp, yaw_rad)
+    r1, p1 = _tilt((acc_sp[0] + jerk[0] * h_s, acc_sp[1] + jerk[1] * h_s, acc_sp[2] + jerk[2] * h_s), yaw_rad)
+    return ((r1 - r0) / h_s, (p1 - p0) / h_s, yaw_rate), _body_z_rate(acc_sp, jerk)
+
+
+_body_z_rate = njit(cache=True)(body_z_rate)
+COS_1DEG = math.cos(math.radians(1.0))
+
+
+@njit(cache=True)
+def position_step(position, velocity, accel, sp_position, sp_velocity, sp_acceleration, sp_yaw, sp_jerk,
+                  sp_yaw_rate, dt_s, yaw_now_rad, spin_rad_s, has_accel, gains, airframe, state):
+    """PX4 PositionControl in one call: P on position (+ velocity feed-forward, speed limits), PID on velocity
+    (+ acceleration feed-forward), the spin notch, thrust with tilt limit and vertical priority, the anti-windups,
+    thrust -> attitude and its rate feed-forward. Returns (status, outputs, the new state)."""
+    (pos_p_xy, pos_p_z, vel_p_xy, vel_i_xy, vel_d_xy, vel_p_z, vel_i_z, vel_d_z, vel_d_lp_hz, max_vel_xy,
+     max_vel_up, max_vel_down, tilt_max_deg, thrust_min_frac, thrust_max_frac, thrust_xy_margin_frac) = gains
+    f_max_n, hover_n = airframe
+    vel_int, yaw_state, vel_prev, vel_dot_state, notch = state
+    yaw = sp_yaw if math.isfinite(sp_yaw) else yaw_state
+    acc_in = accel if has_accel else (0.0, 0.0, 0.0)
+    finite = math.isfinite(yaw) and math.isfinite(dt_s)
+    for i in range(3):
+        finite = finite and math.isfinite(position[i]) and math.isfinite(velocity[i]) and math.isfinite(acc_in[i])
+    nothing = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0),
+               (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    if not finite or dt_s <= 0.0:
+        return 2, nothing, state
+
+    # the velocity's derivative for the D term: the estimate given, or v differentiated and low-passed (MPC_VELD_LP)
+    if has_accel:
+        vel_dot = accel
+    elif not math.isfinite(vel_prev[0]):  # the first step: nothing to differentiate yet
+        vel_dot = vel_dot_state
+    else:
+        alpha = 1.0 - math.exp(-2.0 * math.pi * vel_d_lp_hz * dt_s)
+        vel_dot = (vel_dot_state[0] + alpha * ((velocity[0] - vel_prev[0]) / dt_s - vel_dot_state[0]),
+                   vel_dot_state[1] + alpha * ((velocity[1] - vel_prev[1]) / dt_s - vel_dot_state[1]),
+                   vel_dot_state[2] + alpha * ((velocity[2] - vel_prev[2]) / dt_s - vel_dot_state[2]))
+    new_vel_prev = vel_prev if has_accel else velocity
+    new_vel_dot = vel_dot_state if has_accel else vel_dot
+
+    # _positionControl: P on position plus velocity feed-forward, then the speed limits
+    p_gain = (pos_p_xy, pos_p_xy, pos_p_z)
+    vel_p = [(sp_position[i] - position[i]) * p_gain[i] for i in range(3)]
+    vel_sp = [_add(sp_velocity[i], vel_p[i]) for i in range(3)]
+    vel_p = [_zero(v) for v in vel_p]
+    if math.isfinite(vel_sp[0]) and math.isfinite(vel_sp[1]):
+        vel_sp[0], vel_sp[1] = _constrain_xy((vel_p[0], vel_p[1]), (vel_sp[0] - vel_p[0], vel_sp[1] - vel_p[1]),
+                                             max_vel_xy)
+    else:
+        for i in range(2):
+            if math.isfinite(vel_sp[i]):
+                vel_sp[i] = max(-max_vel_xy, min(max_vel_xy, vel_sp[i]))
+    if math.isfinite(vel_sp[2]):
+        vel_sp[2] = max(-max_vel_up, min(max_vel_down, vel_sp[2]))
+
+    # _velocityControl: PID on velocity, added to the acceleration feed-forward
+    kp, ki, kd = (vel_p_xy, vel_p_xy, vel_p_z), (vel_i_xy, vel_i_xy, vel_i_z), (vel_d_xy, vel_d_xy, vel_d_z)
+    vel_err = [vel_sp[i] - velocity[i] for i in range(3)]  # NaN where velocity is not controlled
+    acc_sp = [_zero(_add(sp_acceleration[i], vel_err[i] * kp[i] + vel_int[i] - vel_dot[i] * kd[i]))
+              for i in range(3)]
+    acc_sp[0], acc_sp[1], new_notch = _spin_notch(acc_sp[0], acc_sp[1], spin_rad_s, dt_s, notch)
+
+    # _accelerationControl: tilt-limited body z from a − g, thrust projected on it, ≥ thrust_min
+    full = 3.0 * f_max_n
+    thr_min, thr_max, thr_margin = thrust_min_frac * full, thrust_max_frac * full, thrust_xy_margin_frac * full
+    specific = (-acc_sp[0], -acc_sp[1], GRAVITY_M_S2 - acc_sp[2])  # −(a − g): body z direction
+    norm = math.sqrt(specific[0] ** 2 + specific[1] ** 2 + specific[2] ** 2)
+    body_z = (0.0, 0.0, 1.0) if norm < 1e-9 else (specific[0] / norm, specific[1] / norm, specific[2] / norm)
+    body_z = _limit_tilt(body_z, math.radians(tilt_max_deg))
+    collective = hover_n * (GRAVITY_M_S2 - acc_sp[2]) / GRAVITY_M_S2 / body_z[2]  # thrust that gives a_z
+    collective = max(collective, thr_min)
+    thrust = [-body_z[0] * collective, -body_z[1] * collective, -body_z[2] * collective]
+
+    # anti-windup, vertical: no integration in the saturated direction (NED: thrust z < 0 is up)
+    if (thrust[2] >= -thr_min and vel_err[2] >= 0.0) or (thrust[2] <= -thr_max and vel_err[2] <= 0.0):
+        vel_err[2] = 0.0
+    # vertical priority: keep a horizontal margin, give the rest to z, then what is left to xy
+    t_xy = math.hypot(thrust[0], thrust[1])
+    allocated_xy = min(t_xy, thr_margin)
+    thrust[2] = max(thrust[2], -math.sqrt(max(thr_max * thr_max - allocated_xy * allocated_xy, 0.0)))
+    t_xy_max = math.sqrt(max(thr_max * thr_max - thrust[2] * thrust[2], 0.0))
+    if t_xy > t_xy_max:
+        thrust[0], thrust[1] = thrust[0] / t_xy * t_xy_max, thrust[1] / t_xy * t_xy_max
+    # anti-windup, horizontal: PX4's tracking on the acceleration the saturated thrust produces
+    produced = (thrust[0] * GRAVITY_M_S2 / hover_n, thrust[1] * GRAVITY_M_S2 / hover_n)
+    if acc_sp[0] ** 2 + acc_sp[1] ** 2 > produced[0] ** 2 + produced[1] ** 2:
+        limited = produced
+    else:
+        limited = (acc_sp[0], acc_sp[1])
+    arw_gain = 2.0 / vel_p_xy if vel_p_xy > 0.0 else 0.0
+    for i in range(2):
+        vel_err[i] -= arw_gain * (acc_sp[i] - limited[i])
+
+    # thrust -> attitude (roll and pitch at the vehicle's yaw: `thrust_to_euler`) and its rate feed-forward
+    thrust_t = (thrust[0], thrust[1], thrust[2])
+    thrust_n = math.sqrt(thrust_t[0] ** 2 + thrust_t[1] ** 2 + thrust_t[2] ** 2)
+    up = (-thrust_t[0], -thrust_t[1], -thrust_t[2])
+    direction = (0.0, 0.0, 1.0) if thrust_n < 1e-9 else (up[0] / thrust_n, up[1] / thrust_n, up[2] / thrust_n)
+    if math.isfinite(yaw_now_rad):
+        roll, pitch, _ = _rotation_to_euler(_bodyz_to_rotation(up, yaw_now_rad))
+        eta = (roll, pitch, yaw)
+    else:
+        eta = _rotation_to_euler(_bodyz_to_rotation(up, yaw))
+    acc_t = (acc_sp[0], acc_sp[1], acc_sp[2])
+    eta_dot, direction_rate = _rate_feedforward(acc_t, thrust_t, sp_jerk, sp_yaw_rate,
+                                                yaw_now_rad if math.isfinite(yaw_now_rad) else yaw)
+    vel_out = (_zero(vel_sp[0]), _zero(vel_sp[1]), _zero(vel_sp[2]))
+    outputs = (eta, eta_dot, thrust_n, direction, direction_rate, vel_out, acc_t, thrust_t)
+    ok = math.isfinite(thrust_n)
+    for i in range(3):
+        ok = (ok and math.isfinite(eta[i]) and math.isfinite(thrust_t[i]) and math.isfinite(acc_t[i])
+              and math.isfinite(vel_out[i]))
+    if not ok:
+        return 1, outputs, (vel_int, yaw_state, new_vel_prev, new_vel_dot, new_notch)
+    new_int = [vel_int[0], vel_int[1], vel_int[2]]
+    for i in range(3):
+        if math.isfinite(vel_err[i]):
+            new_int[i] += vel_err[i] * ki[i] * dt_s
+    new_int[2] = max(-GRAVITY_M_S2, min(GRAVITY_M_S2, new_int[2]))  # PX4: |∫| ≤ g
+    return 0, outputs, ((new_int[0], new_int[1], new_int[2]), yaw, new_vel_prev, new_vel_dot, new_notch)

@@ -112,7 +112,7 @@ def test_nan_axes_are_not_controlled():
     pos, vel = (5.0, -3.0, -10.0), (1.0, 2.0, 0.5)
     only_ff = ctl.step(pos, vel, PositionSetpoint(acceleration_ned=(1.0, -2.0, 0.0)), DT)
     assert only_ff.acceleration_sp_ned == (1.0, -2.0, 0.0)  # no position or velocity feedback at all
-    assert ctl.vel_int == [0.0, 0.0, 0.0]
+    assert ctl.vel_int == (0.0, 0.0, 0.0)
     nothing = ctl.step(pos, vel, PositionSetpoint(), DT)
     assert nothing.attitude.eta_rad[:2] == (0.0, 0.0) and nothing.attitude.thrust_n == pytest.approx(HOVER_N)
     # position in z only, velocity in xy only
