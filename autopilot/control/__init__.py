@@ -27,21 +27,27 @@ _warm = False
 
 
 def warm_up() -> None:
-    """Compile (or load from Numba's cache) every controller kernel and the position cascade's, once per
-    process, before any loop runs (the plant's and the estimators' kernels have explicit signatures and load
-    at import): no 2 ms step waits for the compiler, whichever controller a parameter selects later. A fresh install compiles once
-    (`./run` does it at install; the test session first thing)."""
+    """Compile (or load from Numba's cache) every controller's kernel, the position cascade's and the
+    trajectory's, once per process, before any loop runs (the plant's and the estimators' kernels have
+    explicit signatures and load at import): no 2 ms step waits for the compiler, whichever controller a
+    parameter selects later. A fresh install compiles once (`./run` does it at install; the test session
+    first thing)."""
     global _warm
     if _warm:
         return
     _warm = True
 
     from .position import PositionController, PositionSetpoint
+    from .trajectory import Trajectory
 
     still = (0.0, 0.0, 0.0)
     for name, airframe in (("ftc", "paper"), ("smc", "paper"), ("ftc_wls", "tri1"), ("ftc_relaxed", "tri1")):
         make_controller(name, load_profile(airframe)).step(still, still, AttitudeSetpoint(thrust_n=1.0), 0.002)
     PositionController(load_profile("tri1").airframe).step(still, still, PositionSetpoint(still), 0.01)
+    trajectory = Trajectory()
+    trajectory.start_leg((1.0, 0.0, -1.0), 1.0)
+    trajectory.step(0.01)
+    trajectory.hold()
 
 
 __all__ = ["AttitudeSetpoint", "ControlOutput", "PaperFtc", "WlsFtc", "RelaxedFtc", "SmcBaseline", "Profile",

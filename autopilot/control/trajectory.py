@@ -21,6 +21,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from numba import njit
+
 from .model import Vec3
 from .position import PositionSetpoint
 
@@ -68,6 +70,7 @@ def land_descent_speed(height_m: float, limits: TrajectoryLimits) -> float:
     return land + k * (fast - land)
 
 
+@njit(cache=True)
 def braking_distance_rest(v: float, a_max: float, j_max: float) -> float:
     """Distance to stop from speed v ≥ 0 at zero acceleration: jerk −J, (hold −A), jerk +J."""
     if v <= a_max * a_max / j_max:
@@ -75,6 +78,7 @@ def braking_distance_rest(v: float, a_max: float, j_max: float) -> float:
     return 0.5 * v * (v / a_max + a_max / j_max)
 
 
+@njit(cache=True)
 def stopping_distance(v: float, a: float, a_max: float, j_max: float) -> float:
     """Distance travelled until v = 0 under maximal braking from (v ≥ 0, a), |a| ≤ A."""
     if a > 0.0:  # first bring a to 0 (jerk −J), then brake from rest of acceleration
@@ -91,10 +95,49 @@ def stopping_distance(v: float, a: float, a_max: float, j_max: float) -> float:
     return braking_distance_rest(v0, a_max, j_max) - (v0 * t - j_max * t ** 3 / 6.0)
 
 
+@njit(cache=True)
 def _advance(p: float, v: float, a: float, j: float, dt: float) -> tuple[float, float, float]:
     return (p + v * dt + 0.5 * a * dt * dt + j * dt ** 3 / 6.0, v + a * dt + 0.5 * j * dt * dt, a + j * dt)
 
 
+@njit(cache=True)
+def _feasible(jt: float, stop_at: float, va: float, aa: float, v_max: float, a_max: float, j_max: float,
+              dt: float) -> tuple[bool, bool]:
+    """(speed cap holds, braking still stops within stop_at) after a step at jerk jt."""
+    pt, vt, at = _advance(0.0, va, aa, jt, dt)
+    cap_ok = vt + at * abs(at) / (2.0 * j_max) <= v_max + 1e-9  # the speed it settles at if a goes to 0 now
+    at = max(-a_max, min(a_max, at))
+    return cap_ok, vt <= 0.0 or stopping_distance(vt, at, a_max, j_max) <= stop_at - pt + 1e-9
+
+
+@njit(cache=True)
+def _choose(stop_at: float, hi: float, lo: float, va: float, aa: float, v_max: float, a_max: float, j_max: float,
+            dt: float) -> tuple[float, bool]:
+    """The largest feasible of: full jerk, hold a, bring a to 0 now (cruise), full braking."""
+    candidates = [hi, lo, min(max(0.0, lo), hi), min(max(-aa / dt, lo), hi)]
+    for i in range(1, 4):  # descending (the same value twice is tried twice, to the same effect)
+        for k in range(i, 0, -1):
+            if candidates[k] > candidates[k - 1]:
+                candidates[k], candidates[k - 1] = candidates[k - 1], candidates[k]
+    best, above, found = lo, math.nan, False
+    for jt in candidates:
+        cap_ok, stop_ok = _feasible(jt, stop_at, va, aa, v_max, a_max, j_max, dt)
+        if cap_ok and stop_ok:
+            best, found = jt, True
+            break
+        above = jt
+    if not math.isnan(above) and abs(aa + best * dt) > 1e-12:
+        for _ in range(12):  # bisect onto the boundary: no early braking, no creeping stop, no undershoot
+            mid = 0.5 * (best + above)
+            cap_ok, stop_ok = _feasible(mid, stop_at, va, aa, v_max, a_max, j_max, dt)
+            if cap_ok and stop_ok:
+                best = mid
+            else:
+                above = mid
+    return best, found
+
+
+@njit(cache=True)
 def jerk_limited_step(p: float, v: float, a: float, target: float, v_max: float, a_max: float, j_max: float,
                       dt: float) -> tuple[float, float, float, float]:
     """One step of a 1-D point-to-point move to `target` that ends at rest: returns (p, v, a, jerk)."""
@@ -111,39 +154,12 @@ def jerk_limited_step(p: float, v: float, a: float, target: float, v_max: float,
         dist = stop_now + 1e-6
     hi = min(j_max, max((a_max - aa) / dt, -j_max))  # keeps |a| ≤ A (or brings it back at −J)
     lo = max(-j_max, min((-a_max - aa) / dt, j_max))
-
-    def feasible(jt: float, stop_at: float) -> tuple[bool, bool]:
-        """(speed cap holds, braking still stops within stop_at) after a step at jerk jt."""
-        pt, vt, at = _advance(0.0, va, aa, jt, dt)
-        cap_ok = vt + at * abs(at) / (2.0 * j_max) <= v_max + 1e-9  # the speed it settles at if a goes to 0 now
-        at = max(-a_max, min(a_max, at))
-        return cap_ok, vt <= 0.0 or stopping_distance(vt, at, a_max, j_max) <= stop_at - pt + 1e-9
-
-    def choose(stop_at: float) -> tuple[float, bool]:
-        """The largest feasible of: full jerk, hold a, bring a to 0 now (cruise), full braking."""
-        candidates = sorted({hi, lo, min(max(0.0, lo), hi), min(max(-aa / dt, lo), hi)}, reverse=True)
-        best, above, found = lo, None, False
-        for jt in candidates:
-            cap_ok, stop_ok = feasible(jt, stop_at)
-            if cap_ok and stop_ok:
-                best, found = jt, True
-                break
-            above = jt
-        if above is not None and abs(aa + best * dt) > 1e-12:
-            for _ in range(12):  # bisect onto the boundary: no early braking, no creeping stop, no undershoot
-                mid = 0.5 * (best + above)
-                if all(feasible(mid, stop_at)):
-                    best = mid
-                else:
-                    above = mid
-        return best, found
-
-    best, found = choose(dist)
+    best, found = _choose(dist, hi, lo, va, aa, v_max, a_max, j_max, dt)
     if not found and stop_now > dist + SNAP_M:
         # Too fast to stop at the target (e.g. a new leg began mid-climb): stop at rest as soon as braking
         # allows, acceleration back to 0 as the speed reaches 0, and come back from there. Holding full
         # braking to v = 0 instead reverses at −A and overshoots the other way, again and again.
-        best, _ = choose(stop_now + 1e-6)
+        best, _ = _choose(stop_now + 1e-6, hi, lo, va, aa, v_max, a_max, j_max, dt)
     jerk = sign * best
     p, v, a = _advance(p, v, a, jerk, dt)
     return p, v, a, jerk
@@ -247,9 +263,12 @@ class Trajectory:
         end = p
         if speed > 0.0:
             u = (v[0] / speed, v[1] / speed, v[2] / speed)
-            a_max, j_max = self._axis_limits(u)[1:]
+            lim = self.limits
+            a_max, j_max = axis_limits(u, float(lim.max_vel_up_m_s), float(lim.max_vel_down_m_s),
+                                       float(lim.acc_up_m_s2), float(lim.acc_down_m_s2), float(lim.acc_xy_m_s2),
+                                       float(lim.jerk_m_s3))[1:]
             along_a = max(-a_max, min(a_max, _dot(acc, u)))
-            d = stopping_distance(speed, along_a, a_max, j_max)
+            d = stopping_distance(float(speed), float(along_a), a_max, j_max)
             end = (p[0] + d * u[0], p[1] + d * u[1], p[2] + d * u[2])
         self.mode, self._next = "hold", None
         self._set_frame(p, end, p, v, acc)
@@ -290,16 +309,14 @@ class Trajectory:
             else:
                 self.land(*args)
         lim = self.limits
-        caps = [self._axis_limits(axis) for axis in (self.u, self.e1, self.e2)]
         cruise = self.speed_m_s if self.mode != "land" else land_descent_speed(height_m, lim)
-        scale = self._scale
-        targets = (self.length_m if self.mode != "land" else self._p[0] + 1e6, 0.0, 0.0)
-        jerk = [0.0, 0.0, 0.0]
-        for i in range(3):
-            v_max, a_max, j_max = caps[i]
-            self._p[i], self._v[i], self._a[i], jerk[i] = jerk_limited_step(
-                self._p[i], self._v[i], self._a[i], targets[i], min(v_max, cruise), a_max * scale, j_max * scale,
-                dt_s)
+        target = self.length_m if self.mode != "land" else self._p[0] + 1e6
+        p, v, a, jerk = _step_axes(
+            (self._p[0], self._p[1], self._p[2]), (self._v[0], self._v[1], self._v[2]),
+            (self._a[0], self._a[1], self._a[2]), float(target), (self.u, self.e1, self.e2), float(cruise),
+            float(self._scale), float(dt_s), float(lim.max_vel_up_m_s), float(lim.max_vel_down_m_s),
+            float(lim.acc_up_m_s2), float(lim.acc_down_m_s2), float(lim.acc_xy_m_s2), float(lim.jerk_m_s3))
+        self._p, self._v, self._a = list(p), list(v), list(a)
         pos = self.position_ned()
         if self.mode == "land":
             pos = (pos[0], pos[1], math.nan)
@@ -338,14 +355,31 @@ class Trajectory:
     def _to_ned(self, x, origin: Vec3, is_point: bool) -> Vec3:
         u, e1, e2 = self.u, self.e1, self.e2
         o = origin if is_point else (0.0, 0.0, 0.0)
-        return tuple(o[i] + x[0] * u[i] + x[1] * e1[i] + x[2] * e2[i] for i in range(3))
+        return (o[0] + x[0] * u[0] + x[1] * e1[0] + x[2] * e2[0], o[1] + x[0] * u[1] + x[1] * e1[1] + x[2] * e2[1],
+                o[2] + x[0] * u[2] + x[1] * e1[2] + x[2] * e2[2])
 
-    def _axis_limits(self, u: Vec3) -> tuple[float, float, float]:
-        """Speed and acceleration caps along unit u so that its vertical part obeys the up/down limits."""
-        lim = self.limits
-        h, z = math.hypot(u[0], u[1]), u[2]
-        v_z = lim.max_vel_up_m_s if z < 0.0 else lim.max_vel_down_m_s  # NED: z < 0 climbs
-        v_max = v_z / abs(z) if abs(z) > 1e-9 else math.inf
-        a_z = min(lim.acc_up_m_s2, lim.acc_down_m_s2)
-        a_max = min(lim.acc_xy_m_s2 / h if h > 1e-9 else math.inf, a_z / abs(z) if abs(z) > 1e-9 else math.inf)
-        return v_max, a_max, lim.jerk_m_s3
+
+
+@njit(cache=True)
+def axis_limits(u, max_vel_up, max_vel_down, acc_up, acc_down, acc_xy, jerk) -> tuple[float, float, float]:
+    """Speed and acceleration caps along unit u so that its vertical part obeys the up/down limits."""
+    h, z = math.hypot(u[0], u[1]), u[2]
+    v_z = max_vel_up if z < 0.0 else max_vel_down  # NED: z < 0 climbs
+    v_max = v_z / abs(z) if abs(z) > 1e-9 else math.inf
+    a_z = min(acc_up, acc_down)
+    a_max = min(acc_xy / h if h > 1e-9 else math.inf, a_z / abs(z) if abs(z) > 1e-9 else math.inf)
+    return v_max, a_max, jerk
+
+
+@njit(cache=True)
+def _step_axes(p, v, a, target, frame, cruise, scale, dt_s, max_vel_up, max_vel_down, acc_up, acc_down, acc_xy,
+               jerk_max):
+    """One step of the three 1-D generators of the leg's frame: along it to `target`, across it to 0."""
+    targets = (target, 0.0, 0.0)
+    out = [(0.0, 0.0, 0.0, 0.0)] * 3
+    for i in range(3):
+        v_max, a_max, j_max = axis_limits(frame[i], max_vel_up, max_vel_down, acc_up, acc_down, acc_xy, jerk_max)
+        out[i] = jerk_limited_step(p[i], v[i], a[i], targets[i], min(v_max, cruise), a_max * scale, j_max * scale,
+                                   dt_s)
+    return ((out[0][0], out[1][0], out[2][0]), (out[0][1], out[1][1], out[2][1]), (out[0][2], out[1][2], out[2][2]),
+            (out[0][3], out[1][3], out[2][3]))
