@@ -64,9 +64,11 @@ class FaultSet:
     def __init__(self, faults: list[Fault] | None = None):
         self.faults: list[Fault] = list(faults or [])
         self._written = None  # what `schedule` last wrote where, to skip rewriting the same rows
+        self._steady = None  # (from, until, out, k_from, n): that row holds for spans within [from, until)
 
     def add(self, fault: Fault) -> None:
         self.faults.append(fault)
+        self._steady = None
 
     def clear(self, t_s: float) -> None:
         """End every fault that is active or pending now."""
@@ -75,6 +77,7 @@ class FaultSet:
                 f.end_s = t_s
                 if f.start_s > t_s:
                     f.start_s = t_s
+        self._steady = None
 
     def _servo_fault(self, t_s: float) -> Fault | None:
         """The servo fault in charge at t_s (the first active one)."""
@@ -126,6 +129,10 @@ class FaultSet:
         one only while a fault starts or ends within the span or the held angle moves (drift, oscillation);
         otherwise one row serves the span (and is not even rewritten while it stays the same)."""
         t_first, t_last = t0_s + k_from * dt_s, t0_s + (n - 1) * dt_s
+        steady = self._steady
+        if (steady is not None and steady[0] <= t_first and t_last < steady[1] and steady[2] is out
+                and steady[3] == k_from and steady[4] == n):
+            return n  # no fault starts or ends before `until`: the rows written stand
         constant = True
         for f in self.faults:
             if (t_first < f.start_s <= t_last or (f.end_s is not None and t_first < f.end_s <= t_last)
@@ -138,8 +145,10 @@ class FaultSet:
             if last is None or last[0] is not out or last[1:] != (k_from, n, row):
                 out[k_from:n] = row
                 self._written = (out, k_from, n, row)
+            events = [t for f in self.faults for t in (f.start_s, f.end_s) if t is not None and t > t_first]
+            self._steady = (t_first, min(events, default=math.inf), out, k_from, n)
             return n
-        self._written = None
+        self._written = self._steady = None
         for k in range(k_from, n):
             t = t0_s + k * dt_s
             if k > k_from:
