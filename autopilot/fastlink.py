@@ -5,11 +5,12 @@ pymavlink spends most of a step's budget on them (a byte-wise parser, a generic 
 
 * `pack(mav, cls, values)` lays the fields out with `struct` in wire order, truncates the payload as
   MAVLink 2 does and adds the header and CRC: the same bytes pymavlink's `pack` makes (tests check it).
-* `decode_datagram(data, parser)` splits a datagram into frames by their length fields, checks each
-  CRC, and decodes the HIL messages with `struct`; a frame of any other known message goes to pymavlink's
-  `decode`. Anything unusual (a signed frame, an unknown id, a bad CRC, a short frame, garbage) returns None,
-  and the caller parses the whole datagram with pymavlink's robust parser as before: bad input is counted
-  and survived exactly as it was.
+* `split_datagram(data)` splits a datagram into frames by their length fields and checks each CRC;
+  `decode_frame` decodes one, the layouts' messages with `struct`, a frame of any other known message with
+  pymavlink's `decode` (the link decodes a datagram's frames one by one as its reader takes them, so the
+  autopilot answers HIL_SENSOR before the rest of the datagram is decoded). Anything unusual (a signed frame,
+  an unknown id, a bad CRC, a short frame, garbage) is None, and the caller parses the whole datagram with
+  pymavlink's robust parser as before: bad input is counted and survived exactly as it was.
 
 The layouts are pymavlink's own (`unpacker`, `orders`, `lengths`, `crc_extra` of its message classes), so
 nothing here restates the protocol; the CRC is fastcrc's MCRF4XX, the one pymavlink uses when it has fastcrc.
@@ -110,10 +111,11 @@ LAYOUTS = {layout.id: layout for layout in (HIL_SENSOR, HIL_STATE_QUATERNION, HI
                                             BATTERY_STATUS, NAMED_VALUE_FLOAT)}
 
 
-def decode_datagram(data: bytes, parser) -> list | None:
-    """The messages of one datagram of well-formed, unsigned MAVLink 2 frames; None for anything else
-    (the caller's pymavlink parser then takes the whole datagram)."""
-    out = []
+def split_datagram(data: bytes) -> list | None:
+    """The frames of one datagram of well-formed, unsigned MAVLink 2 frames of known messages, each checked
+    (lengths, CRC) and not yet decoded: (frame, header) pairs; None for anything else (the caller's pymavlink
+    parser then takes the whole datagram)."""
+    frames = []
     at, size = 0, len(data)
     if not size:
         return None
@@ -122,20 +124,22 @@ def decode_datagram(data: bytes, parser) -> list | None:
             return None
         header = HEADER.unpack_from(data, at)
         end = at + HEADER_LEN + header[1] + CRC_LEN
-        msg_id = header[7] | header[8] << 16
-        cls = mav.mavlink_map.get(msg_id)
+        cls = mav.mavlink_map.get(header[7] | header[8] << 16)
         if end > size or cls is None:
             return None
         frame = data[at:end]
         if frame_crc(frame[1:-CRC_LEN], cls.crc_extra) != frame[-2] | frame[-1] << 8:
             return None
-        layout = LAYOUTS.get(msg_id)
-        try:
-            msg = layout.decode(frame[HEADER_LEN:-CRC_LEN], header) if layout else parser.decode(bytearray(frame))
-        except Exception:  # whatever pymavlink or a constructor raises: its robust parser decides
-            return None
-        msg._msgbuf = bytearray(frame)
-        msg._crc = frame[-2] | frame[-1] << 8
-        out.append(msg)
+        frames.append((frame, header))
         at = end
-    return out
+    return frames
+
+
+def decode_frame(frame: bytes, header: tuple, parser) -> mav.MAVLink_message:
+    """One checked frame as a pymavlink message: the layouts' by `struct`, any other by pymavlink's decode
+    (which may raise on a payload its constructor refuses)."""
+    layout = LAYOUTS.get(header[7] | header[8] << 16)
+    msg = layout.decode(frame[HEADER_LEN:-CRC_LEN], header) if layout else parser.decode(bytearray(frame))
+    msg._msgbuf = bytearray(frame)
+    msg._crc = frame[-2] | frame[-1] << 8
+    return msg

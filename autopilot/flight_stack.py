@@ -118,6 +118,7 @@ class FlightStack:
         self.position_ned = (0.0, 0.0, 0.0)
         self.velocity_ned = (0.0, 0.0, 0.0)
         self.attitude_setpoint = AttitudeSetpoint()
+        self._attitude_key, self._attitude_sp = None, self.attitude_setpoint
         self.position_setpoint = PositionSetpoint()
         self.output: ControlOutput | None = None
         self.status: CommanderOutput | None = None
@@ -372,9 +373,13 @@ class FlightStack:
     def _attitude_setpoint(self) -> AttitudeSetpoint:
         mode = self.mode
         if mode in ATTITUDE_MODES:
-            d = self.settings.setpoint_deg
-            self.attitude_setpoint = AttitudeSetpoint((math.radians(d[0]), math.radians(d[1]), math.radians(d[2])),
-                                                      thrust_n=self.settings.hover_thrust_n)
+            d, thrust = self.settings.setpoint_deg, self.settings.hover_thrust_n
+            key = (d[0], d[1], d[2], thrust)
+            if key != self._attitude_key:  # the SP_* and THR_HOVER_N parameters' set-point, made when they change
+                self._attitude_key = key
+                self._attitude_sp = AttitudeSetpoint((math.radians(d[0]), math.radians(d[1]), math.radians(d[2])),
+                                                     thrust_n=thrust)
+            self.attitude_setpoint = self._attitude_sp
         elif mode is FlightMode.OFFBOARD and self.offboard_attitude is not None and self.offboard_position is None:
             self.attitude_setpoint = self.offboard_attitude
         return self.attitude_setpoint

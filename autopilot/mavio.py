@@ -149,14 +149,15 @@ class UdpLink:
                                  errno.ENETUNREACH):
                 raise
 
-    def recv(self, max_datagrams: int = 256) -> list:
-        """All messages waiting now (non-blocking); garbage is counted, never raised."""
-        out = []
+    def recv(self, max_datagrams: int = 256):
+        """The messages waiting now (non-blocking), in order; garbage is counted, never raised. A generator:
+        a datagram's well-formed frames are decoded one by one as the reader takes them, so a reader can act
+        on the first (HIL_SENSOR, the control step) before the rest of its datagram is decoded."""
         for _ in range(max_datagrams):
             try:
                 data, addr = self.sock.recvfrom(65535)
             except (BlockingIOError, InterruptedError):
-                break
+                return
             except ConnectionRefusedError:
                 continue
             parser = self.parsers.get(addr)
@@ -166,25 +167,38 @@ class UdpLink:
                 if self.signing_key is not None:
                     self._setup_signing(parser)
                 self.parsers[addr] = parser
-            good = fastlink.decode_datagram(data, parser) if self.signing_key is None else None
-            if good is None:  # anything but well-formed unsigned frames of known messages: pymavlink's robust parser
-                try:
-                    msgs = parser.parse_buffer(data) or []
-                except Exception:  # robust_parsing covers framing; this covers anything pymavlink missed
-                    msgs = []
-                    parser.buf = bytearray()
-                    parser.buf_index = 0
-                good = [m for m in msgs if m.get_type() != "BAD_DATA" and not m.get_type().startswith("UNKNOWN")]
-                if len(good) != len(msgs) or not msgs:
-                    self.bad_datagrams += 1
+            frames = fastlink.split_datagram(data) if self.signing_key is None else None
+            if frames is not None:
+                self._heard(addr, len(frames))
+                for frame, header in frames:
+                    try:
+                        msg = fastlink.decode_frame(frame, header, parser)
+                    except Exception:  # a checked frame pymavlink's constructor still refuses: dropped, counted
+                        self.bad_datagrams += 1
+                        continue
+                    msg._addr = addr
+                    yield msg
+                continue
+            try:  # anything but well-formed unsigned frames of known messages: pymavlink's robust parser
+                msgs = parser.parse_buffer(data) or []
+            except Exception:  # robust_parsing covers framing; this covers anything pymavlink missed
+                msgs = []
+                parser.buf = bytearray()
+                parser.buf_index = 0
+            good = [m for m in msgs if m.get_type() != "BAD_DATA" and not m.get_type().startswith("UNKNOWN")]
+            if len(good) != len(msgs) or not msgs:
+                self.bad_datagrams += 1
             if good:
-                if self.spec.mode == "udpin":
-                    self.peer = addr
-                self.received += len(good)
+                self._heard(addr, len(good))
                 for m in good:
                     m._addr = addr
-                out.extend(good)
-        return out
+                yield from good
+
+    def _heard(self, addr, count: int) -> None:
+        """Good messages from `addr`: a udpin link answers whoever spoke last."""
+        if self.spec.mode == "udpin":
+            self.peer = addr
+        self.received += count
 
     def close(self) -> None:
         self.sock.close()

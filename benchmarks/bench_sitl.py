@@ -1,9 +1,9 @@
 """Lockstep SITL speed: tri-sim and tri-autopilot as two processes over UDP, simulated s per wall s.
 
-The GCS side is a pymavlink client that asks for ATTITUDE at 10 Hz of sim time only (so that it
-costs little) and reads the sim clock from it; further runs stream what `tri-gcs log` records at
-100 and 500 Hz, to show the price of logging. Each with the default `--spin-us`, with 0 (always
-block) and with 1000.
+The GCS side is a pymavlink client that arms the vehicle (so that the controller runs every step), asks
+for ATTITUDE at 10 Hz of sim time only (so that it costs little) and reads the sim clock from it; further
+runs stream what `tri-gcs log` records at 100 and 500 Hz, to show the price of logging. Each with the
+default `--spin-us`, with 0 (always block) and with 1000.
 """
 import time
 
@@ -32,6 +32,9 @@ def measure(controller: str, estimator: str, log_hz: float, tmp: str, spin_us: f
             else:
                 client.set_message_rate(mav.MAVLINK_MSG_ID_ATTITUDE, 10)
             client.wait_type("ATTITUDE", 5)
+            armed = client.arm_when_ready(20)  # armed, the controller runs every step (disarmed it would not)
+            if not armed.accepted:
+                raise RuntimeError(f"bench_sitl: arming refused: {armed.describe()}")
             t0_sim, t0 = client.sim_time_s, time.monotonic()
             while time.monotonic() - t0 < WALL_S:
                 client.pump(0.05)

@@ -1,10 +1,18 @@
 """The lean HIL codec against pymavlink: the same bytes out, the same messages in, pymavlink for the rest."""
 import random
+import select
+import socket
 
 import pytest
 
 from autopilot import fastlink
-from autopilot.mavio import mav
+from autopilot.mavio import EndpointSpec, UdpLink, mav
+
+
+def decode_datagram(data, parser):
+    """A datagram's messages as the link decodes them (None: left to pymavlink's robust parser)."""
+    frames = fastlink.split_datagram(data)
+    return None if frames is None else [fastlink.decode_frame(frame, header, parser) for frame, header in frames]
 
 
 def _link(seq=7):
@@ -48,7 +56,7 @@ def test_pack_makes_pymavlinks_bytes_and_decode_reads_them_back(layout, zero_tai
         expected = layout.cls(*values).pack(_link())
         ours = layout.pack(_link(), values)
         assert ours == expected
-        back = fastlink.decode_datagram(ours, mav.MAVLink(None))
+        back = decode_datagram(ours, mav.MAVLink(None))
         reference = mav.MAVLink(None).parse_buffer(expected)
         assert len(back) == 1 and back[0].to_dict() == reference[0].to_dict()
         assert back[0].get_srcComponent() == 160 and back[0].get_seq() == 7 and back[0].get_msgbuf() == expected
@@ -63,7 +71,7 @@ def test_a_datagram_of_several_messages_decodes_as_pymavlink_decodes_it():
               mav.MAVLink_named_value_int_message(12, b"count", 4).pack(m),  # pymavlink decodes this one
               fastlink.HIL_GPS.pack(m, _values(fastlink.HIL_GPS, rng))]
     data = b"".join(frames)
-    ours = fastlink.decode_datagram(data, mav.MAVLink(None))
+    ours = decode_datagram(data, mav.MAVLink(None))
     reference = mav.MAVLink(None).parse_buffer(data)
     assert [msg.to_dict() for msg in ours] == [msg.to_dict() for msg in reference]
     assert ours[2].name == "sim_tilt" and ours[3].name == "count"
@@ -76,7 +84,7 @@ def test_anything_unusual_is_left_to_pymavlinks_robust_parser():
     signed = good[:2] + bytes([mav.MAVLINK_IFLAG_SIGNED]) + good[3:]
     unknown = good[:7] + bytes([0xAB, 0xCD, 0x0E]) + good[10:]  # an id no dialect has
     for data in (b"", b"\x00garbage", good[:-3], good + good[:5], bad_crc, signed, unknown, b"\xfe" + good[1:]):
-        assert fastlink.decode_datagram(data, mav.MAVLink(None)) is None
+        assert decode_datagram(data, mav.MAVLink(None)) is None
 
 
 def test_a_signing_link_gets_pymavlinks_signed_frame():
@@ -88,4 +96,26 @@ def test_a_signing_link_gets_pymavlinks_signed_frame():
     values = _values(fastlink.HIL_ACTUATOR_CONTROLS, random.Random(5))
     ours = fastlink.HIL_ACTUATOR_CONTROLS.pack(signing_link(), values)
     assert ours == fastlink.HIL_ACTUATOR_CONTROLS.cls(*values).pack(signing_link())
-    assert ours[2] & mav.MAVLINK_IFLAG_SIGNED and fastlink.decode_datagram(ours, mav.MAVLink(None)) is None
+    assert ours[2] & mav.MAVLINK_IFLAG_SIGNED and decode_datagram(ours, mav.MAVLink(None)) is None
+
+
+def test_the_link_decodes_a_datagrams_frames_as_they_are_read(monkeypatch):
+    """The autopilot answers HIL_SENSOR before the truth behind it in the same datagram is decoded."""
+
+    rx = UdpLink(EndpointSpec("udpin", "127.0.0.1", 0), 1, 1)
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    rng, m = random.Random(4), _link()
+    tx.sendto(fastlink.HIL_SENSOR.pack(m, _values(fastlink.HIL_SENSOR, rng))
+              + fastlink.HIL_STATE_QUATERNION.pack(m, _values(fastlink.HIL_STATE_QUATERNION, rng)),
+              rx.local_address)
+    decoded = []
+    real = fastlink.decode_frame
+    monkeypatch.setattr(fastlink, "decode_frame", lambda *a: decoded.append(a[1][7]) or real(*a))
+    select.select([rx.sock], [], [], 2.0)
+    messages = rx.recv()
+    first = next(messages)
+    assert first.get_type() == "HIL_SENSOR" and decoded == [mav.MAVLINK_MSG_ID_HIL_SENSOR]
+    assert [msg.get_type() for msg in messages] == ["HIL_STATE_QUATERNION"] and len(decoded) == 2
+    assert rx.received == 2 and rx.bad_datagrams == 0 and rx.peer is not None
+    rx.close()
+    tx.close()
