@@ -111,6 +111,22 @@ LAYOUTS = {layout.id: layout for layout in (HIL_SENSOR, HIL_STATE_QUATERNION, HI
                                             BATTERY_STATUS, NAMED_VALUE_FLOAT)}
 
 
+_LAYOUTS_BY_CLASS: dict[type, Layout | None] = {}  # filled as classes are first sent
+
+
+def pack_message(link_mav, msg) -> bytes:
+    """A message's frame at the link's sequence number: by its class's layout when it is one of the dialect's
+    messages without a char field (the same bytes, in half the time), else by its own `pack`."""
+    cls = type(msg)
+    layout = _LAYOUTS_BY_CLASS.get(cls, False)
+    if layout is False:
+        known = mav.mavlink_map.get(getattr(cls, "id", None)) is cls and "char" not in cls.fieldtypes
+        layout = _LAYOUTS_BY_CLASS[cls] = Layout(cls) if known else None
+    if layout is None:
+        return msg.pack(link_mav)
+    return layout.pack(link_mav, [getattr(msg, name) for name in cls.fieldnames])
+
+
 def split_datagram(data: bytes) -> list | None:
     """The frames of one datagram of well-formed, unsigned MAVLink 2 frames of known messages, each checked
     (lengths, CRC) and not yet decoded: (frame, header) pairs; None for anything else (the caller's pymavlink

@@ -123,6 +123,7 @@ class GcsServer(ParameterProtocol, CommandProtocol, MissionProtocol, StandardMod
                 g.stream_clock_s = clock_s
                 continue
             wake = math.inf
+            batch = []
             for mid, interval in g.interval_s.items():
                 if interval is None:
                     continue
@@ -131,9 +132,9 @@ class GcsServer(ParameterProtocol, CommandProtocol, MissionProtocol, StandardMod
                     # keep the phase (due + interval) so the mean rate is exact on a 2 ms clock
                     late = due is None or clock_s - due > interval or clock_s < due - 2 * interval
                     due = g.next_due_s[mid] = clock_s + interval if late else due + interval
-                    for msg in telemetry.stream_messages(self.ap, mid):
-                        g.link.send(msg)
+                    batch += telemetry.stream_messages(self.ap, mid)
                 wake = min(wake, due)
+            g.link.send_batch(batch)  # the streams due now, in one datagram where they fit
             g.stream_clock_s, g.stream_wake_s = clock_s, wake
 
     # --- receiving ----------------------------------------------------------------------------

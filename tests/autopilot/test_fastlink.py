@@ -119,3 +119,15 @@ def test_the_link_decodes_a_datagrams_frames_as_they_are_read(monkeypatch):
     assert rx.received == 2 and rx.bad_datagrams == 0 and rx.peer is not None
     rx.close()
     tx.close()
+
+
+@pytest.mark.parametrize("make", [
+    lambda: mav.MAVLink_attitude_message(1234, 0.1, -0.2, 3.0, 0.01, 0.02, -0.03),
+    lambda: mav.MAVLink_attitude_target_message(99, 0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, 0.4),
+    lambda: mav.MAVLink_servo_output_raw_message(5, 0, 1100, 1200, 1300, 1500, 0, 0, 0, 0),
+    lambda: mav.MAVLink_global_position_int_message(7, 473977000, 85455000, 488000, 10000, -5, 3, 0, 18000),
+    lambda: mav.MAVLink_named_value_float_message(12, b"lambda1", 0.25),  # a char field: pymavlink's pack
+    lambda: mav.MAVLink_statustext_message(4, b"hello", 3, 0),
+], ids=lambda make: make().get_type())
+def test_any_message_packs_to_pymavlinks_bytes(make):
+    assert fastlink.pack_message(_link(), make()) == make().pack(_link())
