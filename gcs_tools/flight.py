@@ -28,6 +28,7 @@ from sim.scenario import Scenario
 from sim.world import World
 
 from .connection import GcsClient, GcsError, mav
+from .inject import FaultInjector
 from .report import FlightTrace, RunData, tilt_deg
 
 RECORD_EVERY = 5  # record every 5th 2 ms step: 100 Hz, the rate SITL logs at
@@ -168,8 +169,6 @@ def fly_mission(client: GcsClient, sc: Scenario, items_reached: list, progress=N
                 wall_timeout_s: float | None = None) -> float:
     """Upload, arm, MISSION_START; inject the scenario's faults at their sim times; wait until landed and
     disarmed (or duration_s). `items_reached` gets (sim time, seq) per MISSION_ITEM_REACHED. Returns sim speed ×."""
-    from .scenario import apply_fault
-
     for msg_id in FLIGHT_STREAMS:
         if client.set_message_rate(msg_id, 10.0 if msg_id == mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE else 100.0) \
                 != mav.MAV_RESULT_ACCEPTED:
@@ -186,11 +185,12 @@ def fly_mission(client: GcsClient, sc: Scenario, items_reached: list, progress=N
             state["in_air"] |= msg.landed_state in IN_AIR_STATES
 
     client.listeners.append(watch)
-    faults = sorted(sc.faults, key=lambda f: f.t_s)
-    if faults:
+    faults = None
+    if sc.faults:
         _, reason = client.param_set("SYS_FAILURE_EN", 1)
         if reason:
             raise GcsError(f"SYS_FAILURE_EN refused: {reason}")
+        faults = FaultInjector(client, sc.faults)
     upload_mission(client, sc.mission_items())
     deadline = time.monotonic() + (wall_timeout_s or max(120.0, sc.duration_s * 5))
     if not client.wait_sim_time(ARM_NOT_BEFORE_S, max(1.0, deadline - time.monotonic())):
@@ -207,10 +207,8 @@ def fly_mission(client: GcsClient, sc: Scenario, items_reached: list, progress=N
         if time.monotonic() > deadline:
             raise GcsError(f"mission did not end by t={sc.duration_s:g}s (at {client.sim_time_s:.2f}s)")
         client.pump(0.05)
-        while faults and client.sim_time_s >= faults[0].t_s:
-            fault = faults.pop(0)
-            if apply_fault(client, fault) != mav.MAV_RESULT_ACCEPTED:
-                raise GcsError(f"fault {fault.kind} at {fault.t_s:g}s refused")
+        if faults is not None:
+            faults.inject_due(client.sim_time_s)
         if progress and client.sim_time_s >= next_report:
             progress(client.sim_time_s)
             next_report = client.sim_time_s + 5.0

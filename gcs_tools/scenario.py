@@ -182,19 +182,6 @@ def prepare(client: GcsClient, rate_hz: float = LOG_RATE_HZ) -> None:
         client.set_message_rate(msg_id, 0)
 
 
-def apply_fault(client: GcsClient, fault, configured: bool = False) -> int:
-    """`configured`: the SIM_ parameters were set ahead, so only the command is sent (no latency)."""
-    if fault.kind == "servo_stuck":
-        if configured:
-            return inject.send_servo_stuck(client, fault.instance)
-        return inject.servo_stuck(client, fault.instance, fault.angle_deg)
-    if fault.kind == "motor_loss":
-        return inject.motor_loss(client, fault.instance, fault.factor)
-    if fault.kind == "motor_off":
-        return inject.motor_loss(client, fault.instance, 0.0)
-    return inject.clear(client)
-
-
 def fly(client: GcsClient, sc: Scenario, progress=None, wall_timeout_s: float | None = None) -> float:
     """Arm, follow the set-point schedule, inject faults at their sim times; returns sim speed ×."""
     _, reason = client.param_set("SYS_FAILURE_EN", 1)
@@ -203,18 +190,8 @@ def fly(client: GcsClient, sc: Scenario, progress=None, wall_timeout_s: float | 
     armed = client.arm_when_ready()
     if not armed.accepted:
         raise GcsError(f"arming refused: {armed.describe()}")
-    events = [(f.t_s, "fault", f) for f in sc.faults]
-    events += [(sp["t_s"], "setpoint", sp) for sp in sc.setpoints]
-    events.sort(key=lambda e: e[0])
-
-    def configure_next():  # set the next stuck angle ahead of time: injection is then one command
-        upcoming = [f for t, kind, f in events if kind == "fault" and f.kind == "servo_stuck"]
-        if upcoming:
-            inject.configure_servo_stuck(client, upcoming[0].angle_deg)
-            return upcoming[0]
-        return None
-
-    configured = configure_next()
+    setpoints = sorted(sc.setpoints, key=lambda sp: sp["t_s"])
+    faults = inject.FaultInjector(client, sc.faults)
     start_wall, start_sim = time.monotonic(), client.sim_time_s
     deadline = time.monotonic() + (wall_timeout_s or max(120.0, sc.duration_s * 5))
     next_report = 0.0
@@ -222,17 +199,10 @@ def fly(client: GcsClient, sc: Scenario, progress=None, wall_timeout_s: float | 
         if time.monotonic() > deadline:
             raise GcsError(f"scenario did not reach t={sc.duration_s:g}s (at {client.sim_time_s:.2f}s)")
         client.pump(0.05)
-        while events and client.sim_time_s >= events[0][0]:
-            _, kind, item = events.pop(0)
-            if kind == "setpoint":
-                for name, value in zip(("SP_ROLL_DEG", "SP_PITCH_DEG", "SP_YAW_DEG"), item["eta_deg"]):
-                    client.param_set(name, value)
-            else:
-                result = apply_fault(client, item, configured=item is configured)
-                if result != mav.MAV_RESULT_ACCEPTED:
-                    raise GcsError(f"fault {item.kind} at {item.t_s:g}s refused: MAV_RESULT {result}")
-                if item is configured:
-                    configured = configure_next()
+        faults.inject_due(client.sim_time_s)
+        while setpoints and client.sim_time_s >= setpoints[0]["t_s"]:
+            for name, value in zip(("SP_ROLL_DEG", "SP_PITCH_DEG", "SP_YAW_DEG"), setpoints.pop(0)["eta_deg"]):
+                client.param_set(name, value)
         if progress and client.sim_time_s >= next_report:
             progress(client.sim_time_s)
             next_report = client.sim_time_s + 5.0
