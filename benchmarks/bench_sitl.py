@@ -71,6 +71,26 @@ def measure_flight(spin_us: float = DEFAULT_SPIN_US) -> float:
             client.close()
 
 
+def tri_sitl_60s() -> tuple[float, float]:
+    """What a test with the `tri_sitl` fixture costs: (start-up until the first heartbeat and the log's
+    streams are set, s; start, arm and 60 s of sim time with the fixture's 100 Hz MCAP log, wall s)."""
+    import tempfile
+    from pathlib import Path
+
+    from gcs_tools.testing import Sitl
+
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.monotonic()
+        sitl = Sitl(Path(tmp)).start()
+        started = time.monotonic() - t0
+        try:
+            sitl.arm()
+            sitl.run_for(60.0)
+        finally:
+            sitl.stop()
+        return started, time.monotonic() - t0
+
+
 ECHO = r"""
 import socket, sys
 sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -115,6 +135,11 @@ def main() -> None:
     ceiling = udp_ceiling_x()
     emit("udp_pingpong_ceiling_x", ceiling, "x real time",
          note="bare Python UDP ping-pong between two processes, step-sized datagrams, 2 ms per round trip")
+    start_s, sixty_s = tri_sitl_60s()
+    emit("tri_sitl_start_s", start_s, "s", note="fresh tri-sim + tri-autopilot (kernels cached) to the first "
+         "heartbeat and the fixture's log streams set")
+    emit("tri_sitl_60s_wall_s", sixty_s, "s", note="goal (issue 12): 3 s; start, arm and 60 s of sim time with "
+         "the tri_sitl fixture's 100 Hz MCAP log")
     flight = measure_flight()
     emit("sitl_lockstep_speed_x_free_flight_all_loops", flight, "x real time", wall_s=WALL_S,
          note="tri1, free plant, hovering in Hold: estimators + commander + trajectory + position + attitude")
