@@ -178,11 +178,9 @@ class World:
                 k = stop
         self.steps += 1
         self.t_s = self.steps * cfg.dt_s
-        if plant == physics.FREE:
+        if plant == physics.FREE:  # the stand and the ideal model stay at the origin: their GPS truth is reset()'s
             x = self._x.tolist()
             self.gps.record((x[0], x[1], x[2]), (x[3], x[4], x[5]))
-        else:
-            self.gps.record((0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
 
     def take_touchdown(self) -> float | None:
         """The vertical speed of a touchdown not yet reported (once per touchdown), else None."""
