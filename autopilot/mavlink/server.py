@@ -123,7 +123,6 @@ class GcsServer(ParameterProtocol, CommandProtocol, MissionProtocol, StandardMod
                 g.stream_clock_s = clock_s
                 continue
             wake = math.inf
-            batch = []
             for mid, interval in g.interval_s.items():
                 if interval is None:
                     continue
@@ -132,9 +131,9 @@ class GcsServer(ParameterProtocol, CommandProtocol, MissionProtocol, StandardMod
                     # keep the phase (due + interval) so the mean rate is exact on a 2 ms clock
                     late = due is None or clock_s - due > interval or clock_s < due - 2 * interval
                     due = g.next_due_s[mid] = clock_s + interval if late else due + interval
-                    batch += telemetry.stream_messages(self.ap, mid)
+                    for msg in telemetry.stream_messages(self.ap, mid):
+                        g.link.send(msg)  # a datagram each: pymavlink's reader takes one message per datagram read
                 wake = min(wake, due)
-            g.link.send_batch(batch)  # the streams due now, in one datagram where they fit
             g.stream_clock_s, g.stream_wake_s = clock_s, wake
 
     # --- receiving ----------------------------------------------------------------------------
