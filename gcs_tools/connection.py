@@ -15,6 +15,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
 mav = mavutil.mavlink
+PUMP_BUDGET_S = 0.05  # wall time one pump() spends reading at most
 RESULT_NAMES = {k: v.name for k, v in mav.enums["MAV_RESULT"].items()}
 
 
@@ -72,12 +73,15 @@ class GcsClient:
 
     # --- reading -------------------------------------------------------------------------------
     def pump(self, timeout_s: float = 0.0) -> list:
-        """Read what is waiting (blocking up to timeout_s for the first message)."""
+        """Read what is waiting (blocking up to timeout_s for the first message), for at most PUMP_BUDGET_S:
+        a client that cannot parse the streams as fast as a fast lockstep sends them still returns to its
+        caller (the rest waits for the next call; what overflows the socket's buffer is lost, as on any link)."""
         fd = self.conn.port.fileno()
         if timeout_s > 0:
             select.select([fd], [], [], timeout_s)
         out = []
-        while True:
+        stop = time.monotonic() + PUMP_BUDGET_S
+        while time.monotonic() < stop:
             msg = self.conn.recv_msg()
             if msg is None:
                 break
