@@ -17,11 +17,10 @@ from pathlib import Path
 from _common import INTERPRETED, emit, interpreted_medians, percentile_us
 
 from autopilot.control import AttitudeSetpoint, load_profile, make_controller
-from autopilot.estimator import MahonyEstimator
 from gcs_tools.scenario import fly_inprocess
 from sim.disturbances import Disturbance
 from sim.faults import Fault, FaultSet
-from sim.inprocess import closed_loop
+from sim.inprocess import closed_loop, mahony_measure
 from sim.scenario import load_scenario
 from sim.world import World, WorldConfig
 
@@ -101,13 +100,7 @@ def inprocess_speed_x(controller: str, airframe: str, plant: str, mahony: bool =
                   Disturbance(sines=[{"amplitude": [0.25, 0.2, 0.15], "freq_hz": 0.5}]),
                   FaultSet([Fault("servo_stuck", 1, 10.0, angle_deg=-2.5)]))
     hover = AttitudeSetpoint(thrust_n=profile.airframe.mass_kg * 9.80665)
-    measure = None
-    if mahony:
-        estimator = MahonyEstimator()
-
-        def measure(w):
-            r = w.read_sensors()
-            return estimator.update(r.gyro, r.accel, r.mag, w.config.dt_s)
+    measure = mahony_measure() if mahony else None
     t0 = time.perf_counter()
     trace = closed_loop(world, make_controller(controller, profile), lambda t: hover, INPROCESS_SIM_S,
                         diverge_deg=math.inf, measure=measure)

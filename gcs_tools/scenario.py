@@ -22,11 +22,10 @@ from pathlib import Path
 
 from autopilot.control import AttitudeSetpoint, load_profile, make_controller
 from autopilot.daemon import DEFAULT_SPIN_US
-from autopilot.estimator import MahonyEstimator
 from autopilot.flight_stack import FlightStack
 from autopilot.params import Settings
 from sim.faults import FaultSet
-from sim.inprocess import closed_loop
+from sim.inprocess import closed_loop, mahony_measure
 from sim.scenario import Scenario, load_scenario
 from sim.world import World
 
@@ -311,14 +310,7 @@ def fly_inprocess(sc: Scenario, controller: str) -> tuple[RunData, float]:
     if sc.has_mission:
         return fly_mission_inprocess(sc, controller)
     profile, registry, world, _ = inprocess_setup(sc)
-    measure = None
-    if sc.estimator == "mahony":
-        estimator = MahonyEstimator()
-
-        def measure(w):
-            r = w.read_sensors()
-            return estimator.update(r.gyro, r.accel, r.mag, w.config.dt_s)
-
+    measure = mahony_measure() if sc.estimator == "mahony" else None
     made: dict = {}
 
     def setpoint(t):  # the schedule is piecewise constant: one set-point object per entry

@@ -37,6 +37,20 @@ class Trace:
         return (self.t_s >= t0) & (self.t_s < t1)
 
 
+def mahony_measure() -> Callable[[World], tuple]:
+    """`closed_loop`'s `measure` for the autopilot's default attitude filter: a Mahony filter on the world's
+    IMU readings, one update per step."""
+    from autopilot.estimator import MahonyEstimator
+
+    estimator = MahonyEstimator()
+
+    def measure(world: World) -> tuple:
+        r = world.read_sensors()
+        return estimator.update(r.gyro, r.accel, r.mag, world.config.dt_s)
+
+    return measure
+
+
 def closed_loop(world: World, controller, setpoint: Callable[[float], AttitudeSetpoint], duration_s: float,
                 diverge_deg: float = 60.0, measure: Callable[[World], tuple] | None = None) -> Trace:
     """Run `controller` on `world` for `duration_s`; stops early when an angle error leaves ±diverge_deg."""

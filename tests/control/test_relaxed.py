@@ -9,10 +9,9 @@ from autopilot.control import AttitudeSetpoint, load_profile, make_controller
 from autopilot.control.model import matTvec
 from autopilot.control.relaxed import body_z_in_world, euler_to_rotation
 from autopilot.control.setpoint import step_setpoint
-from autopilot.estimator import MahonyEstimator
 from sim.disturbances import Disturbance
 from sim.faults import Fault, FaultSet
-from sim.inprocess import closed_loop
+from sim.inprocess import closed_loop, mahony_measure
 from sim.sensors import SensorNoise
 from sim.world import World, WorldConfig
 
@@ -26,14 +25,7 @@ def _stand_run(controller: str, duration_s: float, faults=(), setpoint=None, mah
     world = World(plant, config, Disturbance(sines=[{"amplitude": [0.1, 0.1, 0.05], "freq_hz": 0.5}]),
                   FaultSet(list(faults)))
     hover = AttitudeSetpoint(thrust_n=plant.hover_thrust_n)
-    measure = None
-    if mahony:
-        estimator = MahonyEstimator()
-
-        def measure(w):
-            r = w.read_sensors()
-            return estimator.update(r.gyro, r.accel, r.mag, w.config.dt_s)
-
+    measure = mahony_measure() if mahony else None
     return closed_loop(world, make_controller(controller, profile), setpoint or (lambda t: hover), duration_s,
                        diverge_deg=float("inf"), measure=measure)
 
