@@ -8,12 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import estimator_kernels as _k
-from .control.model import quat_to_euler
-
-
-def _vec3(v) -> tuple[float, float, float]:
-    a, b, c = v
-    return float(a), float(b), float(c)
+from .control.model import float3, quat_to_euler
 
 
 class _StateSlot:
@@ -73,8 +68,8 @@ class MahonyEstimator:
         try:
             eta, omega, self._q = _k.mahony_update(self._state, gyro, accel, mag, dt_s, accel_ned, accel_weight)
         except TypeError:  # not tuples of three floats (lists, arrays): the kernel's signature wants tuples
-            eta, omega, self._q = _k.mahony_update(self._state, _vec3(gyro), _vec3(accel), _vec3(mag), dt_s,
-                                                   _vec3(accel_ned), accel_weight)
+            eta, omega, self._q = _k.mahony_update(self._state, float3(gyro), float3(accel), float3(mag), dt_s,
+                                                   float3(accel_ned), accel_weight)
         return eta, omega
 
 

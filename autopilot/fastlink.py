@@ -111,7 +111,9 @@ LAYOUTS = {layout.id: layout for layout in (HIL_SENSOR, HIL_STATE_QUATERNION, HI
                                             BATTERY_STATUS, NAMED_VALUE_FLOAT)}
 
 
-_LAYOUTS_BY_CLASS: dict[type, Layout | None] = {}  # filled as classes are first sent
+# the layouts pack_message may use (none for a class with a char field), the rest added as classes are first sent
+_LAYOUTS_BY_CLASS: dict[type, Layout | None] = {layout.cls: None if layout._constructor else layout
+                                                for layout in LAYOUTS.values()}
 
 
 def pack_message(link_mav, msg) -> bytes:

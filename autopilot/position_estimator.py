@@ -68,7 +68,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import estimator_kernels as _k
-from .control.model import GRAVITY_M_S2
+from .control.model import GRAVITY_M_S2, float3
 
 HISTORY_LEN = _k.HISTORY_LEN  # past states kept for the GPS delay: 0.5 s at 500 Hz
 
@@ -105,12 +105,7 @@ def kinematic_acceleration_ned(rotation_body_to_ned, specific_force_body_m_s2):
         return _k.kinematic_acceleration_ned(rotation_body_to_ned, specific_force_body_m_s2, GRAVITY_M_S2)
     except TypeError:  # not tuples of floats (lists, arrays): the kernel's signature wants tuples
         rot = tuple(tuple(float(c) for c in row) for row in rotation_body_to_ned)
-        return _k.kinematic_acceleration_ned(rot, _vec3(specific_force_body_m_s2), GRAVITY_M_S2)
-
-
-def _vec3(v) -> tuple[float, float, float]:
-    a, b, c = v
-    return float(a), float(b), float(c)
+        return _k.kinematic_acceleration_ned(rot, float3(specific_force_body_m_s2), GRAVITY_M_S2)
 
 
 class PositionEstimator:
@@ -156,7 +151,7 @@ class PositionEstimator:
                 p.accel_bias_noise_m_s3_rt_hz, p.baro_offset_noise_m_rt_s)
         except TypeError:  # not tuples of floats (lists, arrays): the kernel's signature wants tuples
             self._position, self._velocity = _k.predict_attitude(
-                self._buf, tuple(map(float, q)), _vec3(specific_force_body_m_s2), GRAVITY_M_S2, dt_s,
+                self._buf, tuple(map(float, q)), float3(specific_force_body_m_s2), GRAVITY_M_S2, dt_s,
                 p.accel_noise_m_s2_rt_hz, p.accel_bias_noise_m_s3_rt_hz, p.baro_offset_noise_m_rt_s)
 
     # ---- measurements ----------------------------------------------------------------------------------
@@ -167,7 +162,7 @@ class PositionEstimator:
         if fix_type < 3:
             return False
         used, self._position, self._velocity = _k.update_gps(
-            self._buf, self._packed_params(), time_s, _vec3(position_ned_m), _vec3(velocity_ned_m_s), eph_m, epv_m)
+            self._buf, self._packed_params(), time_s, float3(position_ned_m), float3(velocity_ned_m_s), eph_m, epv_m)
         return used
 
     def update_baro(self, time_s: float, altitude_m: float) -> bool:
@@ -177,13 +172,13 @@ class PositionEstimator:
 
     def reset(self, position_ned, velocity_ned) -> None:
         """Put the estimate at a known position and velocity with the initial uncertainty (bias kept)."""
-        self._position, self._velocity = _k.reset(self._buf, self._packed_params(), _vec3(position_ned),
-                                                  _vec3(velocity_ned))
+        self._position, self._velocity = _k.reset(self._buf, self._packed_params(), float3(position_ned),
+                                                  float3(velocity_ned))
 
     def move_origin(self, delta_ned) -> None:
         """The local frame's origin moved by `delta_ned` (m, in the old frame): positions, the GPS-delay
         ring and the baro offset follow, covariances stay (a change of frame, not of knowledge)."""
-        self._position, self._velocity = _k.move_origin(self._buf, _vec3(delta_ned))
+        self._position, self._velocity = _k.move_origin(self._buf, float3(delta_ned))
 
     # ---- read-outs -------------------------------------------------------------------------------------
 

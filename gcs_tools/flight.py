@@ -185,12 +185,11 @@ def fly_mission(client: GcsClient, sc: Scenario, items_reached: list, progress=N
             state["in_air"] |= msg.landed_state in IN_AIR_STATES
 
     client.listeners.append(watch)
-    faults = None
     if sc.faults:
         _, reason = client.param_set("SYS_FAILURE_EN", 1)
         if reason:
             raise GcsError(f"SYS_FAILURE_EN refused: {reason}")
-        faults = FaultInjector(client, sc.faults)
+    faults = FaultInjector(client, sc.faults)
     upload_mission(client, sc.mission_items())
     deadline = time.monotonic() + (wall_timeout_s or max(120.0, sc.duration_s * 5))
     if not client.wait_sim_time(ARM_NOT_BEFORE_S, max(1.0, deadline - time.monotonic())):
@@ -207,8 +206,7 @@ def fly_mission(client: GcsClient, sc: Scenario, items_reached: list, progress=N
         if time.monotonic() > deadline:
             raise GcsError(f"mission did not end by t={sc.duration_s:g}s (at {client.sim_time_s:.2f}s)")
         client.pump(0.05)
-        if faults is not None:
-            faults.inject_due(client.sim_time_s)
+        faults.inject_due(client.sim_time_s)
         if progress and client.sim_time_s >= next_report:
             progress(client.sim_time_s)
             next_report = client.sim_time_s + 5.0

@@ -25,7 +25,7 @@ from .allocation import WlsAllocator, wls_allocate
 from .live import LiveArgs
 from .compiled import (euler_rate_matrix, euler_rate_matrix_dot, euler_rate_matrix_inv, gyro_coupling, matvec, solve3,
                        torque_map_lambda, wrap_pi)
-from .model import Vec3, fault_lambdas
+from .model import Vec3, fault_lambdas, float3
 from .output import ControlOutput, safe_output
 from .profiles import Airframe, FtcGains
 from .setpoint import AttitudeSetpoint
@@ -52,18 +52,14 @@ def attitude_law(
     eta: Vec3, omega: Vec3, sp: AttitudeSetpoint, integral_e: Vec3, af: Airframe, g: FtcGains
 ) -> LawTerms:
     """Eqs (16)–(22) and τ_d = J R⁻¹ u of eq (21), for the current state: `law`, compiled."""
-    return LawTerms(*law(_vec(eta), _vec(omega), _vec(sp.eta_rad), _vec(sp.eta_dot_rad_s),
-                         _vec(sp.eta_ddot_rad_s2), _vec(integral_e), _vec(af.inertia_kg_m2), *law_gains(g)))
+    return LawTerms(*law(float3(eta), float3(omega), float3(sp.eta_rad), float3(sp.eta_dot_rad_s),
+                         float3(sp.eta_ddot_rad_s2), float3(integral_e), float3(af.inertia_kg_m2), *law_gains(g)))
 
 
 def law_gains(g: FtcGains) -> tuple:
     """The gains as `law` takes them (plain floats, p/q as the exponent r)."""
-    return (_vec(g.c1), _vec(g.c2), _vec(g.beta), g.p / g.q, float(g.b0), float(g.b1), float(g.b2), float(g.eps),
+    return (float3(g.c1), float3(g.c2), float3(g.beta), g.p / g.q, float(g.b0), float(g.b1), float(g.b2), float(g.eps),
             float(g.boundary_layer), float(g.fstar_max))
-
-
-def _vec(x) -> Vec3:
-    return float(x[0]), float(x[1]), float(x[2])
 
 
 class FloatState:
@@ -186,13 +182,13 @@ class PaperFtc:
         """(J, gains, σ, the projection box of eqs 26–27, geometry) as `paper_ftc_step` takes them."""
         af, g = self.airframe, self.gains
         geometry = (float(af.l1_m), float(af.l2_m), float(af.l3_m), float(af.k_m), math.radians(af.tilt_max_deg))
-        return (_vec(af.inertia_kg_m2), law_gains(g), (float(g.sigma1), float(g.sigma2)), lambda_bounds(af, g),
+        return (float3(af.inertia_kg_m2), law_gains(g), (float(g.sigma1), float(g.sigma2)), lambda_bounds(af, g),
                 geometry)
 
     def step(self, eta: Vec3, omega: Vec3, sp: AttitudeSetpoint, dt_s: float) -> ControlOutput:
         inertia, gains, sigmas, bounds, geometry = self._args.get()
         forces, tilt, tau, s, fstar, lambda_hat, integral, finite = paper_ftc_step(
-            _vec(eta), _vec(omega), sp.eta_rad, sp.eta_dot_rad_s, sp.eta_ddot_rad_s2, self._integral_e,
+            float3(eta), float3(omega), sp.eta_rad, sp.eta_dot_rad_s, sp.eta_ddot_rad_s2, self._integral_e,
             self._lambda_hat, float(dt_s), inertia, gains, sigmas, bounds, geometry)
         if not finite:
             return safe_output(self._lambda_hat)
@@ -242,7 +238,7 @@ class WlsFtc:
         self.airframe = airframe
         self.gains = gains
         self.allocator = WlsAllocator(airframe, weights)
-        self._law_args = LiveArgs(lambda: (_vec(airframe.inertia_kg_m2), law_gains(gains)), airframe, gains)
+        self._law_args = LiveArgs(lambda: (float3(airframe.inertia_kg_m2), law_gains(gains)), airframe, gains)
         self.reset()
 
     def reset(self) -> None:
@@ -251,7 +247,7 @@ class WlsFtc:
     def step(self, eta: Vec3, omega: Vec3, sp: AttitudeSetpoint, dt_s: float) -> ControlOutput:
         inertia, gains = self._law_args.get()
         forces, tilt, tau, s, fstar, integral, finite = wls_ftc_step(
-            _vec(eta), _vec(omega), sp.eta_rad, sp.eta_dot_rad_s, sp.eta_ddot_rad_s2, sp.thrust_n, self._integral_e,
+            float3(eta), float3(omega), sp.eta_rad, sp.eta_dot_rad_s, sp.eta_ddot_rad_s2, sp.thrust_n, self._integral_e,
             float(dt_s), inertia, gains, self.allocator.kernel_args())
         if not finite:
             return safe_output((0.0, 0.0))

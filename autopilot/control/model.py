@@ -10,6 +10,13 @@ import math
 
 GRAVITY_M_S2 = 9.80665  # standard gravity: the one value the plant, the estimators and the position loop use
 Vec3 = tuple[float, float, float]
+
+
+def float3(v) -> Vec3:
+    """Three numbers as a tuple of Python floats, what the compiled kernels take (an int, a list or a numpy
+    float would make Numba compile another version of the kernel, mid-flight)."""
+    a, b, c = v
+    return float(a), float(b), float(c)
 Mat3 = tuple[Vec3, Vec3, Vec3]
 
 

@@ -11,12 +11,15 @@ from __future__ import annotations
 
 import math
 
+from numba import njit
+
 SPIN_NOTCH_MIN_RAD_S = 3.0  # below this the notch is off (a healthy vehicle turning, not spinning)
 NOTCH_Q = 1.0  # quality factor: the notch is as wide as its centre frequency
 # The state: on (1.0) or off (0.0), then per channel x[n−1], x[n−2], y[n−1], y[n−2].
 NOTCH_OFF = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
 
+@njit(cache=True)
 def spin_notch(x: float, y: float, rate_rad_s: float, dt_s: float, state: tuple):
     """A second-order notch (RBJ biquad, direct form I) on two channels, its centre at `rate_rad_s` (rad/s,
     the spin) every step; passed through below SPIN_NOTCH_MIN_RAD_S or at or beyond the Nyquist rate. The

@@ -25,15 +25,16 @@ from numba import njit
 
 from ..kernel_cache import cache_dir_of, drop_stale_cache
 from .live import LiveArgs
-from .model import GRAVITY_M_S2, Vec3
+from .model import GRAVITY_M_S2, Vec3, float3, matvec
 from .notch import NOTCH_OFF, spin_notch
 from .profiles import Airframe
 from .setpoint import AttitudeSetpoint
 
 # the kernels below inline model.py's constants and notch.py's filter: an edit of either recompiles them
 _HERE = Path(__file__).resolve().parent
-drop_stale_cache(cache_dir_of(spin_notch), "position", tuple(_HERE / name for name in ("model.py", "notch.py",
-                                                                                       "position.py")))
+drop_stale_cache(cache_dir_of(matvec), "position",  # matvec: any plain function of this folder names its cache
+                 tuple(_HERE / name for name in ("model.py", "notch.py", "position.py")))
+
 
 NAN3: Vec3 = (math.nan, math.nan, math.nan)
 
@@ -81,10 +82,12 @@ class PositionOutput:
     finite: bool = True
 
 
+@njit(cache=True)
 def _nan_to_zero(x: float) -> float:
     return x if math.isfinite(x) else 0.0
 
 
+@njit(cache=True)
 def _add_if_not_nan(setpoint: float, addition: float) -> float:
     """PX4 ControlMath::addIfNotNan: a NaN set-point takes the addition, a NaN addition changes nothing."""
     if not math.isfinite(setpoint):
@@ -94,6 +97,7 @@ def _add_if_not_nan(setpoint: float, addition: float) -> float:
     return setpoint
 
 
+@njit(cache=True)
 def constrain_xy(v0: tuple[float, float], v1: tuple[float, float], max_norm: float) -> tuple[float, float]:
     """PX4 ControlMath::constrainXY: v0 + s·v1 with |·| ≤ max_norm, v0 (position P) has priority."""
     sx, sy = v0[0] + v1[0], v0[1] + v1[1]
@@ -110,6 +114,7 @@ def constrain_xy(v0: tuple[float, float], v1: tuple[float, float], max_norm: flo
     return v0[0] + s * v1[0], v0[1] + s * v1[1]
 
 
+@njit(cache=True)
 def limit_tilt(body_z: Vec3, max_rad: float) -> Vec3:
     """PX4 ControlMath::limitTilt against world up (NED (0, 0, 1) is body z level); body_z is unit."""
     cos_t = max(-1.0, min(1.0, body_z[2]))
@@ -122,6 +127,7 @@ def limit_tilt(body_z: Vec3, max_rad: float) -> Vec3:
     return (s * rx, s * ry, math.cos(angle))
 
 
+@njit(cache=True)
 def bodyz_to_rotation(body_z: Vec3, yaw_rad: float):
     """PX4 ControlMath::bodyzToAttitude: the rotation body->NED with this body z axis and yaw."""
     bz = body_z
@@ -139,6 +145,7 @@ def bodyz_to_rotation(body_z: Vec3, yaw_rad: float):
     return ((bx[0], by[0], bz[0]), (bx[1], by[1], bz[1]), (bx[2], by[2], bz[2]))
 
 
+@njit(cache=True)
 def rotation_to_euler(r) -> Vec3:
     """ZYX Euler angles (φ, θ, ψ) of a rotation matrix body->NED (the same angles as model.quat_to_euler)."""
     phi = math.atan2(r[2][1], r[2][2])
@@ -147,6 +154,7 @@ def rotation_to_euler(r) -> Vec3:
     return phi, theta, psi
 
 
+@njit(cache=True)
 def _tilt_of(acc_ned: Vec3, yaw_rad: float) -> tuple[float, float]:
     """(φ, θ) of the attitude whose body z points along −(a − g) at this yaw."""
     roll, pitch, _ = rotation_to_euler(bodyz_to_rotation((-acc_ned[0], -acc_ned[1], GRAVITY_M_S2 - acc_ned[2]),
@@ -154,6 +162,7 @@ def _tilt_of(acc_ned: Vec3, yaw_rad: float) -> tuple[float, float]:
     return roll, pitch
 
 
+@njit(cache=True)
 def tilt_rate_feedforward(acc_ned: Vec3, jerk_ned: Vec3, yaw_rad: float, h_s: float = 0.01) -> tuple[float, float]:
     """(φ̇, θ̇) of the attitude whose body z points along −(a − g) while a changes at `jerk_ned`: the
     Euler rates an attitude law needs as η̇_d to follow the trajectory without lag (differential flatness,
@@ -164,6 +173,7 @@ def tilt_rate_feedforward(acc_ned: Vec3, jerk_ned: Vec3, yaw_rad: float, h_s: fl
     return (r1 - r0) / h_s, (p1 - p0) / h_s
 
 
+@njit(cache=True)
 def thrust_to_euler(thrust_ned_n: Vec3, yaw_rad: float, tilt_yaw_rad: float = math.nan):
     """Thrust vector (N, NED) and yaw -> (Euler attitude with body z = −thrust direction, |thrust|, that unit
     direction); with `tilt_yaw_rad` roll and pitch at that yaw (`thrust_to_attitude`)."""
@@ -196,6 +206,7 @@ def target_attitude(sp: AttitudeSetpoint) -> Vec3:
     return rotation_to_euler(bodyz_to_rotation(n, sp.eta_rad[2]))
 
 
+@njit(cache=True)
 def body_z_rate(acc_ned: Vec3, jerk_ned: Vec3) -> Vec3:
     """d/dt of the unit body z axis along −(a − g) while a changes at `jerk_ned` (differential flatness):
     ṅ = (ṡ − n (n·ṡ)) / |s| with s = g e3 − a, ṡ = −jerk."""
@@ -246,9 +257,9 @@ class PositionController:
         gains, airframe = self._args.get()
         state = (self.vel_int, self.yaw_rad, self._vel_prev, self._vel_dot, self._notch)
         result = position_step(
-            _floats(position_ned), _floats(velocity_ned), NAN3 if accel_ned is None else _floats(accel_ned),
-            _floats(sp.position_ned), _floats(sp.velocity_ned), _floats(sp.acceleration_ned), float(sp.yaw_rad),
-            _floats(sp.jerk_ned), float(sp.yaw_rate_rad_s), float(dt_s), float(yaw_now_rad), float(spin_rad_s),
+            float3(position_ned), float3(velocity_ned), NAN3 if accel_ned is None else float3(accel_ned),
+            float3(sp.position_ned), float3(sp.velocity_ned), float3(sp.acceleration_ned), float(sp.yaw_rad),
+            float3(sp.jerk_ned), float(sp.yaw_rate_rad_s), float(dt_s), float(yaw_now_rad), float(spin_rad_s),
             accel_ned is not None, gains, airframe, state)
         status, (eta, eta_dot, thrust_n, direction, direction_rate, vel_sp, acc_sp, thrust_ned), new_state = result
         if status == STEP_REFUSED:  # non-finite input: nothing advanced
@@ -271,30 +282,12 @@ class PositionController:
                               (0.0, 0.0, -hover), finite=False)
 
 
-def _floats(v) -> Vec3:
-    return float(v[0]), float(v[1]), float(v[2])
-
-
 GAIN_ORDER = ("pos_p_xy", "pos_p_z", "vel_p_xy", "vel_i_xy", "vel_d_xy", "vel_p_z", "vel_i_z", "vel_d_z", "vel_d_lp_hz",
               "max_vel_xy_m_s", "max_vel_up_m_s", "max_vel_down_m_s", "tilt_max_deg", "thrust_min_frac",
               "thrust_max_frac", "thrust_xy_margin_frac")
 STEP_OK, STEP_NOT_FINITE, STEP_REFUSED = 0, 1, 2
 
-# --- the cascade, compiled: one call per position step ----------------------------------------------------------
-_constrain_xy = njit(cache=True)(constrain_xy)
-_limit_tilt = njit(cache=True)(limit_tilt)
-_bodyz_to_rotation = njit(cache=True)(bodyz_to_rotation)
-_rotation_to_euler = njit(cache=True)(rotation_to_euler)
-_add = njit(cache=True)(_add_if_not_nan)
-_zero = njit(cache=True)(_nan_to_zero)
-_spin_notch = njit(cache=True)(spin_notch)
-
-
-@njit(cache=True)
-def _tilt(acc_ned, yaw_rad):
-    roll, pitch, _ = _rotation_to_euler(_bodyz_to_rotation((-acc_ned[0], -acc_ned[1], GRAVITY_M_S2 - acc_ned[2]),
-                                                           yaw_rad))
-    return roll, pitch
+COS_1DEG = math.cos(math.radians(1.0))
 
 
 @njit(cache=True)
@@ -310,14 +303,8 @@ def _rate_feedforward(acc_sp, thrust, jerk, yaw_rate_sp, yaw_rad):
              * math.sqrt(thrust[0] * thrust[0] + thrust[1] * thrust[1] + thrust[2] * thrust[2]))
     if norms < 1e-9 or (wanted[0] * thrust[0] + wanted[1] * thrust[1] + wanted[2] * thrust[2]) / norms < COS_1DEG:
         return still  # tilt or thrust limited: the reference is not what is flown
-    h_s = 0.01  # tilt_rate_feedforward's forward difference
-    r0, p0 = _tilt(acc_sp, yaw_rad)
-    r1, p1 = _tilt((acc_sp[0] + jerk[0] * h_s, acc_sp[1] + jerk[1] * h_s, acc_sp[2] + jerk[2] * h_s), yaw_rad)
-    return ((r1 - r0) / h_s, (p1 - p0) / h_s, yaw_rate), _body_z_rate(acc_sp, jerk)
-
-
-_body_z_rate = njit(cache=True)(body_z_rate)
-COS_1DEG = math.cos(math.radians(1.0))
+    roll_rate, pitch_rate = tilt_rate_feedforward(acc_sp, jerk, yaw_rad)
+    return (roll_rate, pitch_rate, yaw_rate), body_z_rate(acc_sp, jerk)
 
 
 @njit(cache=True)
@@ -356,10 +343,10 @@ def position_step(position, velocity, accel, sp_position, sp_velocity, sp_accele
     # _positionControl: P on position plus velocity feed-forward, then the speed limits
     p_gain = (pos_p_xy, pos_p_xy, pos_p_z)
     vel_p = [(sp_position[i] - position[i]) * p_gain[i] for i in range(3)]
-    vel_sp = [_add(sp_velocity[i], vel_p[i]) for i in range(3)]
-    vel_p = [_zero(v) for v in vel_p]
+    vel_sp = [_add_if_not_nan(sp_velocity[i], vel_p[i]) for i in range(3)]
+    vel_p = [_nan_to_zero(v) for v in vel_p]
     if math.isfinite(vel_sp[0]) and math.isfinite(vel_sp[1]):
-        vel_sp[0], vel_sp[1] = _constrain_xy((vel_p[0], vel_p[1]), (vel_sp[0] - vel_p[0], vel_sp[1] - vel_p[1]),
+        vel_sp[0], vel_sp[1] = constrain_xy((vel_p[0], vel_p[1]), (vel_sp[0] - vel_p[0], vel_sp[1] - vel_p[1]),
                                              max_vel_xy)
     else:
         for i in range(2):
@@ -371,9 +358,9 @@ def position_step(position, velocity, accel, sp_position, sp_velocity, sp_accele
     # _velocityControl: PID on velocity, added to the acceleration feed-forward
     kp, ki, kd = (vel_p_xy, vel_p_xy, vel_p_z), (vel_i_xy, vel_i_xy, vel_i_z), (vel_d_xy, vel_d_xy, vel_d_z)
     vel_err = [vel_sp[i] - velocity[i] for i in range(3)]  # NaN where velocity is not controlled
-    acc_sp = [_zero(_add(sp_acceleration[i], vel_err[i] * kp[i] + vel_int[i] - vel_dot[i] * kd[i]))
-              for i in range(3)]
-    acc_sp[0], acc_sp[1], new_notch = _spin_notch(acc_sp[0], acc_sp[1], spin_rad_s, dt_s, notch)
+    acc_sp = [_nan_to_zero(_add_if_not_nan(sp_acceleration[i],
+                                           vel_err[i] * kp[i] + vel_int[i] - vel_dot[i] * kd[i])) for i in range(3)]
+    acc_sp[0], acc_sp[1], new_notch = spin_notch(acc_sp[0], acc_sp[1], spin_rad_s, dt_s, notch)
 
     # _accelerationControl: tilt-limited body z from a − g, thrust projected on it, ≥ thrust_min
     full = 3.0 * f_max_n
@@ -381,7 +368,7 @@ def position_step(position, velocity, accel, sp_position, sp_velocity, sp_accele
     specific = (-acc_sp[0], -acc_sp[1], GRAVITY_M_S2 - acc_sp[2])  # −(a − g): body z direction
     norm = math.sqrt(specific[0] ** 2 + specific[1] ** 2 + specific[2] ** 2)
     body_z = (0.0, 0.0, 1.0) if norm < 1e-9 else (specific[0] / norm, specific[1] / norm, specific[2] / norm)
-    body_z = _limit_tilt(body_z, math.radians(tilt_max_deg))
+    body_z = limit_tilt(body_z, math.radians(tilt_max_deg))
     collective = hover_n * (GRAVITY_M_S2 - acc_sp[2]) / GRAVITY_M_S2 / body_z[2]  # thrust that gives a_z
     collective = max(collective, thr_min)
     thrust = [-body_z[0] * collective, -body_z[1] * collective, -body_z[2] * collective]
@@ -406,20 +393,13 @@ def position_step(position, velocity, accel, sp_position, sp_velocity, sp_accele
     for i in range(2):
         vel_err[i] -= arw_gain * (acc_sp[i] - limited[i])
 
-    # thrust -> attitude (roll and pitch at the vehicle's yaw: `thrust_to_euler`) and its rate feed-forward
+    # thrust -> attitude (roll and pitch at the vehicle's yaw) and its rate feed-forward
     thrust_t = (thrust[0], thrust[1], thrust[2])
-    thrust_n = math.sqrt(thrust_t[0] ** 2 + thrust_t[1] ** 2 + thrust_t[2] ** 2)
-    up = (-thrust_t[0], -thrust_t[1], -thrust_t[2])
-    direction = (0.0, 0.0, 1.0) if thrust_n < 1e-9 else (up[0] / thrust_n, up[1] / thrust_n, up[2] / thrust_n)
-    if math.isfinite(yaw_now_rad):
-        roll, pitch, _ = _rotation_to_euler(_bodyz_to_rotation(up, yaw_now_rad))
-        eta = (roll, pitch, yaw)
-    else:
-        eta = _rotation_to_euler(_bodyz_to_rotation(up, yaw))
+    eta, thrust_n, direction = thrust_to_euler(thrust_t, yaw, yaw_now_rad)
     acc_t = (acc_sp[0], acc_sp[1], acc_sp[2])
     eta_dot, direction_rate = _rate_feedforward(acc_t, thrust_t, sp_jerk, sp_yaw_rate,
                                                 yaw_now_rad if math.isfinite(yaw_now_rad) else yaw)
-    vel_out = (_zero(vel_sp[0]), _zero(vel_sp[1]), _zero(vel_sp[2]))
+    vel_out = (_nan_to_zero(vel_sp[0]), _nan_to_zero(vel_sp[1]), _nan_to_zero(vel_sp[2]))
     outputs = (eta, eta_dot, thrust_n, direction, direction_rate, vel_out, acc_t, thrust_t)
     ok = math.isfinite(thrust_n)
     for i in range(3):

@@ -36,9 +36,9 @@ from numba import njit
 from .allocation import wls_allocate
 from .compiled import (euler_rate_matrix_inv, euler_to_quat, gyro_coupling, matTvec, matvec, quat_to_rotation,
                        wrap_pi)
-from .ftc import WlsFtc, sgnpow, _vec
+from .ftc import WlsFtc, sgnpow
 from .live import LiveArgs
-from .model import Vec3
+from .model import Vec3, float3
 from .output import ControlOutput, safe_output
 from .profiles import Airframe, FtcGains, RelaxedGains
 from .setpoint import AttitudeSetpoint
@@ -69,7 +69,7 @@ class RelaxedFtc(WlsFtc):
         inertia, gains = self._law_args.get()
         state = (self._integral_e, float(self.spin_rad_s), self.forces_n, self.force_rate)
         forces, tilt, tau, s, fstar, new_state, finite = relaxed_step(
-            _vec(eta), _vec(omega), sp.eta_rad, sp.eta_dot_rad_s, sp.eta_ddot_rad_s2, sp.body_z_ned,
+            float3(eta), float3(omega), sp.eta_rad, sp.eta_dot_rad_s, sp.eta_ddot_rad_s2, sp.body_z_ned,
             sp.body_z_rate_ned, sp.thrust_n, state, float(dt_s),
             inertia, gains, self._knobs.get(), self.allocator.kernel_args())
         if not finite:

@@ -4,7 +4,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from .model import Vec3
+from .model import Vec3, float3
 
 
 NAN3: Vec3 = (math.nan, math.nan, math.nan)
@@ -28,14 +28,10 @@ class AttitudeSetpoint:
     def __post_init__(self):
         """Plain float tuples, as the controllers' kernels take them (an int or a numpy float would make Numba
         compile another version in the middle of a flight)."""
-        self.eta_rad, self.eta_dot_rad_s, self.eta_ddot_rad_s2 = (_floats(self.eta_rad), _floats(self.eta_dot_rad_s),
-                                                                  _floats(self.eta_ddot_rad_s2))
-        self.body_z_ned, self.body_z_rate_ned = _floats(self.body_z_ned), _floats(self.body_z_rate_ned)
+        self.eta_rad, self.eta_dot_rad_s, self.eta_ddot_rad_s2 = (float3(self.eta_rad), float3(self.eta_dot_rad_s),
+                                                                  float3(self.eta_ddot_rad_s2))
+        self.body_z_ned, self.body_z_rate_ned = float3(self.body_z_ned), float3(self.body_z_rate_ned)
         self.thrust_n = float(self.thrust_n)
-
-
-def _floats(v) -> Vec3:
-    return float(v[0]), float(v[1]), float(v[2])
 
 
 def step_setpoint(t_s: float, t_step_s: float, amplitude_deg: Vec3, thrust_n: float = 0.0) -> AttitudeSetpoint:

@@ -7,9 +7,9 @@ from numba import njit
 
 from .allocation import smc_allocate
 from .compiled import euler_rate_matrix, euler_rate_matrix_dot, euler_rate_matrix_inv, gyro_coupling, matvec, wrap_pi
-from .ftc import PITCH_LIMIT_RAD, _vec
+from .ftc import PITCH_LIMIT_RAD
 from .live import LiveArgs
-from .model import Vec3
+from .model import Vec3, float3
 from .output import ControlOutput, safe_output
 from .profiles import Airframe, SmcGains
 from .setpoint import AttitudeSetpoint
@@ -23,7 +23,7 @@ class SmcBaseline:
     def __init__(self, airframe: Airframe, gains: SmcGains):
         self.airframe = airframe
         self.gains = gains
-        self._args = LiveArgs(lambda: (_vec(airframe.inertia_kg_m2), (_vec(gains.lam), _vec(gains.k1), _vec(gains.k2)),
+        self._args = LiveArgs(lambda: (float3(airframe.inertia_kg_m2), (float3(gains.lam), float3(gains.k1), float3(gains.k2)),
                                        (float(airframe.l1_m), float(airframe.l2_m), float(airframe.l3_m),
                                         float(airframe.k_m))), airframe, gains)
 
@@ -33,7 +33,7 @@ class SmcBaseline:
     def step(self, eta: Vec3, omega: Vec3, sp: AttitudeSetpoint, dt_s: float) -> ControlOutput:
         inertia, gains, geometry = self._args.get()
         forces, tilt, tau, s0, finite = smc_step(
-            _vec(eta), _vec(omega), sp.eta_rad, sp.eta_dot_rad_s, sp.eta_ddot_rad_s2, sp.thrust_n, inertia, gains,
+            float3(eta), float3(omega), sp.eta_rad, sp.eta_dot_rad_s, sp.eta_ddot_rad_s2, sp.thrust_n, inertia, gains,
             geometry)
         return ControlOutput(forces, tilt, tau, s0, (0.0, 0.0)) if finite else safe_output((0.0, 0.0))
 

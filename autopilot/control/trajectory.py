@@ -263,10 +263,7 @@ class Trajectory:
         end = p
         if speed > 0.0:
             u = (v[0] / speed, v[1] / speed, v[2] / speed)
-            lim = self.limits
-            a_max, j_max = axis_limits(u, float(lim.max_vel_up_m_s), float(lim.max_vel_down_m_s),
-                                       float(lim.acc_up_m_s2), float(lim.acc_down_m_s2), float(lim.acc_xy_m_s2),
-                                       float(lim.jerk_m_s3))[1:]
+            a_max, j_max = axis_limits(u, *self._limit_args())[1:]
             along_a = max(-a_max, min(a_max, _dot(acc, u)))
             d = stopping_distance(float(speed), float(along_a), a_max, j_max)
             end = (p[0] + d * u[0], p[1] + d * u[1], p[2] + d * u[2])
@@ -314,8 +311,7 @@ class Trajectory:
         p, v, a, jerk = _step_axes(
             (self._p[0], self._p[1], self._p[2]), (self._v[0], self._v[1], self._v[2]),
             (self._a[0], self._a[1], self._a[2]), float(target), (self.u, self.e1, self.e2), float(cruise),
-            float(self._scale), float(dt_s), float(lim.max_vel_up_m_s), float(lim.max_vel_down_m_s),
-            float(lim.acc_up_m_s2), float(lim.acc_down_m_s2), float(lim.acc_xy_m_s2), float(lim.jerk_m_s3))
+            float(self._scale), float(dt_s), *self._limit_args())
         self._p, self._v, self._a = list(p), list(v), list(a)
         pos = self.position_ned()
         if self.mode == "land":
@@ -352,12 +348,18 @@ class Trajectory:
         # started while climbing oscillated ±0.25 m for 20 s when this was re-decided each step).
         self._scale = 1.0 / math.sqrt(3.0) if any(self._p[1:] + self._v[1:] + self._a[1:]) else 1.0
 
+    def _limit_args(self) -> tuple[float, ...]:
+        """The limits `axis_limits` takes, as floats: up and down speed, up and down acceleration, horizontal
+        acceleration, jerk."""
+        lim = self.limits
+        return (float(lim.max_vel_up_m_s), float(lim.max_vel_down_m_s), float(lim.acc_up_m_s2),
+                float(lim.acc_down_m_s2), float(lim.acc_xy_m_s2), float(lim.jerk_m_s3))
+
     def _to_ned(self, x, origin: Vec3, is_point: bool) -> Vec3:
         u, e1, e2 = self.u, self.e1, self.e2
         o = origin if is_point else (0.0, 0.0, 0.0)
         return (o[0] + x[0] * u[0] + x[1] * e1[0] + x[2] * e2[0], o[1] + x[0] * u[1] + x[1] * e1[1] + x[2] * e2[1],
                 o[2] + x[0] * u[2] + x[1] * e1[2] + x[2] * e2[2])
-
 
 
 @njit(cache=True)
