@@ -9,6 +9,9 @@ import numpy as np
 
 from . import estimator_kernels as _k
 from .control.model import float3, quat_to_euler
+from .kernel_call import entry_point
+
+_mahony_update = entry_point(_k.mahony_update)  # the hot path: called once per 2 ms step
 
 
 class _StateSlot:
@@ -66,9 +69,9 @@ class MahonyEstimator:
         gravity (PX4's attitude_estimator_q does the same with ATT_ACC_COMP). `accel_weight` scales the trust
         in that 'up' while the vehicle manoeuvres (PX4's ATT_W_ACC is 0.2)."""
         try:
-            eta, omega, self._q = _k.mahony_update(self._state, gyro, accel, mag, dt_s, accel_ned, accel_weight)
+            eta, omega, self._q = _mahony_update(self._state, gyro, accel, mag, dt_s, accel_ned, accel_weight)
         except TypeError:  # not tuples of three floats (lists, arrays): the kernel's signature wants tuples
-            eta, omega, self._q = _k.mahony_update(self._state, float3(gyro), float3(accel), float3(mag), dt_s,
+            eta, omega, self._q = _mahony_update(self._state, float3(gyro), float3(accel), float3(mag), dt_s,
                                                    float3(accel_ned), accel_weight)
         return eta, omega
 

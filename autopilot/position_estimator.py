@@ -69,6 +69,9 @@ import numpy as np
 
 from . import estimator_kernels as _k
 from .control.model import GRAVITY_M_S2, float3
+from .kernel_call import entry_point
+
+_predict_attitude = entry_point(_k.predict_attitude)  # the hot path: called once per 2 ms step
 
 HISTORY_LEN = _k.HISTORY_LEN  # past states kept for the GPS delay: 0.5 s at 500 Hz
 
@@ -146,11 +149,11 @@ class PositionEstimator:
         attitude quaternion q (w, x, y, z) body->NED and the accelerometer's specific force f (body)."""
         p = self.params
         try:
-            self._position, self._velocity = _k.predict_attitude(
+            self._position, self._velocity = _predict_attitude(
                 self._buf, q, specific_force_body_m_s2, GRAVITY_M_S2, dt_s, p.accel_noise_m_s2_rt_hz,
                 p.accel_bias_noise_m_s3_rt_hz, p.baro_offset_noise_m_rt_s)
         except TypeError:  # not tuples of floats (lists, arrays): the kernel's signature wants tuples
-            self._position, self._velocity = _k.predict_attitude(
+            self._position, self._velocity = _predict_attitude(
                 self._buf, tuple(map(float, q)), float3(specific_force_body_m_s2), GRAVITY_M_S2, dt_s,
                 p.accel_noise_m_s2_rt_hz, p.accel_bias_noise_m_s3_rt_hz, p.baro_offset_noise_m_rt_s)
 

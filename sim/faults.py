@@ -65,10 +65,12 @@ class FaultSet:
         self.faults: list[Fault] = list(faults or [])
         self._written = None  # what `schedule` last wrote where, to skip rewriting the same rows
         self._steady = None  # (from, until, out, k_from, n): that row holds for spans within [from, until)
+        self.revision = 0  # counts `add` and `clear`: a caller's cached schedule is stale when it moved
 
     def add(self, fault: Fault) -> None:
         self.faults.append(fault)
         self._steady = None
+        self.revision += 1
 
     def clear(self, t_s: float) -> None:
         """End every fault that is active or pending now."""
@@ -78,6 +80,7 @@ class FaultSet:
                 if f.start_s > t_s:
                     f.start_s = t_s
         self._steady = None
+        self.revision += 1
 
     def _servo_fault(self, t_s: float) -> Fault | None:
         """The servo fault in charge at t_s (the first active one)."""
@@ -119,6 +122,20 @@ class FaultSet:
             if f.kind != "gps_loss" and f.start_s <= t_last_s and (f.end_s is None or f.end_s > t_first_s):
                 return True
         return False
+
+    def quiet_until(self, t_last_s: float) -> float:
+        """The next start of a motor or servo fault after t_last_s (inf: none): with none active up to
+        t_last_s (`affects_actuators`), the healthy schedule stands for every sub-step before it."""
+        return min((f.start_s for f in self.faults if f.kind != "gps_loss" and f.start_s > t_last_s),
+                   default=math.inf)
+
+    def standing_until(self, out, n: int) -> float:
+        """Until when the rows `schedule` wrote into `out` for a whole period (sub-steps 0..n−1) stand for
+        later periods (−inf: not at all, they move or a fault starts or ends within the period)."""
+        steady = self._steady
+        if steady is None or steady[2] is not out or steady[3] != 0 or steady[4] != n:
+            return -math.inf
+        return steady[1]
 
     def schedule(self, t0_s: float, dt_s: float, k_from: int, n: int, servo_now_rad: float, out) -> int:
         """Resolve the actuator faults at the sub-steps k_from..n−1 (at t0_s + k dt_s) into rows of `out`

@@ -5,7 +5,7 @@ The controller sees only (η, ω) — true or from an estimator callback — nev
 from __future__ import annotations
 
 import math
-from array import array
+import struct
 from dataclasses import dataclass
 from typing import Callable
 
@@ -56,7 +56,9 @@ def closed_loop(world: World, controller, setpoint: Callable[[float], AttitudeSe
     """Run `controller` on `world` for `duration_s`; stops early when an angle error leaves ±diverge_deg."""
     dt = world.config.dt_s
     n = int(round(duration_s / dt))
-    rows = array("d")  # unboxed floats: no per-step object for the garbage collector to track
+    row = struct.Struct("17d")  # packed into one buffer: no per-step object for the garbage collector to track
+    rows = bytearray(row.size * n)
+    recorded = 0
     diverged = None
     limit = math.radians(diverge_deg)
     check = math.isfinite(limit)
@@ -69,13 +71,14 @@ def closed_loop(world: World, controller, setpoint: Callable[[float], AttitudeSe
         true_eta = world.eta()
         sp = setpoint(world.t_s)  # recorded beside the state it is compared with, and the next step's
         eta_d = sp.eta_rad
-        rows.extend((world.t_s, *true_eta, *eta_d, *out.forces_n, out.tilt_cmd_rad, world.servo_rad, *out.lambda_hat,
-                     *out.sliding))
+        row.pack_into(rows, recorded, world.t_s, *true_eta, *eta_d, *out.forces_n, out.tilt_cmd_rad, world.servo_rad,
+                      *out.lambda_hat, *out.sliding)
+        recorded += row.size
         if check and (abs(wrap_pi(true_eta[0] - eta_d[0])) > limit or abs(wrap_pi(true_eta[1] - eta_d[1])) > limit
                       or abs(wrap_pi(true_eta[2] - eta_d[2])) > limit):
             diverged = world.t_s
             break
-    rows = np.frombuffer(rows, dtype=np.float64).reshape(-1, 17)
+    rows = np.frombuffer(rows, dtype=np.float64, count=recorded // 8).reshape(-1, 17)
     deg = np.degrees
     return Trace(rows[:, 0], deg(rows[:, 1:4]), deg(rows[:, 4:7]), rows[:, 7:10], deg(rows[:, 10]),
                  deg(rows[:, 11]), rows[:, 12:14], rows[:, 14:17], diverged)

@@ -17,6 +17,8 @@ from autopilot.control.model import euler_to_quat, quat_to_euler
 from autopilot.control.profiles import Airframe
 from autopilot.geo import DEFAULT_HOME, GeoPoint
 
+from autopilot.kernel_call import entry_point
+
 from . import physics
 from .battery import BatteryModel
 from .disturbances import Disturbance
@@ -24,6 +26,9 @@ from .dynamics import PLANTS, PlantParams, plant_code
 from .faults import FaultSet, check_servo_angle
 from .sensors import BARO_RATE_HZ, GPS_RATE_HZ, Baro, BaroReading, Gps, GpsReading, Imu, SensorNoise, SensorReading
 from .wind import Wind, WindSpec
+
+_physics_step = entry_point(physics.physics_step)  # once per 2 ms period: without the dispatcher's type checks
+_imu_sample = entry_point(physics.imu_sample)
 
 ZERO3 = (0.0, 0.0, 0.0)
 
@@ -93,8 +98,10 @@ class World:
         self._buf[physics.B_TOUCHDOWN] = math.nan
         self._x = self._buf[physics.B_STATE:]
         self._x[:] = state
+        self._xv = memoryview(self._x)  # its items as Python floats, faster than numpy's indexing
         self.t_s = 0.0
         self.steps = 0
+        self._rows, self._rows_until, self._rows_revision = None, -math.inf, -1  # none kept (`_keep_rows`)
         self.rho = (0.0, 0.0, 0.0)
         self._baro_last: BaroReading | None = None
         self._baro_step = -1
@@ -136,23 +143,26 @@ class World:
         return None if math.isnan(v) else v
 
     def eta(self) -> tuple[float, float, float]:
-        if self.config.plant == "free":
-            return quat_to_euler(self._x[6:10].tolist())
-        return tuple(self._x[0:3].tolist())
+        x = self._xv
+        if self._plant == physics.FREE:
+            return quat_to_euler((x[6], x[7], x[8], x[9]))
+        return (x[0], x[1], x[2])
 
     def omega(self) -> tuple[float, float, float]:
-        return tuple((self._x[10:13] if self.config.plant == "free" else self._x[3:6]).tolist())
+        x = self._xv
+        return (x[10], x[11], x[12]) if self._plant == physics.FREE else (x[3], x[4], x[5])
 
     def quaternion(self):
-        if self.config.plant == "free":
-            return tuple(self._x[6:10].tolist())
-        return euler_to_quat(self.eta())
+        x = self._xv
+        return (x[6], x[7], x[8], x[9]) if self._plant == physics.FREE else euler_to_quat(self.eta())
 
     def position_ned(self):
-        return tuple(self._x[0:3].tolist()) if self.config.plant == "free" else (0.0, 0.0, 0.0)
+        x = self._xv
+        return (x[0], x[1], x[2]) if self._plant == physics.FREE else (0.0, 0.0, 0.0)
 
     def velocity_ned(self):
-        return tuple(self._x[3:6].tolist()) if self.config.plant == "free" else (0.0, 0.0, 0.0)
+        x = self._xv
+        return (x[3], x[4], x[5]) if self._plant == physics.FREE else (0.0, 0.0, 0.0)
 
     # --- stepping ---------------------------------------------------------------------
     def step(self, forces_cmd_n, tilt_cmd_rad: float) -> None:
@@ -165,22 +175,33 @@ class World:
         f1, f2, f3 = forces_cmd_n
         plant, buf, p, rotors = self._plant, self._buf, self.params.packed(), self.params.rotors
         battery = self._no_battery if self.battery is None else self.battery.state
-        faults = self.faults
-        if not faults.faults or not faults.affects_actuators(self.t_s, self.t_s + (n - 1) * h):
-            physics.physics_step(plant, buf, battery, self._healthy, p, rotors, f1, f2, f3, tilt_cmd_rad, cfg.dt_s,
-                                 0, n, *rho, *wind)
+        faults, t_first, t_last = self.faults, self.t_s, self.t_s + (n - 1) * h
+        if t_last < self._rows_until and faults.revision == self._rows_revision:
+            _physics_step(plant, buf, battery, self._rows, p, rotors, f1, f2, f3, tilt_cmd_rad, cfg.dt_s, 0, n,
+                          *rho, *wind)  # the sub-step rows of the last period stand
+        elif not faults.affects_actuators(t_first, t_last):
+            _physics_step(plant, buf, battery, self._healthy, p, rotors, f1, f2, f3, tilt_cmd_rad, cfg.dt_s, 0, n,
+                          *rho, *wind)
+            self._keep_rows(self._healthy, faults.quiet_until(t_last))
         else:  # resolve the faults in Python, pausing where a servo fault takes the servo's position as anchor
             k = 0
             while k < n:
                 stop = faults.schedule(self.t_s, h, k, n, self.servo_rad, self._schedule)
-                physics.physics_step(plant, buf, battery, self._schedule, p, rotors, f1, f2, f3, tilt_cmd_rad,
-                                     cfg.dt_s, k, stop, *rho, *wind)
+                _physics_step(plant, buf, battery, self._schedule, p, rotors, f1, f2, f3, tilt_cmd_rad, cfg.dt_s, k,
+                              stop, *rho, *wind)
                 k = stop
+            self._keep_rows(self._schedule, faults.standing_until(self._schedule, n))
         self.steps += 1
         self.t_s = self.steps * cfg.dt_s
         if plant == physics.FREE:  # the stand and the ideal model stay at the origin: their GPS truth is reset()'s
-            x = self._x.tolist()
+            x = self._xv
             self.gps.record((x[0], x[1], x[2]), (x[3], x[4], x[5]))
+
+    def _keep_rows(self, rows, until_s: float) -> None:
+        """Let the next periods whose sub-steps all come before until_s reuse `rows` without asking the faults
+        again, while the fault set is not changed (time only moves on: `reset` forgets them)."""
+        self._rows, self._rows_until = rows, until_s
+        self._rows_revision = self.faults.revision
 
     def take_touchdown(self) -> float | None:
         """The vertical speed of a touchdown not yet reported (once per touchdown), else None."""
@@ -201,7 +222,7 @@ class World:
 
     def read_sensors(self) -> SensorReading:
         """The IMU now: one `physics.imu_sample` call on the plant's own state."""
-        gyro, accel, mag = physics.imu_sample(self._plant, self._buf, self.params.packed(), self.params.rotors,
+        gyro, accel, mag = _imu_sample(self._plant, self._buf, self.params.packed(), self.params.rotors,
                                               *self.wind.velocity_ned_m_s, *self.imu.next_normals(),
                                               *self.imu.noise_args())
         return self.imu.deliver(SensorReading(int(round(self.t_s * 1e6)), gyro, accel, mag))

@@ -64,9 +64,10 @@ class WlsAllocator:
     def __init__(self, af: Airframe, weights: list[float]):
         self.af = af
         self.weights = weights
-        self._args = LiveArgs(self._kernel_args, af, weights)
+        self._args = LiveArgs(self.build_kernel_args, af, weights)
 
-    def _kernel_args(self) -> tuple:
+    def build_kernel_args(self) -> tuple:
+        """`kernel_args()` computed afresh (for a controller that caches them with its own arguments)."""
         af = self.af
         b = virtual_input_matrix(af)
         return (b, np.linalg.inv(b), float(af.f_max_n), math.tan(math.radians(af.tilt_max_deg)),

@@ -23,6 +23,7 @@ from numba import njit
 
 from .allocation import WlsAllocator, wls_allocate
 from .live import LiveArgs
+from ..kernel_call import DirectCall
 from .compiled import (euler_rate_matrix, euler_rate_matrix_dot, euler_rate_matrix_inv, gyro_coupling, matvec, solve3,
                        torque_map_lambda, wrap_pi)
 from .model import Vec3, fault_lambdas, float3
@@ -187,7 +188,7 @@ class PaperFtc:
 
     def step(self, eta: Vec3, omega: Vec3, sp: AttitudeSetpoint, dt_s: float) -> ControlOutput:
         inertia, gains, sigmas, bounds, geometry = self._args.get()
-        forces, tilt, tau, s, fstar, lambda_hat, integral, finite = paper_ftc_step(
+        forces, tilt, tau, s, fstar, lambda_hat, integral, finite = PAPER_FTC_STEP.call(
             float3(eta), float3(omega), sp.eta_rad, sp.eta_dot_rad_s, sp.eta_ddot_rad_s2, self._integral_e,
             self._lambda_hat, float(dt_s), inertia, gains, sigmas, bounds, geometry)
         if not finite:
@@ -228,6 +229,9 @@ def paper_ftc_step(eta, omega, eta_d, eta_dot_d, eta_ddot_d, integral_e, lambda_
     return forces, tilt, tau, s, fstar, new_lambda, integral, finite
 
 
+PAPER_FTC_STEP = DirectCall(paper_ftc_step)
+
+
 class WlsFtc:
     """The physical FTC: the same attitude law, thrust-aware box-constrained allocation (`wls_ftc_step`)."""
 
@@ -238,17 +242,21 @@ class WlsFtc:
         self.airframe = airframe
         self.gains = gains
         self.allocator = WlsAllocator(airframe, weights)
-        self._law_args = LiveArgs(lambda: (float3(airframe.inertia_kg_m2), law_gains(gains)), airframe, gains)
+        self._args = LiveArgs(self._kernel_args, airframe, gains, weights)  # one comparison per step for all
         self.reset()
 
     def reset(self) -> None:
         self.integral_e = [0.0, 0.0, 0.0]
 
+    def _kernel_args(self) -> tuple:
+        """(J, gains, the allocator's arguments) as `wls_ftc_step` takes them."""
+        return float3(self.airframe.inertia_kg_m2), law_gains(self.gains), self.allocator.build_kernel_args()
+
     def step(self, eta: Vec3, omega: Vec3, sp: AttitudeSetpoint, dt_s: float) -> ControlOutput:
-        inertia, gains = self._law_args.get()
-        forces, tilt, tau, s, fstar, integral, finite = wls_ftc_step(
+        inertia, gains, alloc = self._args.get()
+        forces, tilt, tau, s, fstar, integral, finite = WLS_FTC_STEP.call(
             float3(eta), float3(omega), sp.eta_rad, sp.eta_dot_rad_s, sp.eta_ddot_rad_s2, sp.thrust_n, self._integral_e,
-            float(dt_s), inertia, gains, self.allocator.kernel_args())
+            float(dt_s), inertia, gains, alloc)
         if not finite:
             return safe_output((0.0, 0.0))
         self._integral_e = integral
@@ -269,3 +277,6 @@ def wls_ftc_step(eta, omega, eta_d, eta_dot_d, eta_ddot_d, thrust_n, integral_e,
         finite = finite and math.isfinite(x)
     integral = (integral_e[0] + e[0] * dt_s, integral_e[1] + e[1] * dt_s, integral_e[2] + e[2] * dt_s)
     return (f1, f2, f3), alpha, tau, s, fstar, integral, finite
+
+
+WLS_FTC_STEP = DirectCall(wls_ftc_step)

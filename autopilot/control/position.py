@@ -24,6 +24,7 @@ from pathlib import Path
 from numba import njit
 
 from ..kernel_cache import cache_dir_of, drop_stale_cache
+from ..kernel_call import DirectCall
 from .live import LiveArgs
 from .model import GRAVITY_M_S2, Vec3, float3, matvec
 from .notch import NOTCH_OFF, spin_notch
@@ -256,7 +257,7 @@ class PositionController:
         rate: spinning, the horizontal acceleration demand is notched at it (`notch.spin_notch`)."""
         gains, airframe = self._args.get()
         state = (self.vel_int, self.yaw_rad, self._vel_prev, self._vel_dot, self._notch)
-        result = position_step(
+        result = POSITION_STEP.call(
             float3(position_ned), float3(velocity_ned), NAN3 if accel_ned is None else float3(accel_ned),
             float3(sp.position_ned), float3(sp.velocity_ned), float3(sp.acceleration_ned), float(sp.yaw_rad),
             float3(sp.jerk_ned), float(sp.yaw_rate_rad_s), float(dt_s), float(yaw_now_rad), float(spin_rad_s),
@@ -413,3 +414,6 @@ def position_step(position, velocity, accel, sp_position, sp_velocity, sp_accele
             new_int[i] += vel_err[i] * ki[i] * dt_s
     new_int[2] = max(-GRAVITY_M_S2, min(GRAVITY_M_S2, new_int[2]))  # PX4: |∫| ≤ g
     return 0, outputs, ((new_int[0], new_int[1], new_int[2]), yaw, new_vel_prev, new_vel_dot, new_notch)
+
+
+POSITION_STEP = DirectCall(position_step)

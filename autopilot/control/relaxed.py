@@ -33,6 +33,7 @@ import math
 
 from numba import njit
 
+from ..kernel_call import DirectCall
 from .allocation import wls_allocate
 from .compiled import (euler_rate_matrix_inv, euler_to_quat, gyro_coupling, matTvec, matvec, quat_to_rotation,
                        wrap_pi)
@@ -57,7 +58,7 @@ class RelaxedFtc(WlsFtc):
     def __init__(self, airframe: Airframe, gains: FtcGains, weights: list[float], relaxed: RelaxedGains):
         self.relaxed = relaxed
         super().__init__(airframe, gains, weights)
-        self._knobs = LiveArgs(self._knob_args, airframe, relaxed)
+        self._args = LiveArgs(self._kernel_args, airframe, gains, weights, relaxed)
 
     def reset(self) -> None:
         super().reset()
@@ -66,21 +67,22 @@ class RelaxedFtc(WlsFtc):
         self.force_rate = (0.0, 0.0, 0.0)
 
     def step(self, eta: Vec3, omega: Vec3, sp: AttitudeSetpoint, dt_s: float) -> ControlOutput:
-        inertia, gains = self._law_args.get()
+        inertia, gains, alloc, knobs = self._args.get()
         state = (self._integral_e, float(self.spin_rad_s), self.forces_n, self.force_rate)
-        forces, tilt, tau, s, fstar, new_state, finite = relaxed_step(
+        forces, tilt, tau, s, fstar, new_state, finite = RELAXED_STEP.call(
             float3(eta), float3(omega), sp.eta_rad, sp.eta_dot_rad_s, sp.eta_ddot_rad_s2, sp.body_z_ned,
             sp.body_z_rate_ned, sp.thrust_n, state, float(dt_s),
-            inertia, gains, self._knobs.get(), self.allocator.kernel_args())
+            inertia, gains, knobs, alloc)
         if not finite:
             return safe_output((0.0, 0.0))
         self._integral_e, self.spin_rad_s, self.forces_n, self.force_rate = new_state
         return ControlOutput(forces, tilt, tau, s, (0.0, 0.0), fstar)
 
-    def _knob_args(self) -> tuple[float, float, float]:
-        """(spin_lo, spin_hi, lead_s) as the kernel takes them."""
+    def _kernel_args(self) -> tuple:
+        """WlsFtc's arguments and the knobs (spin_lo, spin_hi, lead_s) as `relaxed_step` takes them."""
         rx = self.relaxed
-        return float(rx.spin_lo_rad_s), float(rx.spin_hi_rad_s), float(rx.lead_scale * self.airframe.motor_tau_s)
+        knobs = float(rx.spin_lo_rad_s), float(rx.spin_hi_rad_s), float(rx.lead_scale * self.airframe.motor_tau_s)
+        return (*super()._kernel_args(), knobs)
 
 
 @njit(cache=True)
@@ -201,3 +203,6 @@ def relaxed_step(eta, omega, eta_d, eta_dot_d, eta_ddot_d, n_d, n_dot_d, thrust_
               new_rate[0], new_rate[1], new_rate[2], integral[0], integral[1], integral[2]):
         finite = finite and math.isfinite(x)
     return (command, alpha, tau, (s[0], s[1], s_psi), fstar, (integral, spin, forces, new_rate), finite)
+
+
+RELAXED_STEP = DirectCall(relaxed_step)

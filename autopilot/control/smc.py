@@ -5,6 +5,7 @@ import math
 
 from numba import njit
 
+from ..kernel_call import DirectCall
 from .allocation import smc_allocate
 from .compiled import euler_rate_matrix, euler_rate_matrix_dot, euler_rate_matrix_inv, gyro_coupling, matvec, wrap_pi
 from .ftc import PITCH_LIMIT_RAD
@@ -32,7 +33,7 @@ class SmcBaseline:
 
     def step(self, eta: Vec3, omega: Vec3, sp: AttitudeSetpoint, dt_s: float) -> ControlOutput:
         inertia, gains, geometry = self._args.get()
-        forces, tilt, tau, s0, finite = smc_step(
+        forces, tilt, tau, s0, finite = SMC_STEP.call(
             float3(eta), float3(omega), sp.eta_rad, sp.eta_dot_rad_s, sp.eta_ddot_rad_s2, sp.thrust_n, inertia, gains,
             geometry)
         return ControlOutput(forces, tilt, tau, s0, (0.0, 0.0)) if finite else safe_output((0.0, 0.0))
@@ -61,3 +62,6 @@ def smc_step(eta, omega, eta_d, eta_dot_d, eta_ddot_d, thrust_n, inertia, gains,
     for x in (f1, f2, f3, tau[0], tau[1], tau[2], s0[0], s0[1], s0[2]):
         finite = finite and math.isfinite(x)
     return (f1, f2, f3), alpha, tau, s0, finite
+
+
+SMC_STEP = DirectCall(smc_step)

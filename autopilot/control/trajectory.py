@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 from numba import njit
 
+from ..kernel_call import DirectCall
 from .model import Vec3
 from .position import PositionSetpoint
 
@@ -308,7 +309,7 @@ class Trajectory:
         lim = self.limits
         cruise = self.speed_m_s if self.mode != "land" else land_descent_speed(height_m, lim)
         target = self.length_m if self.mode != "land" else self._p[0] + 1e6
-        p, v, a, jerk = _step_axes(
+        p, v, a, jerk = STEP_AXES.call(
             (self._p[0], self._p[1], self._p[2]), (self._v[0], self._v[1], self._v[2]),
             (self._a[0], self._a[1], self._a[2]), float(target), (self.u, self.e1, self.e2), float(cruise),
             float(self._scale), float(dt_s), *self._limit_args())
@@ -385,3 +386,6 @@ def _step_axes(p, v, a, target, frame, cruise, scale, dt_s, max_vel_up, max_vel_
                                    dt_s)
     return ((out[0][0], out[1][0], out[2][0]), (out[0][1], out[1][1], out[2][1]), (out[0][2], out[1][2], out[2][2]),
             (out[0][3], out[1][3], out[2][3]))
+
+
+STEP_AXES = DirectCall(_step_axes)

@@ -94,6 +94,37 @@ def test_fault_schedule_matches_asking_the_faults_every_sub_step(fault_list):
     np.testing.assert_array_equal(other, schedule)
 
 
+def test_rows_kept_between_periods_give_the_run_of_asking_the_faults_every_period(monkeypatch):
+    """World reuses a period's fault rows while nothing can change them (`_keep_rows`): a fault that starts
+    later, one added or cleared live, a stuck servo that ends and a reset must act as if it asked every time."""
+    af = load_profile("tri1").airframe
+
+    def run(keep: bool) -> np.ndarray:
+        if not keep:
+            monkeypatch.setattr(World, "_keep_rows", lambda self, rows, until: None)
+        world = World(af, WorldConfig(plant="stand"), faults=FaultSet([
+            Fault("servo_stuck", 1, 0.1001, 0.2, angle_deg=-4.0), Fault("motor_loss", 2, 0.25, factor=0.5)]))
+        rows = []
+        for k in range(400):
+            if k == 150:
+                world.faults.add(Fault("servo_stuck", 1, world.t_s, angle_deg=5.0))
+            if k == 200:
+                world.faults.clear(world.t_s)
+            if k == 300:
+                world.reset()
+            t = world.t_s
+            world.step((3.0 + math.sin(9 * t), 3.0, 3.5), 0.3 * math.sin(5 * t))
+            rows.append([world.servo_rad, *world.motor_force_n, *world.state])
+        monkeypatch.undo()
+        return np.array(rows)
+
+    kept, asked = run(True), run(False)
+    np.testing.assert_array_equal(kept, asked)
+    servo = np.degrees(kept[:, 0])
+    assert servo[60] == pytest.approx(-4.0) and servo[160] == pytest.approx(5.0)  # the faults did act
+    assert abs(servo[210] - 5.0) > 0.1 and abs(servo[320]) < 30.0
+
+
 def test_a_servo_fault_starting_inside_a_period_anchors_where_the_servo_is_then():
     """A drift without an angle starts from the servo's position at its first sub-step: the step pauses
     there (FaultSet.schedule), so the anchor is the rate-limited servo after 21 sub-steps, not 20 or 24."""
