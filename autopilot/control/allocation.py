@@ -99,7 +99,7 @@ def wls_allocate(b, b_inv, tau_roll, tau_pitch, tau_yaw, thrust, f_max, tan_max,
     if yaw_ok:
         demand[2] = yaw
         return _to_forces(_times(b_inv, demand), f_max)
-    return _to_forces(_active_set(b, demand, f_max, tan_max, sqrt_w), f_max)
+    return _to_forces(_active_set(b, b_inv, demand, f_max, tan_max, sqrt_w), f_max)
 
 
 @njit(cache=True)
@@ -157,24 +157,73 @@ def _worst_violation(v, f_max, tan_max):
 
 
 @njit(cache=True)
-def _active_set(b, demand, f_max, tan_max, sqrt_w):
+def _active_set(b, b_inv, demand, f_max, tan_max, sqrt_w):
+    """Step 2: fix the most violated input at its bound, weighted least squares for the free ones; at most
+    four times (each pass fixes one more)."""
     fixed = np.zeros(4, dtype=np.bool_)
-    values = np.zeros(4)
-    v = np.linalg.solve(b, demand)
+    v = _times(b_inv, demand)
     for _ in range(4):
         index, bound = _worst_violation(v, f_max, tan_max)
         if index < 0:
             break
         fixed[index] = True
-        values[index] = bound
-        residual = demand - _times(b, values * fixed)
-        v = values * fixed
-        free = np.where(~fixed)[0]
-        if len(free):
-            a = np.ascontiguousarray(b[:, free]) * sqrt_w.reshape(-1, 1)
-            v[free] = np.linalg.lstsq(a, residual * sqrt_w)[0]
+        v[index] = bound
+        free = np.zeros(4, dtype=np.int64)
+        k = 0
+        for j in range(4):
+            if fixed[j]:
+                continue
+            free[k] = j
+            k += 1
+            v[j] = 0.0
+        residual = demand - _times(b, v)  # what the fixed inputs leave for the free ones
+        a = np.empty((4, k))
+        for i in range(4):
+            residual[i] *= sqrt_w[i]
+            for c in range(k):
+                a[i, c] = b[i, free[c]] * sqrt_w[i]
+        x = _least_squares(a, residual, k)
+        for c in range(k):
+            v[free[c]] = x[c]
     lo, hi = _bounds(v, f_max, tan_max)
     return np.minimum(np.maximum(v, lo), hi)
+
+
+@njit(cache=True)
+def _least_squares(a, y, k):
+    """x minimising |a x − y| for the 4×k matrix a of full column rank (k ≤ 3, B's columns weighted):
+    Householder QR, then R x = Qᵀy. In place on a and y (a LAPACK call would cost ten times more)."""
+    for j in range(k):
+        norm = 0.0
+        for i in range(j, 4):
+            norm += a[i, j] * a[i, j]
+        norm = math.sqrt(norm)
+        if norm == 0.0:
+            continue
+        alpha = -norm if a[j, j] >= 0.0 else norm
+        a[j, j] -= alpha  # the reflector's vector u = a[j:, j] − α e_j, with |u|² = 2 norm (norm + |a_jj|)
+        u2 = 2.0 * norm * (norm + abs(a[j, j] + alpha))
+        for c in range(j + 1, k):
+            dot = 0.0
+            for i in range(j, 4):
+                dot += a[i, j] * a[i, c]
+            scale = 2.0 * dot / u2
+            for i in range(j, 4):
+                a[i, c] -= scale * a[i, j]
+        dot = 0.0
+        for i in range(j, 4):
+            dot += a[i, j] * y[i]
+        scale = 2.0 * dot / u2
+        for i in range(j, 4):
+            y[i] -= scale * a[i, j]
+        a[j, j] = alpha  # R's diagonal
+    x = np.zeros(k)
+    for j in range(k - 1, -1, -1):
+        acc = y[j]
+        for c in range(j + 1, k):
+            acc -= a[j, c] * x[c]
+        x[j] = acc / a[j, j] if a[j, j] != 0.0 else 0.0
+    return x
 
 
 @njit(cache=True)

@@ -55,3 +55,44 @@ def test_wls_with_infeasible_thrust_uses_weighted_least_squares():
     f, alpha = alloc.allocate((0.0, 0.0, 0.0), 100.0)  # more than 3 f_max
     assert all(0.0 <= x <= af.f_max_n + 1e-9 for x in f)
     assert total_thrust(f, alpha) > 2.5 * af.f_max_n
+
+
+def _active_set_with_lapack(b, demand, f_max, tan_max, sqrt_w):
+    """Step 2 as it was written with LAPACK's solve and lstsq: the oracle for the hand-written QR."""
+    from autopilot.control.allocation import _bounds, _worst_violation
+
+    fixed, values = np.zeros(4, dtype=bool), np.zeros(4)
+    v = np.linalg.solve(b, demand)
+    for _ in range(4):
+        index, bound = _worst_violation(v, f_max, tan_max)
+        if index < 0:
+            break
+        fixed[index], values[index] = True, bound
+        residual = demand - b @ (values * fixed)
+        v = values * fixed
+        free = np.where(~fixed)[0]
+        if len(free):
+            v[free] = np.linalg.lstsq(b[:, free] * sqrt_w[:, None], residual * sqrt_w, rcond=None)[0]
+    lo, hi = _bounds(v, f_max, tan_max)
+    return np.minimum(np.maximum(v, lo), hi)
+
+
+def test_wls_active_set_solves_its_least_squares_as_lapack_does():
+    """Demands no yaw makes feasible (thrust beyond the motors, torques beyond the arms), random weights:
+    the compiled Householder QR gives LAPACK's least-squares inputs to rounding."""
+    from autopilot.control.allocation import _active_set, _feasible_yaw, _times, _worst_violation
+
+    af = load_profile("tri1").airframe
+    rng = np.random.default_rng(3)
+    checked = 0
+    for _ in range(400):
+        alloc = WlsAllocator(af, list(10.0 ** rng.uniform(-2, 3, 4)))
+        b, b_inv, f_max, tan_max, sqrt_w = alloc.kernel_args()
+        demand = np.array([*rng.normal(0.0, 0.6, 3), rng.uniform(0.0, 40.0)])
+        if (_worst_violation(_times(b_inv, demand), f_max, tan_max)[0] < 0
+                or _feasible_yaw(b_inv, demand, f_max, tan_max)[0]):
+            continue
+        np.testing.assert_allclose(_active_set(b, b_inv, demand.copy(), f_max, tan_max, sqrt_w),
+                                   _active_set_with_lapack(b, demand, f_max, tan_max, sqrt_w), rtol=1e-9, atol=1e-9)
+        checked += 1
+    assert checked > 100
