@@ -1,4 +1,4 @@
-"""A lean MAVLink 2 codec for the sim link's messages (issue 12): pymavlink for everything else.
+"""A lean MAVLink 2 codec for the links' well-formed frames (issue 12): pymavlink for everything else.
 
 In lockstep each step carries HIL_SENSOR + HIL_STATE_QUATERNION one way and HIL_ACTUATOR_CONTROLS back;
 pymavlink spends most of a step's budget on them (a byte-wise parser, a generic packer). Here:
@@ -6,11 +6,12 @@ pymavlink spends most of a step's budget on them (a byte-wise parser, a generic 
 * `pack(mav, cls, values)` lays the fields out with `struct` in wire order, truncates the payload as
   MAVLink 2 does and adds the header and CRC: the same bytes pymavlink's `pack` makes (tests check it).
 * `split_datagram(data)` splits a datagram into frames by their length fields and checks each CRC;
-  `decode_frame` decodes one, the layouts' messages with `struct`, a frame of any other known message with
-  pymavlink's `decode` (the link decodes a datagram's frames one by one as its reader takes them, so the
-  autopilot answers HIL_SENSOR before the rest of the datagram is decoded). Anything unusual (a signed frame,
-  an unknown id, a bad CRC, a short frame, garbage) is None, and the caller parses the whole datagram with
-  pymavlink's robust parser as before: bad input is counted and survived exactly as it was.
+  `decode_frame` decodes one with `struct` by its message's layout, as pymavlink's `decode` would (the link
+  decodes a datagram's frames one by one as its reader takes them, so the autopilot answers HIL_SENSOR
+  before the rest of the datagram is decoded; the GCS client reads its telemetry the same way). Anything
+  unusual (a signed frame, an unknown id, a bad CRC, a short frame, garbage) is None, and the caller parses
+  the whole datagram with pymavlink's robust parser as before: bad input is counted and survived exactly as
+  it was.
 
 The layouts are pymavlink's own (`unpacker`, `orders`, `lengths`, `crc_extra` of its message classes), so
 nothing here restates the protocol; the CRC is fastcrc's MCRF4XX, the one pymavlink uses when it has fastcrc.
@@ -111,19 +112,30 @@ LAYOUTS = {layout.id: layout for layout in (HIL_SENSOR, HIL_STATE_QUATERNION, HI
                                             BATTERY_STATUS, NAMED_VALUE_FLOAT)}
 
 
-# the layouts pack_message may use (none for a class with a char field), the rest added as classes are first sent
-_LAYOUTS_BY_CLASS: dict[type, Layout | None] = {layout.cls: None if layout._constructor else layout
-                                                for layout in LAYOUTS.values()}
+_BY_ID: dict[int, Layout] = dict(LAYOUTS)  # every dialect message's layout, made when first needed
+_PACKERS: dict[type, Layout | None] = {}  # per message class: its layout, None where pymavlink packs
+
+
+def layout_for(msg_id: int) -> Layout | None:
+    """The layout of the dialect's message `msg_id` (None: not in the dialect)."""
+    layout = _BY_ID.get(msg_id)
+    if layout is None:
+        cls = mav.mavlink_map.get(msg_id)
+        if cls is None:
+            return None
+        layout = _BY_ID[msg_id] = Layout(cls)
+    return layout
 
 
 def pack_message(link_mav, msg) -> bytes:
     """A message's frame at the link's sequence number: by its class's layout when it is one of the dialect's
     messages without a char field (the same bytes, in half the time), else by its own `pack`."""
     cls = type(msg)
-    layout = _LAYOUTS_BY_CLASS.get(cls, False)
+    layout = _PACKERS.get(cls, False)
     if layout is False:
-        known = mav.mavlink_map.get(getattr(cls, "id", None)) is cls and "char" not in cls.fieldtypes
-        layout = _LAYOUTS_BY_CLASS[cls] = Layout(cls) if known else None
+        known = mav.mavlink_map.get(getattr(cls, "id", None)) is cls
+        layout = layout_for(cls.id) if known else None
+        layout = _PACKERS[cls] = None if layout is None or layout._constructor else layout
     if layout is None:
         return msg.pack(link_mav)
     return layout.pack(link_mav, [getattr(msg, name) for name in cls.fieldnames])
@@ -153,11 +165,10 @@ def split_datagram(data: bytes) -> list | None:
     return frames
 
 
-def decode_frame(frame: bytes, header: tuple, parser) -> mav.MAVLink_message:
-    """One checked frame as a pymavlink message: the layouts' by `struct`, any other by pymavlink's decode
-    (which may raise on a payload its constructor refuses)."""
-    layout = LAYOUTS.get(header[7] | header[8] << 16)
-    msg = layout.decode(frame[HEADER_LEN:-CRC_LEN], header) if layout else parser.decode(bytearray(frame))
+def decode_frame(frame: bytes, header: tuple) -> mav.MAVLink_message:
+    """One checked frame (`split_datagram`'s) as a pymavlink message, by its layout: what pymavlink's decode
+    makes of it (which may raise, as pymavlink's does, on a payload a message's constructor refuses)."""
+    msg = layout_for(header[7] | header[8] << 16).decode(frame[HEADER_LEN:-CRC_LEN], header)
     msg._msgbuf = bytearray(frame)
     msg._crc = frame[-2] | frame[-1] << 8
     return msg

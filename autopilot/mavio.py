@@ -172,7 +172,7 @@ class UdpLink:
                 self._heard(addr, len(frames))
                 for frame, header in frames:
                     try:
-                        msg = fastlink.decode_frame(frame, header, parser)
+                        msg = fastlink.decode_frame(frame, header)
                     except Exception:  # a checked frame pymavlink's constructor still refuses: dropped, counted
                         self.bad_datagrams += 1
                         continue

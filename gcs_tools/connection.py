@@ -14,6 +14,8 @@ from typing import Callable
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
+from autopilot import fastlink  # noqa: E402
+
 mav = mavutil.mavlink
 PUMP_BUDGET_S = 0.05  # wall time one pump() spends reading at most
 RESULT_NAMES = {k: v.name for k, v in mav.enums["MAV_RESULT"].items()}
@@ -55,6 +57,7 @@ class GcsClient:
         self.conn = mavutil.mavlink_connection(endpoint, source_system=source_system,
                                                source_component=source_component, dialect="common")
         self.conn.mav.robust_parsing = True
+        self._datagrams = isinstance(self.conn, mavutil.mavudp)  # frames never split across reads: fastlink
         self.target_system = target_system
         self.target_component = target_component
         self.listeners: list[Callable] = []
@@ -82,31 +85,49 @@ class GcsClient:
         out = []
         stop = time.monotonic() + PUMP_BUDGET_S
         while time.monotonic() < stop:
-            msg = self.conn.recv_msg()
-            if msg is None:
+            data = self.conn.recv()  # a datagram (mavutil keeps the peer's address for replies), or a stream's bytes
+            if not data:
                 break
-            kind = msg.get_type()
-            if kind == "BAD_DATA":
-                continue
-            # pymavlink leaves the header of a message outside its dialect unset: read it from the frame
-            source = msg.get_msgbuf()[5] if kind.startswith("UNKNOWN") else msg.get_srcSystem()
-            if source != self.target_system:
-                continue
-            out.append(msg)
-            self.latest[kind] = msg
-            if kind in ("ATTITUDE", "NAMED_VALUE_FLOAT", "ATTITUDE_TARGET"):
-                self.sim_time_s = max(self.sim_time_s, msg.time_boot_ms / 1000.0)
-            elif kind in ("SERVO_OUTPUT_RAW", "HIL_STATE_QUATERNION", "DEBUG_VECT"):
-                self.sim_time_s = max(self.sim_time_s, msg.time_usec / 1e6)
-            elif kind == "STATUSTEXT":
-                if msg.id and msg.chunk_seq > 0 and self._text_id == msg.id:
-                    self.statustexts[-1] += msg.text  # a long text arrives in chunks sharing an id
-                else:
-                    self.statustexts.append(msg.text)
-                self._text_id = msg.id
-            for listener in self.listeners:
-                listener(msg)
+            for msg in self._messages(data):
+                self._take(msg, out)
         return out
+
+    def _messages(self, data: bytes) -> list:
+        """A datagram's messages: well-formed unsigned frames decoded by `fastlink` (pymavlink's byte-wise parser
+        was most of what logging cost), anything else by pymavlink's robust parser as before."""
+        if self.conn.first_byte:
+            self.conn.auto_mavlink_version(data)
+        frames = fastlink.split_datagram(data) if self._datagrams else None
+        if frames is not None:
+            try:
+                return [fastlink.decode_frame(frame, header) for frame, header in frames]
+            except Exception:  # a checked frame a message's constructor refuses: pymavlink says what it is
+                pass
+        return self.conn.mav.parse_buffer(data) or []
+
+    def _take(self, msg, out: list) -> None:
+        """One message read: the vehicle's ones to `out`, `latest`, the sim clock and the listeners."""
+        kind = msg.get_type()
+        if kind == "BAD_DATA":
+            return
+        # pymavlink leaves the header of a message outside its dialect unset: read it from the frame
+        source = msg.get_msgbuf()[5] if kind.startswith("UNKNOWN") else msg.get_srcSystem()
+        if source != self.target_system:
+            return
+        out.append(msg)
+        self.latest[kind] = msg
+        if kind in ("ATTITUDE", "NAMED_VALUE_FLOAT", "ATTITUDE_TARGET"):
+            self.sim_time_s = max(self.sim_time_s, msg.time_boot_ms / 1000.0)
+        elif kind in ("SERVO_OUTPUT_RAW", "HIL_STATE_QUATERNION", "DEBUG_VECT"):
+            self.sim_time_s = max(self.sim_time_s, msg.time_usec / 1e6)
+        elif kind == "STATUSTEXT":
+            if msg.id and msg.chunk_seq > 0 and self._text_id == msg.id:
+                self.statustexts[-1] += msg.text  # a long text arrives in chunks sharing an id
+            else:
+                self.statustexts.append(msg.text)
+            self._text_id = msg.id
+        for listener in self.listeners:
+            listener(msg)
 
     def wait(self, predicate: Callable, timeout_s: float):
         """The first message from now on that matches; the rest of its batch is kept for the next wait."""

@@ -73,9 +73,12 @@ class TelemetryLogger:
         if self._closed:
             return
         now_ns = time.time_ns()
-        data = {k: json_safe(v) for k, v in msg.to_dict().items()}
-        self._writer.add_message(self._channel(msg), log_time=now_ns, data=json.dumps(data).encode(),
-                                 publish_time=now_ns)
+        fields = msg.to_dict()
+        try:  # most messages are plain numbers: JSON as they are
+            data = json.dumps(fields, allow_nan=False)
+        except (ValueError, TypeError):  # a NaN, bytes: made JSON-safe first
+            data = json.dumps({k: json_safe(v) for k, v in fields.items()})
+        self._writer.add_message(self._channel(msg), log_time=now_ns, data=data.encode(), publish_time=now_ns)
         if self._tlog is not None:
             self._tlog.write(struct.pack(">Q", now_ns // 1000) + bytes(msg.get_msgbuf()))
         self.count += 1

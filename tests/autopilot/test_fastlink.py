@@ -9,10 +9,10 @@ from autopilot import fastlink
 from autopilot.mavio import EndpointSpec, UdpLink, mav
 
 
-def decode_datagram(data, parser):
+def decode_datagram(data, parser=None):
     """A datagram's messages as the link decodes them (None: left to pymavlink's robust parser)."""
     frames = fastlink.split_datagram(data)
-    return None if frames is None else [fastlink.decode_frame(frame, header, parser) for frame, header in frames]
+    return None if frames is None else [fastlink.decode_frame(frame, header) for frame, header in frames]
 
 
 def _link(seq=7):
@@ -32,12 +32,12 @@ def _values(layout, rng, zero_tail=False):
             continue
 
         def one():
-            if ftype == "float":
+            if ftype in ("float", "double"):
                 return rng.uniform(-1e3, 1e3)
             bits = {"uint8_t": 8, "uint16_t": 16, "uint32_t": 32, "uint64_t": 63}.get(ftype)
             if bits:
                 return rng.randrange(0, 2 ** bits)
-            bits = {"int8_t": 7, "int16_t": 15, "int32_t": 31}[ftype]
+            bits = {"int8_t": 7, "int16_t": 15, "int32_t": 31, "int64_t": 63}[ftype]
             return rng.randrange(-2 ** bits, 2 ** bits)
         out.append([one() for _ in range(n)] if n else one())
     if zero_tail:
@@ -131,3 +131,20 @@ def test_the_link_decodes_a_datagrams_frames_as_they_are_read(monkeypatch):
 ], ids=lambda make: make().get_type())
 def test_any_message_packs_to_pymavlinks_bytes(make):
     assert fastlink.pack_message(_link(), make()) == make().pack(_link())
+
+
+def test_every_message_of_the_dialect_decodes_as_pymavlink_decodes_it():
+    """What the GCS client reads through the same path: each message of the dialect, random fields and a
+    truncated tail, field for field what pymavlink's own parser makes of the frame."""
+    rng = random.Random(12)
+    checked = 0
+    for msg_id, cls in sorted(mav.mavlink_map.items()):
+        layout = fastlink.layout_for(msg_id)
+        for zero_tail in (False, True):
+            frame = cls(*_values(layout, rng, zero_tail)).pack(_link())
+            ours = decode_datagram(frame)
+            reference = mav.MAVLink(None).parse_buffer(frame)
+            assert len(ours) == 1 and ours[0].to_dict() == reference[0].to_dict(), cls.msgname
+            assert ours[0].get_msgbuf() == frame and ours[0].get_seq() == 7
+        checked += 1
+    assert checked > 200

@@ -52,6 +52,29 @@ def test_clean_logger_writes_a_complete_file_the_mcap_reader_indexes(tmp_path, s
     assert summary.statistics.message_count > 100
 
 
+def test_the_logger_writes_json_for_nan_text_and_undecoded_payloads(tmp_path):
+    """Plain numbers go to JSON as they are; a NaN becomes null, a string stays text, a payload pymavlink
+    could not decode its bytes (JSON has no NaN, no bytes)."""
+    from gcs_tools.connection import mav
+    from gcs_tools.log import TelemetryLogger
+
+    parser = mav.MAVLink(None, srcSystem=1, srcComponent=1)
+    logger = TelemetryLogger(tmp_path / "x.mcap")
+    for msg in (mav.MAVLink_attitude_message(10, 0.5, float("nan"), 1.0, 0.0, float("inf"), 0.0),
+                mav.MAVLink_statustext_message(4, b"stuck servo", 0, 0),
+                mav.MAVLink_attitude_message(20, 0.25, -0.5, 1.0, 0.0, 0.0, 0.0)):
+        logger(parser.parse_buffer(msg.pack(parser))[0])
+    unknown = mav.MAVLink_unknown(60123, bytearray(b"\xfd\x02\x00\x00\x00\x01\x01\xdb\xea\x00\x07\x08\x00\x00"))
+    logger(unknown)
+    logger.close()
+    msgs = read_mcap(tmp_path / "x.mcap")
+    first, second = msgs["ATTITUDE"]
+    assert first["pitch"] is None and first["pitchspeed"] is None and first["roll"] == 0.5
+    assert second["pitch"] == -0.5 and second["time_boot_ms"] == 20
+    assert msgs["STATUSTEXT"][0]["text"] == "stuck servo"
+    assert [m["data"] for m in msgs["UNKNOWN_60123"]] == [list(unknown.data)]
+
+
 def _run(errors_deg, t_s):
     eta = np.array(errors_deg, dtype=float)
     return RunData("x", np.array(t_s, dtype=float), eta, np.zeros_like(eta), "test", {}, None, None)
