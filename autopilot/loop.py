@@ -21,7 +21,7 @@ from .fastlink import HIL_ACTUATOR_CONTROLS
 from .flight.modes import FlightMode
 from .flight_stack import BatteryReading, FlightStack, GpsFix
 from .geo import GeoPoint
-from .mavio import SIM_COMPONENT_ID, UdpLink, mav, wait_readable
+from .mavio import SIM_COMPONENT_ID, SpinWait, UdpLink, mav
 from .mavlink import GcsServer
 from .params import Settings
 from .storage import Storage, apply_params, changed_params, param_values, preflight_storage, restore_missions
@@ -72,6 +72,7 @@ class Autopilot:
         self.sim = sim_link
         self.lockstep = lockstep
         self.spin_s = spin_s  # lockstep: poll this long for the next sensor packet before blocking
+        self._lockstep_wait, self._plain_wait = SpinWait(spin_s), SpinWait()
         self.log = log
         self.server = GcsServer(self, gcs_links, signing_key)
         self.storage = storage
@@ -291,9 +292,9 @@ class Autopilot:
             if not self.lockstep:
                 self.sim.send(mav.MAVLink_hil_actuator_controls_message(self.time_usec(), [0.0] * 16, 0, 0))
 
-    def _service_sockets(self, timeout_s: float, spin_s: float = 0.0) -> None:
+    def _service_sockets(self, timeout_s: float, waiter: SpinWait | None = None) -> None:
         socks = [self.sim.sock] + [g.link.sock for g in self.server.links]
-        readable = wait_readable(socks, max(0.0, timeout_s), spin_s)
+        readable = (waiter or self._plain_wait).wait(socks, max(0.0, timeout_s))
         if self.sim.sock in readable or not readable:
             for msg in self.sim.recv(64):
                 self._on_sim_message(msg)
@@ -325,7 +326,7 @@ class Autopilot:
             self.server.wall_tick(now)
             self._check_failsafe(now)
             if self.lockstep:
-                self._service_sockets(0.02, self.spin_s)
+                self._service_sockets(0.02, self._lockstep_wait)
                 continue
             if now >= next_tick:
                 self._realtime_tick(now)

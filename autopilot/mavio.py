@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import errno
 import math
+import os
 import select
 import socket
 import struct
@@ -224,19 +225,53 @@ def safe_int(value: float, default: int = -1) -> int:
     return int(value) if math.isfinite(value) and abs(value) < 2**31 else default
 
 
-def wait_readable(socks: list, timeout_s: float, spin_s: float = 0.0) -> list:
-    """select() that first polls for up to spin_s: in lockstep the answer usually comes within
-    a few hundred µs, and waking a blocked process costs about as much again."""
-    if spin_s > 0.0:
-        end = time.perf_counter() + min(spin_s, timeout_s)
-        while True:
-            readable = select.select(socks, [], [], 0)[0]
-            if readable or time.perf_counter() >= end:
-                break
-        if readable:
-            return readable
-        timeout_s -= spin_s
-    return select.select(socks, [], [], max(0.0, timeout_s))[0]
+class SpinWait:
+    """select() that first polls for up to spin_s while a core is free for it. In lockstep the answer usually
+    comes within a few hundred µs, and waking a blocked process costs about as much again; but when a third
+    busy process shares the cores (a GCS logging at 100 Hz or more), polling takes the core the answer needs.
+    So every CHECK_EVERY waits it reads how many tasks are runnable (Linux's /proc/loadavg, the poller itself
+    included) and polls only while they fit on the cores; elsewhere it polls as asked."""
+
+    __slots__ = ("spin_s", "_cores", "_waits", "_polling", "_loadavg")
+
+    CHECK_EVERY = 64
+
+    def __init__(self, spin_s: float = 0.0):
+        self.spin_s = spin_s
+        self._cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+        self._waits = 0
+        self._polling = spin_s > 0.0
+        self._loadavg = None
+        if self._polling:
+            try:
+                self._loadavg = open("/proc/loadavg", "rb", buffering=0)
+            except OSError:
+                pass
+
+    def wait(self, socks: list, timeout_s: float) -> list:
+        if self._loadavg is not None:
+            self._waits += 1
+            if self._waits >= self.CHECK_EVERY:
+                self._waits = 0
+                self._polling = self._runnable() <= self._cores
+        if self._polling:
+            end = time.perf_counter() + min(self.spin_s, timeout_s)
+            while True:
+                readable = select.select(socks, [], [], 0)[0]
+                if readable or time.perf_counter() >= end:
+                    break
+            if readable:
+                return readable
+            timeout_s -= self.spin_s
+        return select.select(socks, [], [], max(0.0, timeout_s))[0]
+
+    def _runnable(self) -> int:
+        """The tasks runnable now (the fourth field of /proc/loadavg: 'running/total')."""
+        try:
+            self._loadavg.seek(0)
+            return int(self._loadavg.read(128).split()[3].split(b"/")[0])
+        except (OSError, ValueError, IndexError):
+            return 0
 
 
 # --- messages pymavlink 2.4.50's `common` dialect lacks, packed by hand -------------------------------

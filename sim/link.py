@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from autopilot.daemon import DEFAULT_SPIN_US
 from autopilot.fastlink import BATTERY_STATUS, HIL_GPS, HIL_SENSOR, HIL_STATE_QUATERNION, NAMED_VALUE_FLOAT
 from autopilot.geo import geodetic_from_ned
-from autopilot.mavio import UdpLink, clamp_int16, mav, safe_int, statustext_messages, wait_readable
+from autopilot.mavio import SpinWait, UdpLink, clamp_int16, mav, safe_int, statustext_messages
 
 from .faults import Fault
 from .sensors import FIELDS_BARO, FIELDS_IMU_MAG
@@ -109,6 +109,7 @@ class SimServer:
         self.log = log
         self.resend_s = resend_s
         self.spin_s = spin_s  # lockstep: poll this long for the reply before blocking
+        self._reply_wait, self._plain_wait = SpinWait(spin_s), SpinWait()
         self.params = sim_parameters(world)
         _apply_sim_parameters(world, self.params)
         self._truth_at: tuple | None = None  # the truth position's NED and geodetic point, computed when it moves
@@ -252,9 +253,9 @@ class SimServer:
         forces = (c[0] * af.f_max_n, c[1] * af.f_max_n, c[2] * af.f_max_n)
         self.world.step(forces, max(-1.0, min(1.0, c[3])) * math.radians(af.tilt_max_deg))
 
-    def _poll(self, timeout_s: float, spin_s: float = 0.0) -> None:
+    def _poll(self, timeout_s: float, waiter: SpinWait | None = None) -> None:
         if timeout_s > 0:
-            wait_readable([self.link.sock], timeout_s, spin_s)
+            (waiter or self._plain_wait).wait([self.link.sock], timeout_s)
         for msg in self.link.recv():
             self.handle(msg)
 
@@ -275,7 +276,7 @@ class SimServer:
                     self.link.send_bytes(datagram)
                     deadline = time.monotonic() + self.resend_s
                     continue
-                self._poll(remaining, self.spin_s)
+                self._poll(remaining, self._reply_wait)
             if not self.running:
                 break
             self._apply_controls_and_step()

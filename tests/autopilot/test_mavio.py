@@ -1,0 +1,65 @@
+"""The lockstep wait: it polls for the answer while a core is free for it, and blocks when the cores are
+taken, and a readable socket is reported either way."""
+import select
+import socket
+
+from autopilot import mavio
+from autopilot.mavio import SpinWait
+
+
+def _pair():
+    rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    rx.bind(("127.0.0.1", 0))
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    return rx, tx
+
+
+def _polls(waiter, rx, monkeypatch) -> int:
+    """How many zero-timeout selects (polls) one wait with nothing to read makes."""
+    calls = []
+    real = select.select
+    monkeypatch.setattr(mavio.select, "select", lambda r, w, x, t: calls.append(t) or real(r, w, x, t))
+    assert waiter.wait([rx], 0.002) == []
+    monkeypatch.setattr(mavio.select, "select", real)
+    return sum(1 for t in calls if t == 0)
+
+
+def test_it_polls_while_the_runnable_tasks_fit_on_the_cores_and_blocks_when_they_do_not(monkeypatch):
+    rx, tx = _pair()
+    waiter = SpinWait(0.001)
+    runnable = [1]
+    monkeypatch.setattr(SpinWait, "_runnable", lambda self: runnable[0])
+    assert _polls(waiter, rx, monkeypatch) > 1  # 1 ms of polling before it blocks
+    runnable[0] = waiter._cores + 2  # a logging GCS and the other daemon want the cores too
+    for _ in range(SpinWait.CHECK_EVERY):
+        waiter.wait([rx], 0.0)
+    assert _polls(waiter, rx, monkeypatch) == 0  # straight to the blocking select
+    runnable[0] = 1
+    for _ in range(SpinWait.CHECK_EVERY):
+        waiter.wait([rx], 0.0)
+    assert _polls(waiter, rx, monkeypatch) > 1
+    tx.sendto(b"x", rx.getsockname())
+    assert waiter.wait([rx], 1.0) == [rx]
+    rx.close()
+    tx.close()
+
+
+def test_without_spin_it_is_a_plain_select_and_reads_the_machine_never(monkeypatch):
+    rx, tx = _pair()
+    waiter = SpinWait()
+    monkeypatch.setattr(SpinWait, "_runnable", lambda self: (_ for _ in ()).throw(AssertionError("read")))
+    for _ in range(2 * SpinWait.CHECK_EVERY):
+        waiter.wait([rx], 0.0)
+    assert _polls(waiter, rx, monkeypatch) == 0
+    tx.sendto(b"x", rx.getsockname())
+    assert waiter.wait([rx], 1.0) == [rx]
+    rx.close()
+    tx.close()
+
+
+def test_the_runnable_count_is_read_from_proc_loadavg():
+    waiter = SpinWait(0.001)
+    if waiter._loadavg is None:  # not Linux: it polls as asked
+        assert waiter._polling
+        return
+    assert waiter._runnable() >= 1  # this test itself is running
