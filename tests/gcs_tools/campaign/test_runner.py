@@ -128,7 +128,9 @@ def test_a_crashing_case_is_recorded_and_the_rest_fly(tmp_path, local_table):
 def test_a_case_over_its_time_limit_is_recorded(tmp_path):
     campaign = load_campaign(SMALL)
     campaign.case_timeout_s = 0.05
-    campaign.cases = campaign.cases[:2]
+    campaign.cases = [case for case in campaign.cases if case.group == "stand"][:2]
+    for case in campaign.cases:  # an hour of sim time each: flown at any speed, longer than the limit
+        case.data["duration_s"] = 3600.0
     run_campaign(campaign, tmp_path, workers=1, log=lambda *_: None, progress=False, report=False)
     rows = read_table(tmp_path / TABLE)
     assert [r["status"] for r in rows] == ["timeout", "timeout"]
