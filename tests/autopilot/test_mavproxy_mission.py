@@ -145,6 +145,14 @@ def test_mavproxy_loads_a_waypoint_file_and_flies_it(tmp_path):
             try:
                 s = Session(mp, watcher)
                 assert s.until(lambda: s.said(r"Received \d+ parameters"), 30.0), s.transcript()
+                # A link's defaults stream ~480 messages per second of sim time: at the lockstep's 10-15x more
+                # than MAVProxy parses, so on a loaded machine its socket overflows and STATUSTEXTs are lost.
+                # As a user would, MAVProxy asks for the 50 Hz streams at 10 Hz on its own link.
+                for msg_id in (mav.MAVLINK_MSG_ID_ATTITUDE, mav.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
+                               mav.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW, mav.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT,
+                               mav.MAVLINK_MSG_ID_DEBUG_VECT):
+                    s.command(f"long SET_MESSAGE_INTERVAL {msg_id} 100000",
+                              r"COMMAND_ACK: SET_MESSAGE_INTERVAL: ACCEPTED")
 
                 # upload: MAVProxy's own words, then read back
                 s.command("wp load mission.txt", r"Sent all 3 waypoints")
