@@ -165,6 +165,18 @@ def split_datagram(data: bytes) -> list | None:
     return frames
 
 
+def decode_datagram(data: bytes) -> list | None:
+    """All of a datagram's messages at once (`split_datagram`, `decode_frame`); None for anything unusual,
+    a frame a message's constructor refuses included: the caller's pymavlink parser then takes the datagram."""
+    frames = split_datagram(data)
+    if frames is None:
+        return None
+    try:
+        return [decode_frame(frame, header) for frame, header in frames]
+    except Exception:
+        return None
+
+
 def decode_frame(frame: bytes, header: tuple) -> mav.MAVLink_message:
     """One checked frame (`split_datagram`'s) as a pymavlink message, by its layout: what pymavlink's decode
     makes of it (which may raise, as pymavlink's does, on a payload a message's constructor refuses)."""

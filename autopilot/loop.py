@@ -71,7 +71,7 @@ class Autopilot:
         self.params.guards["CTL_MODE"] = lambda v: "disarm first to switch controllers" if self.armed else None
         self.sim = sim_link
         self.lockstep = lockstep
-        self.spin_s = spin_s  # lockstep: poll this long for the next sensor packet before blocking
+        # lockstep: poll spin_s for the next sensor packet before blocking
         self._lockstep_wait, self._plain_wait = SpinWait(spin_s), SpinWait()
         self.log = log
         self.server = GcsServer(self, gcs_links, signing_key)

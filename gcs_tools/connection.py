@@ -97,13 +97,8 @@ class GcsClient:
         was most of what logging cost), anything else by pymavlink's robust parser as before."""
         if self.conn.first_byte:
             self.conn.auto_mavlink_version(data)
-        frames = fastlink.split_datagram(data) if self._datagrams else None
-        if frames is not None:
-            try:
-                return [fastlink.decode_frame(frame, header) for frame, header in frames]
-            except Exception:  # a checked frame a message's constructor refuses: pymavlink says what it is
-                pass
-        return self.conn.mav.parse_buffer(data) or []
+        msgs = fastlink.decode_datagram(data) if self._datagrams else None
+        return msgs if msgs is not None else self.conn.mav.parse_buffer(data) or []
 
     def _take(self, msg, out: list) -> None:
         """One message read: the vehicle's ones to `out`, `latest`, the sim clock and the listeners."""

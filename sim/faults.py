@@ -63,13 +63,11 @@ class FaultSet:
 
     def __init__(self, faults: list[Fault] | None = None):
         self.faults: list[Fault] = list(faults or [])
-        self._written = None  # what `schedule` last wrote where, to skip rewriting the same rows
-        self._steady = None  # (from, until, out, k_from, n): that row holds for spans within [from, until)
+        self._steady = None  # (until, out, k_from, n): the one row `schedule` last wrote holds until `until`
         self.revision = 0  # counts `add` and `clear`: a caller's cached schedule is stale when it moved
 
     def add(self, fault: Fault) -> None:
         self.faults.append(fault)
-        self._steady = None
         self.revision += 1
 
     def clear(self, t_s: float) -> None:
@@ -79,7 +77,6 @@ class FaultSet:
                 f.end_s = t_s
                 if f.start_s > t_s:
                     f.start_s = t_s
-        self._steady = None
         self.revision += 1
 
     def _servo_fault(self, t_s: float) -> Fault | None:
@@ -130,12 +127,13 @@ class FaultSet:
                    default=math.inf)
 
     def standing_until(self, out, n: int) -> float:
-        """Until when the rows `schedule` wrote into `out` for a whole period (sub-steps 0..n−1) stand for
-        later periods (−inf: not at all, they move or a fault starts or ends within the period)."""
+        """Until when the rows `schedule` has just written into `out` for a whole period (sub-steps 0..n−1)
+        stand for later periods, while the fault set is not changed (−inf: not at all, they move or a fault
+        starts or ends within the period)."""
         steady = self._steady
-        if steady is None or steady[2] is not out or steady[3] != 0 or steady[4] != n:
+        if steady is None or steady[1] is not out or steady[2] != 0 or steady[3] != n:
             return -math.inf
-        return steady[1]
+        return steady[0]
 
     def schedule(self, t0_s: float, dt_s: float, k_from: int, n: int, servo_now_rad: float, out) -> int:
         """Resolve the actuator faults at the sub-steps k_from..n−1 (at t0_s + k dt_s) into rows of `out`
@@ -144,12 +142,8 @@ class FaultSet:
         Returns where the step has to pause: the first sub-step after k_from at which a servo fault without
         an angle starts, as its anchor is the servo's position there (n: nowhere). Rows are resolved one by
         one only while a fault starts or ends within the span or the held angle moves (drift, oscillation);
-        otherwise one row serves the span (and is not even rewritten while it stays the same)."""
+        otherwise one row serves the span, and `standing_until` says for how long."""
         t_first, t_last = t0_s + k_from * dt_s, t0_s + (n - 1) * dt_s
-        steady = self._steady
-        if (steady is not None and steady[0] <= t_first and t_last < steady[1] and steady[2] is out
-                and steady[3] == k_from and steady[4] == n):
-            return n  # no fault starts or ends before `until`: the rows written stand
         constant = True
         for f in self.faults:
             if (t_first < f.start_s <= t_last or (f.end_s is not None and t_first < f.end_s <= t_last)
@@ -157,15 +151,11 @@ class FaultSet:
                 constant = False
                 break
         if constant:  # the same faults act all through the span, and hold still
-            row = self._row(t_first, servo_now_rad)
-            last = self._written  # (the array itself, not its id: a new array may reuse a freed one's id)
-            if last is None or last[0] is not out or last[1:] != (k_from, n, row):
-                out[k_from:n] = row
-                self._written = (out, k_from, n, row)
+            out[k_from:n] = self._row(t_first, servo_now_rad)
             events = [t for f in self.faults for t in (f.start_s, f.end_s) if t is not None and t > t_first]
-            self._steady = (t_first, min(events, default=math.inf), out, k_from, n)
+            self._steady = (min(events, default=math.inf), out, k_from, n)
             return n
-        self._written = self._steady = None
+        self._steady = None
         for k in range(k_from, n):
             t = t0_s + k * dt_s
             if k > k_from:

@@ -108,8 +108,7 @@ class SimServer:
         self.lockstep = lockstep
         self.log = log
         self.resend_s = resend_s
-        self.spin_s = spin_s  # lockstep: poll this long for the reply before blocking
-        self._reply_wait, self._plain_wait = SpinWait(spin_s), SpinWait()
+        self._reply_wait, self._plain_wait = SpinWait(spin_s), SpinWait()  # lockstep: poll spin_s for the reply
         self.params = sim_parameters(world)
         _apply_sim_parameters(world, self.params)
         self._truth_at: tuple | None = None  # the truth position's NED and geodetic point, computed when it moves

@@ -16,7 +16,6 @@ import numpy as np
 from autopilot.control.model import euler_to_quat, quat_to_euler
 from autopilot.control.profiles import Airframe
 from autopilot.geo import DEFAULT_HOME, GeoPoint
-
 from autopilot.kernel_call import entry_point
 
 from . import physics
@@ -223,8 +222,7 @@ class World:
     def read_sensors(self) -> SensorReading:
         """The IMU now: one `physics.imu_sample` call on the plant's own state."""
         gyro, accel, mag = _imu_sample(self._plant, self._buf, self.params.packed(), self.params.rotors,
-                                              *self.wind.velocity_ned_m_s, *self.imu.next_normals(),
-                                              *self.imu.noise_args())
+                                       *self.wind.velocity_ned_m_s, *self.imu.next_normals(), *self.imu.noise_args())
         return self.imu.deliver(SensorReading(int(round(self.t_s * 1e6)), gyro, accel, mag))
 
     def altitude_amsl_m(self) -> float:

@@ -242,11 +242,15 @@ class WlsFtc:
         self.airframe = airframe
         self.gains = gains
         self.allocator = WlsAllocator(airframe, weights)
-        self._args = LiveArgs(self._kernel_args, airframe, gains, weights)  # one comparison per step for all
+        self._args = LiveArgs(self._kernel_args, *self._arg_sources())  # one comparison per step for all
         self.reset()
 
     def reset(self) -> None:
         self.integral_e = [0.0, 0.0, 0.0]
+
+    def _arg_sources(self) -> tuple:
+        """The parameter objects `_kernel_args` reads."""
+        return self.airframe, self.gains, self.allocator.weights
 
     def _kernel_args(self) -> tuple:
         """(J, gains, the allocator's arguments) as `wls_ftc_step` takes them."""

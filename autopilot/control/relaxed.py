@@ -38,7 +38,6 @@ from .allocation import wls_allocate
 from .compiled import (euler_rate_matrix_inv, euler_to_quat, gyro_coupling, matTvec, matvec, quat_to_rotation,
                        wrap_pi)
 from .ftc import WlsFtc, sgnpow
-from .live import LiveArgs
 from .model import Vec3, float3
 from .output import ControlOutput, safe_output
 from .profiles import Airframe, FtcGains, RelaxedGains
@@ -58,7 +57,6 @@ class RelaxedFtc(WlsFtc):
     def __init__(self, airframe: Airframe, gains: FtcGains, weights: list[float], relaxed: RelaxedGains):
         self.relaxed = relaxed
         super().__init__(airframe, gains, weights)
-        self._args = LiveArgs(self._kernel_args, airframe, gains, weights, relaxed)
 
     def reset(self) -> None:
         super().reset()
@@ -77,6 +75,9 @@ class RelaxedFtc(WlsFtc):
             return safe_output((0.0, 0.0))
         self._integral_e, self.spin_rad_s, self.forces_n, self.force_rate = new_state
         return ControlOutput(forces, tilt, tau, s, (0.0, 0.0), fstar)
+
+    def _arg_sources(self) -> tuple:
+        return (*super()._arg_sources(), self.relaxed)
 
     def _kernel_args(self) -> tuple:
         """WlsFtc's arguments and the knobs (spin_lo, spin_hi, lead_s) as `relaxed_step` takes them."""

@@ -9,12 +9,6 @@ from autopilot import fastlink
 from autopilot.mavio import EndpointSpec, UdpLink, mav
 
 
-def decode_datagram(data, parser=None):
-    """A datagram's messages as the link decodes them (None: left to pymavlink's robust parser)."""
-    frames = fastlink.split_datagram(data)
-    return None if frames is None else [fastlink.decode_frame(frame, header) for frame, header in frames]
-
-
 def _link(seq=7):
     m = mav.MAVLink(None, srcSystem=1, srcComponent=160)
     m.seq = seq
@@ -56,7 +50,7 @@ def test_pack_makes_pymavlinks_bytes_and_decode_reads_them_back(layout, zero_tai
         expected = layout.cls(*values).pack(_link())
         ours = layout.pack(_link(), values)
         assert ours == expected
-        back = decode_datagram(ours, mav.MAVLink(None))
+        back = fastlink.decode_datagram(ours)
         reference = mav.MAVLink(None).parse_buffer(expected)
         assert len(back) == 1 and back[0].to_dict() == reference[0].to_dict()
         assert back[0].get_srcComponent() == 160 and back[0].get_seq() == 7 and back[0].get_msgbuf() == expected
@@ -71,7 +65,7 @@ def test_a_datagram_of_several_messages_decodes_as_pymavlink_decodes_it():
               mav.MAVLink_named_value_int_message(12, b"count", 4).pack(m),  # pymavlink decodes this one
               fastlink.HIL_GPS.pack(m, _values(fastlink.HIL_GPS, rng))]
     data = b"".join(frames)
-    ours = decode_datagram(data, mav.MAVLink(None))
+    ours = fastlink.decode_datagram(data)
     reference = mav.MAVLink(None).parse_buffer(data)
     assert [msg.to_dict() for msg in ours] == [msg.to_dict() for msg in reference]
     assert ours[2].name == "sim_tilt" and ours[3].name == "count"
@@ -84,7 +78,7 @@ def test_anything_unusual_is_left_to_pymavlinks_robust_parser():
     signed = good[:2] + bytes([mav.MAVLINK_IFLAG_SIGNED]) + good[3:]
     unknown = good[:7] + bytes([0xAB, 0xCD, 0x0E]) + good[10:]  # an id no dialect has
     for data in (b"", b"\x00garbage", good[:-3], good + good[:5], bad_crc, signed, unknown, b"\xfe" + good[1:]):
-        assert decode_datagram(data, mav.MAVLink(None)) is None
+        assert fastlink.decode_datagram(data) is None
 
 
 def test_a_signing_link_gets_pymavlinks_signed_frame():
@@ -96,7 +90,7 @@ def test_a_signing_link_gets_pymavlinks_signed_frame():
     values = _values(fastlink.HIL_ACTUATOR_CONTROLS, random.Random(5))
     ours = fastlink.HIL_ACTUATOR_CONTROLS.pack(signing_link(), values)
     assert ours == fastlink.HIL_ACTUATOR_CONTROLS.cls(*values).pack(signing_link())
-    assert ours[2] & mav.MAVLINK_IFLAG_SIGNED and decode_datagram(ours, mav.MAVLink(None)) is None
+    assert ours[2] & mav.MAVLINK_IFLAG_SIGNED and fastlink.decode_datagram(ours) is None
 
 
 def test_the_link_decodes_a_datagrams_frames_as_they_are_read(monkeypatch):
@@ -142,7 +136,7 @@ def test_every_message_of_the_dialect_decodes_as_pymavlink_decodes_it():
         layout = fastlink.layout_for(msg_id)
         for zero_tail in (False, True):
             frame = cls(*_values(layout, rng, zero_tail)).pack(_link())
-            ours = decode_datagram(frame)
+            ours = fastlink.decode_datagram(frame)
             reference = mav.MAVLink(None).parse_buffer(frame)
             assert len(ours) == 1 and ours[0].to_dict() == reference[0].to_dict(), cls.msgname
             assert ours[0].get_msgbuf() == frame and ours[0].get_seq() == 7

@@ -85,7 +85,7 @@ def test_fault_schedule_matches_asking_the_faults_every_sub_step(fault_list):
     h, n = 0.0005, 4
     schedule = np.zeros((n, physics.S_SIZE))
     fast, naive = FaultSet([Fault(**vars(f)) for f in fault_list]), FaultSet([Fault(**vars(f)) for f in fault_list])
-    for period in [*range(12), 3, 3, 11]:  # (and again: rows it skips rewriting must still be right)
+    for period in [*range(12), 3, 3, 11]:  # (and again, out of order)
         t0 = period * 0.002
         assert fast.schedule(t0, h, 0, n, 0.0, schedule) == n
         np.testing.assert_array_equal(schedule, _naive_rows(naive, t0, h, n, 0.0))
