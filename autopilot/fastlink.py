@@ -28,10 +28,14 @@ HEADER = struct.Struct("<BBBBBBBHB")  # magic, len, incompat, compat, seq, sysid
 HEADER_LEN, CRC_LEN = 10, 2
 
 
-def frame_crc(header_and_payload: bytes, crc_extra: int) -> int:
-    """MAVLink's checksum of a frame: MCRF4XX over the header after the magic byte and the payload, then
-    the message's CRC_EXTRA."""
-    return mcrf4xx(bytes(header_and_payload) + bytes((crc_extra,)))
+CRC = struct.Struct("<H")
+_EXTRA_BYTES = [bytes((i,)) for i in range(256)]
+
+
+def frame_crc(header_and_payload, crc_extra: int) -> int:
+    """MAVLink's checksum of a frame: MCRF4XX over the header after the magic byte and the payload (any
+    bytes-like object, a memoryview of a datagram included), then the message's CRC_EXTRA."""
+    return mcrf4xx(_EXTRA_BYTES[crc_extra], mcrf4xx(header_and_payload))
 
 
 class Layout:
@@ -60,11 +64,31 @@ class Layout:
         if all(n == 1 for n in cls.lengths):  # no arrays: the unpacked tuple is the fields in wire order
             self._wire_names = [cls.fieldnames[a] for a in self.wire_args]
 
-    def decode(self, payload: bytes, header: tuple) -> mav.MAVLink_message:
+    def unpack(self, payload: bytes) -> tuple:
+        """A payload's fields in wire order, arrays flattened, MAVLink 2's truncated trailing zeros restored:
+        what the 2 ms step's handlers take, with no message object in between."""
         size = self.struct.size
-        if len(payload) < size:  # MAVLink 2 truncates trailing zeros
+        if len(payload) < size:
             payload = payload + bytes(size - len(payload))
-        flat = self.struct.unpack_from(payload)
+        return self.struct.unpack_from(payload)
+
+    def wire_values(self, msg) -> tuple:
+        """A message object's fields as `unpack` gives them (for a message pymavlink's parser made)."""
+        flat = []
+        for name, n in zip(self.cls.ordered_fieldnames, self.wire_lengths):
+            value = getattr(msg, name)
+            if n == 1:
+                flat.append(value)
+            else:
+                flat.extend(value)
+        return tuple(flat)
+
+    def message(self, flat) -> mav.MAVLink_message:
+        """The message object of fields in wire order (for a message without char fields)."""
+        return self.cls(*[flat[s] if n == 1 else list(flat[s:s + n]) for s, n in self.slots])
+
+    def decode(self, payload: bytes, header: tuple) -> mav.MAVLink_message:
+        flat = self.unpack(payload)
         if self._constructor:  # as pymavlink's decode: strings cut at their first NUL
             msg = self.cls(*[flat[s].rstrip(b"\x00") if isinstance(flat[s], bytes) else flat[s] if n == 1
                              else list(flat[s:s + n]) for s, n in self.slots])
@@ -96,10 +120,17 @@ class Layout:
                 flat.append(values[arg])
             else:
                 flat.extend(values[arg])
+        return self.pack_wire(link_mav, flat)
+
+    def pack_wire(self, link_mav, flat) -> bytes:
+        """`pack` with the fields in wire order, arrays flattened (`unpack`'s order): the 2 ms step's messages
+        go out without rearranging their fields."""
+        if link_mav.signing.sign_outgoing:
+            return self.message(flat).pack(link_mav)
         payload = self.struct.pack(*flat).rstrip(b"\x00") or b"\x00"  # MAVLink 2 truncation, one byte kept
         body = HEADER.pack(MAGIC_V2, len(payload), 0, 0, link_mav.seq, link_mav.srcSystem, link_mav.srcComponent,
                            self.id & 0xFFFF, self.id >> 16) + payload
-        return body + struct.pack("<H", frame_crc(body[1:], self.crc_extra))
+        return body + CRC.pack(frame_crc(memoryview(body)[1:], self.crc_extra))
 
 
 HIL_SENSOR = Layout(mav.MAVLink_hil_sensor_message)
@@ -149,6 +180,7 @@ def split_datagram(data: bytes) -> list | None:
     at, size = 0, len(data)
     if not size:
         return None
+    view = memoryview(data)
     while at < size:
         if size - at < HEADER_LEN + CRC_LEN or data[at] != MAGIC_V2 or data[at + 2] != 0:
             return None
@@ -157,10 +189,9 @@ def split_datagram(data: bytes) -> list | None:
         cls = mav.mavlink_map.get(header[7] | header[8] << 16)
         if end > size or cls is None:
             return None
-        frame = data[at:end]
-        if frame_crc(frame[1:-CRC_LEN], cls.crc_extra) != frame[-2] | frame[-1] << 8:
+        if frame_crc(view[at + 1:end - CRC_LEN], cls.crc_extra) != data[end - 2] | data[end - 1] << 8:
             return None
-        frames.append((frame, header))
+        frames.append((data[at:end], header))
         at = end
     return frames
 

@@ -17,7 +17,7 @@ from .control.model import quat_to_euler
 from .control.profiles import Profile
 from .daemon import DEFAULT_SPIN_US
 from .estimator import ESTIMATORS
-from .fastlink import HIL_ACTUATOR_CONTROLS
+from .fastlink import HIL_ACTUATOR_CONTROLS, HIL_SENSOR, HIL_STATE_QUATERNION
 from .flight.modes import FlightMode
 from .flight_stack import BatteryReading, FlightStack, GpsFix
 from .geo import GeoPoint
@@ -30,6 +30,7 @@ DT_S = 0.002  # 500 Hz
 LOCKSTEP_FLAG = 1  # HIL_ACTUATOR_CONTROLS.flags: lockstep
 BARO_ALT_FRESH = 1 << 11  # HIL_SENSOR.fields_updated: pressure_alt is a new sample (PX4 HIL convention)
 REALTIME_SPIN_S = 0.0004  # real time: busy-wait this long before each 2 ms deadline
+WALL_TICK_S = 0.005  # the wall-clock timers' grain: 1 Hz heartbeat, retries after 0.5 s and more, FS_TIMEOUT_MS
 
 
 class LoopStats:
@@ -75,6 +76,7 @@ class Autopilot:
         self._lockstep_wait, self._plain_wait = SpinWait(spin_s), SpinWait()
         self.log = log
         self.server = GcsServer(self, gcs_links, signing_key)
+        self._socks = [sim_link.sock] + [link.sock for link in gcs_links]  # what the loop waits on
         self.storage = storage
         self.param_defaults = param_values(self.params)
         self.storage_warnings: list[str] = []
@@ -90,7 +92,11 @@ class Autopilot:
         self.sensor_time_usec: int | None = None
         self.last_sensor_wall_s = None
         self.last_actuators = None
-        self.truth_msg = None
+        self.truth_fields = None  # the last HIL_STATE_QUATERNION's fields (wire order), relayed to GCSs for logging
+        self._truth_point = None  # its (lat, lon, alt) and the GeoPoint made of them
+        # the 2 ms step's messages go to their handlers as plain fields (`UdpLink.recv`)
+        self._sim_hot = {HIL_SENSOR.id: (HIL_SENSOR, self._on_sensor),
+                         HIL_STATE_QUATERNION.id: (HIL_STATE_QUATERNION, self._on_truth)}
         self.sim_tilt_deg = None
         self._realtime_clock_s = 0.0
         self._sim_params_total = None
@@ -120,12 +126,9 @@ class Autopilot:
     def _on_sim_message(self, msg) -> None:
         kind = msg.get_type()
         if kind == "HIL_SENSOR":
-            self._on_sensor(msg)
+            self._on_sensor(HIL_SENSOR.wire_values(msg))
         elif kind == "HIL_STATE_QUATERNION":
-            self.stack.on_truth(msg.attitude_quaternion, (msg.rollspeed, msg.pitchspeed, msg.yawspeed),
-                                GeoPoint(msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3),
-                                (msg.vx * 0.01, msg.vy * 0.01, msg.vz * 0.01))
-            self.truth_msg = msg
+            self._on_truth(HIL_STATE_QUATERNION.wire_values(msg))
         elif kind == "HIL_GPS":
             self.stack.on_gps(GpsFix(msg.time_usec * 1e-6, GeoPoint(msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3),
                                      (msg.vn * 0.01, msg.ve * 0.01, msg.vd * 0.01), msg.eph * 0.01, msg.epv * 0.01,
@@ -149,9 +152,19 @@ class Autopilot:
         elif kind == "STATUSTEXT":
             self.server.send_all(msg)
 
-    def _on_sensor(self, msg) -> None:
+    def _on_truth(self, fields: tuple) -> None:
+        """HIL_STATE_QUATERNION's fields in wire order: the truth estimator's attitude and position."""
+        _, q0, q1, q2, q3, p, q, r, lat, lon, alt, vx, vy, vz = fields[:14]
+        if self._truth_point is None or self._truth_point[0] != (lat, lon, alt):  # the stand never moves
+            self._truth_point = (lat, lon, alt), GeoPoint(lat * 1e-7, lon * 1e-7, alt * 1e-3)
+        self.stack.on_truth((q0, q1, q2, q3), (p, q, r), self._truth_point[1], (vx * 0.01, vy * 0.01, vz * 0.01))
+        self.truth_fields = fields
+
+    def _on_sensor(self, fields: tuple) -> None:
+        """HIL_SENSOR's fields in wire order: in lockstep, the control step and its answer."""
+        (t, xacc, yacc, zacc, xgyro, ygyro, zgyro, xmag, ymag, zmag, _abs_pressure, _diff_pressure, pressure_alt,
+         _temperature, fields_updated, _id) = fields
         now = time.monotonic()
-        t = msg.time_usec
         if self.failsafe:
             self.failsafe = False
             self.stack.set_sensors_ok(True)
@@ -169,15 +182,14 @@ class Autopilot:
             self.stack.reset()
             self.server.statustext("sim time jumped: estimator and controller reset", mav.MAV_SEVERITY_NOTICE)
         self.sensor_time_usec = t
-        baro = msg.pressure_alt if msg.fields_updated & BARO_ALT_FRESH else math.nan
-        self.stack.on_sensors(t * 1e-6, (msg.xgyro, msg.ygyro, msg.zgyro), (msg.xacc, msg.yacc, msg.zacc),
-                              (msg.xmag, msg.ymag, msg.zmag), baro)
+        baro = pressure_alt if fields_updated & BARO_ALT_FRESH else math.nan
+        self.stack.on_sensors(t * 1e-6, (xgyro, ygyro, zgyro), (xacc, yacc, zacc), (xmag, ymag, zmag), baro)
         if not self.lockstep:
             return
         dt = DT_S if previous is None or t <= previous else min((t - previous) * 1e-6, 10 * DT_S)
         started = time.perf_counter()
         controls = self.control_step(dt)
-        self.last_actuators = (t, controls, 0, LOCKSTEP_FLAG)
+        self.last_actuators = (t, LOCKSTEP_FLAG, *controls, 0)  # HIL_ACTUATOR_CONTROLS in wire order
         self.sim.send_fast(HIL_ACTUATOR_CONTROLS, self.last_actuators)
         self.server.stream_tick(t * 1e-6)
         self.load_permille = 0.99 * self.load_permille + 0.01 * (time.perf_counter() - started) / DT_S * 1000
@@ -293,10 +305,10 @@ class Autopilot:
                 self.sim.send(mav.MAVLink_hil_actuator_controls_message(self.time_usec(), [0.0] * 16, 0, 0))
 
     def _service_sockets(self, timeout_s: float, waiter: SpinWait | None = None) -> None:
-        socks = [self.sim.sock] + [g.link.sock for g in self.server.links]
-        readable = (waiter or self._plain_wait).wait(socks, max(0.0, timeout_s))
+        readable = (waiter or self._plain_wait).wait(self._socks, max(0.0, timeout_s))
         if self.sim.sock in readable or not readable:
-            for msg in self.sim.recv(64):
+            # one datagram when the select said so (the next select sees any more): no empty read per step
+            for msg in self.sim.recv(1 if readable else 64, self._sim_hot):
                 self._on_sim_message(msg)
         for i, g in enumerate(self.server.links):
             if g.link.sock in readable:
@@ -316,15 +328,17 @@ class Autopilot:
         if not self.lockstep:
             self._realtime_priority()
         next_tick = time.monotonic()
-        next_hello = 0.0
+        next_hello = next_wall = 0.0
         while self.running:
             now = time.monotonic()
             if now >= next_hello:  # let the sim learn our address (and re-learn it after a restart)
                 if self.sensor_time_usec is None or self.failsafe:
                     self._hello_sim(mav.MAV_STATE_STANDBY)
                 next_hello = now + 0.5
-            self.server.wall_tick(now)
-            self._check_failsafe(now)
+            if now >= next_wall:  # wall-clock timers (heartbeat, retries, failsafe) need no finer grain
+                self.server.wall_tick(now)
+                self._check_failsafe(now)
+                next_wall = now + WALL_TICK_S
             if self.lockstep:
                 self._service_sockets(0.02, self._lockstep_wait)
                 continue
@@ -348,5 +362,5 @@ class Autopilot:
         if self.sensor_time_usec is None or self.failsafe:
             return
         controls = self.control_step(DT_S)
-        self.sim.send_fast(HIL_ACTUATOR_CONTROLS, (self.time_usec(), controls, 0, 0))
+        self.sim.send_fast(HIL_ACTUATOR_CONTROLS, (self.time_usec(), 0, *controls, 0))
         self.server.stream_tick(self._realtime_clock_s)

@@ -131,11 +131,11 @@ class UdpLink:
         self.mav.seq = (self.mav.seq + 1) % 256
         self.send_bytes(data)
 
-    def send_fast(self, layout: "fastlink.Layout", values) -> None:
-        """A message of the 2 ms step (`fastlink`'s layouts), `values` in its constructor's order."""
+    def send_fast(self, layout: "fastlink.Layout", fields) -> None:
+        """A message of the 2 ms step (`fastlink`'s layouts), its fields in wire order (`Layout.unpack`'s)."""
         if self.peer is None:
             return
-        data = layout.pack(self.mav, values)
+        data = layout.pack_wire(self.mav, fields)
         self.mav.seq = (self.mav.seq + 1) % 256
         self.send_bytes(data)
 
@@ -150,10 +150,14 @@ class UdpLink:
                                  errno.ENETUNREACH):
                 raise
 
-    def recv(self, max_datagrams: int = 256):
+    def recv(self, max_datagrams: int = 256, hot: dict | None = None):
         """The messages waiting now (non-blocking), in order; garbage is counted, never raised. A generator:
         a datagram's well-formed frames are decoded one by one as the reader takes them, so a reader can act
-        on the first (HIL_SENSOR, the control step) before the rest of its datagram is decoded."""
+        on the first (HIL_SENSOR, the control step) before the rest of its datagram is decoded.
+
+        `hot` maps the 2 ms step's message ids to (layout, handler): such a frame goes to its handler as its
+        fields in wire order (`Layout.unpack`), in its place in the stream, with no message object made.
+        What pymavlink's parser takes (anything unusual) is yielded as messages, hot ids included."""
         for _ in range(max_datagrams):
             try:
                 data, addr = self.sock.recvfrom(65535)
@@ -172,6 +176,11 @@ class UdpLink:
             if frames is not None:
                 self._heard(addr, len(frames))
                 for frame, header in frames:
+                    if hot is not None:
+                        taker = hot.get(header[7] | header[8] << 16)
+                        if taker is not None:
+                            taker[1](taker[0].unpack(frame[fastlink.HEADER_LEN:-fastlink.CRC_LEN]))
+                            continue
                     try:
                         msg = fastlink.decode_frame(frame, header)
                     except Exception:  # a checked frame pymavlink's constructor still refuses: dropped, counted
@@ -229,8 +238,9 @@ class SpinWait:
     """select() that first polls for up to spin_s while a core is free for it. In lockstep the answer usually
     comes within a few hundred µs, and waking a blocked process costs about as much again; but when a third
     busy process shares the cores (a GCS logging at 100 Hz or more), polling takes the core the answer needs.
-    So every CHECK_EVERY waits it reads how many tasks are runnable (Linux's /proc/loadavg, the poller itself
-    included) and polls only while they fit on the cores; elsewhere it polls as asked."""
+    So every CHECK_EVERY waits, and after a poll that ran out without an answer, it reads how many tasks are
+    runnable (Linux's /proc/loadavg, the poller itself included) and polls only while they fit on the cores;
+    elsewhere it polls as asked."""
 
     __slots__ = ("spin_s", "_cores", "_waits", "_polling", "_loadavg")
 
@@ -262,6 +272,7 @@ class SpinWait:
                     break
             if readable:
                 return readable
+            self._waits = self.CHECK_EVERY  # no answer within the poll: is a busy process in the way? Look next time
             timeout_s -= self.spin_s
         return select.select(socks, [], [], max(0.0, timeout_s))[0]
 

@@ -15,7 +15,8 @@ import time
 from dataclasses import dataclass
 
 from autopilot.daemon import DEFAULT_SPIN_US
-from autopilot.fastlink import BATTERY_STATUS, HIL_GPS, HIL_SENSOR, HIL_STATE_QUATERNION, NAMED_VALUE_FLOAT
+from autopilot.fastlink import (BATTERY_STATUS, HIL_ACTUATOR_CONTROLS, HIL_GPS, HIL_SENSOR, HIL_STATE_QUATERNION,
+                                NAMED_VALUE_FLOAT)
 from autopilot.geo import geodetic_from_ned
 from autopilot.mavio import SpinWait, UdpLink, clamp_int16, mav, safe_int, statustext_messages
 
@@ -116,6 +117,7 @@ class SimServer:
         self.reply_time_usec: int | None = None
         self.running = True
         self.steps_without_autopilot = 0
+        self._hot = {HIL_ACTUATOR_CONTROLS.id: (HIL_ACTUATOR_CONTROLS, self._on_actuators)}  # `UdpLink.recv`
 
     # --- messages ------------------------------------------------------------------------
     def _sensor_datagram(self) -> bytes:
@@ -133,10 +135,10 @@ class SimServer:
         m = self.link.mav
         sensor = (reading.time_usec, *reading.accel, *reading.gyro, *reading.mag, baro.pressure_hpa, 0.0,
                   baro.pressure_alt_m, baro.temperature_c, fields, 0)
-        state = (reading.time_usec, q, *omega, int(round(truth.lat_deg * 1e7)), int(round(truth.lon_deg * 1e7)),
+        state = (reading.time_usec, *q, *omega, int(round(truth.lat_deg * 1e7)), int(round(truth.lon_deg * 1e7)),
                  int(round(truth.alt_m * 1000)), clamp_int16(vn * 100), clamp_int16(ve * 100), clamp_int16(vd * 100),
                  0, 0, 0, 0, 0)
-        data = HIL_SENSOR.pack(m, sensor) + HIL_STATE_QUATERNION.pack(m, state)
+        data = HIL_SENSOR.pack_wire(m, sensor) + HIL_STATE_QUATERNION.pack_wire(m, state)  # fields in wire order
         if w.gps_due():
             data += HIL_GPS.pack(m, _gps_values(w, reading.time_usec))
         if w.battery is not None and w.steps % BATTERY_EVERY_STEPS == 0:
@@ -164,8 +166,7 @@ class SimServer:
     def handle(self, msg) -> None:
         kind = msg.get_type()
         if kind == "HIL_ACTUATOR_CONTROLS":
-            self.controls = [float(c) if math.isfinite(c) else 0.0 for c in msg.controls[:4]]
-            self.reply_time_usec = msg.time_usec
+            self._on_actuators(HIL_ACTUATOR_CONTROLS.wire_values(msg))
         elif kind == "COMMAND_LONG":
             self._command(msg)
         elif kind == "PARAM_REQUEST_LIST":
@@ -180,6 +181,12 @@ class SimServer:
                 self._send_param(names[msg.param_index], msg.param_index)
         elif kind == "PARAM_SET":
             self._param_set(msg)
+
+    def _on_actuators(self, fields: tuple) -> None:
+        """HIL_ACTUATOR_CONTROLS' fields in wire order (time_usec, flags, controls[16], mode): the motors and
+        the servo for the step whose sensor time it echoes."""
+        self.controls = [c if math.isfinite(c) else 0.0 for c in fields[2:6]]
+        self.reply_time_usec = fields[0]
 
     def _send_param(self, name: str, index: int) -> None:
         p = self.params[name]
@@ -253,9 +260,9 @@ class SimServer:
         self.world.step(forces, max(-1.0, min(1.0, c[3])) * math.radians(af.tilt_max_deg))
 
     def _poll(self, timeout_s: float, waiter: SpinWait | None = None) -> None:
-        if timeout_s > 0:
-            (waiter or self._plain_wait).wait([self.link.sock], timeout_s)
-        for msg in self.link.recv():
+        readable = timeout_s > 0 and (waiter or self._plain_wait).wait([self.link.sock], timeout_s)
+        # after a select that saw a datagram, that one only (the next select sees any more): no empty read
+        for msg in self.link.recv(1 if readable else 256, self._hot):
             self.handle(msg)
 
     def run_lockstep(self, max_steps: int | None = None) -> None:

@@ -10,6 +10,7 @@ import math
 
 from ..control.model import euler_to_quat
 from ..control.position import target_attitude
+from ..fastlink import HIL_STATE_QUATERNION
 from ..geo import geodetic_from_ned
 from ..mavio import clamp_int16, mav
 from .standard_modes import CURRENT_MODE, CURRENT_MODE_HZ
@@ -173,7 +174,7 @@ def _debug_vect(ap):
 
 
 def _truth(ap):
-    return ap.truth_msg
+    return None if ap.truth_fields is None else HIL_STATE_QUATERNION.message(ap.truth_fields)
 
 
 def _global_position(ap):

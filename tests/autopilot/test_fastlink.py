@@ -115,6 +115,58 @@ def test_the_link_decodes_a_datagrams_frames_as_they_are_read(monkeypatch):
     tx.close()
 
 
+@pytest.mark.parametrize("layout", [fastlink.HIL_SENSOR, fastlink.HIL_STATE_QUATERNION, fastlink.HIL_ACTUATOR_CONTROLS,
+                                    fastlink.HIL_GPS, fastlink.BATTERY_STATUS], ids=lambda layout: layout.cls.msgname)
+def test_wire_order_fields_pack_and_unpack_as_the_message_does(layout):
+    """The 2 ms step's path: fields in wire order in (`pack_wire`) and out (`unpack`), the same frame and
+    the same fields as pymavlink's message, truncated tails included; `wire_values` of a message agrees."""
+    rng = random.Random(layout.id + 1)
+    for zero_tail in (False, True) * 5:
+        msg = layout.cls(*_values(layout, rng, zero_tail))
+        expected = msg.pack(_link())
+        fields = layout.wire_values(msg)
+        assert layout.pack_wire(_link(), fields) == expected
+        payload = expected[fastlink.HEADER_LEN:-fastlink.CRC_LEN]
+        assert len(payload) < layout.struct.size or not zero_tail  # the tail really was cut
+        assert layout.unpack(payload) == pytest.approx(fields, rel=1e-7)  # floats through float32
+        assert layout.message(layout.unpack(payload)).to_dict() == mav.MAVLink(None).parse_buffer(expected)[0].to_dict()
+
+
+def test_the_steps_message_fields_come_in_the_order_their_handlers_unpack():
+    """The handlers name HIL_SENSOR's, HIL_STATE_QUATERNION's and HIL_ACTUATOR_CONTROLS' fields by position:
+    a pymavlink that reordered them must fail here, not fly."""
+    assert fastlink.HIL_SENSOR.cls.ordered_fieldnames == [
+        "time_usec", "xacc", "yacc", "zacc", "xgyro", "ygyro", "zgyro", "xmag", "ymag", "zmag", "abs_pressure",
+        "diff_pressure", "pressure_alt", "temperature", "fields_updated", "id"]
+    assert fastlink.HIL_STATE_QUATERNION.cls.ordered_fieldnames[:11] == [
+        "time_usec", "attitude_quaternion", "rollspeed", "pitchspeed", "yawspeed", "lat", "lon", "alt", "vx", "vy",
+        "vz"]
+    assert fastlink.HIL_STATE_QUATERNION.wire_lengths[1] == 4
+    assert fastlink.HIL_ACTUATOR_CONTROLS.cls.ordered_fieldnames == ["time_usec", "flags", "controls", "mode"]
+
+
+def test_hot_frames_go_to_their_handlers_in_stream_order_and_the_rest_are_messages():
+    rx = UdpLink(EndpointSpec("udpin", "127.0.0.1", 0), 1, 1)
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    rng, m = random.Random(9), _link()
+    sensor = fastlink.HIL_SENSOR.cls(*_values(fastlink.HIL_SENSOR, rng))
+    named = mav.MAVLink_named_value_float_message(12, b"sim_tilt", -2.5)
+    tx.sendto(sensor.pack(m) + named.pack(m), rx.local_address)
+    tx.sendto(sensor.pack(m)[:-1] + b"\x00", rx.local_address)  # a bad CRC: pymavlink's parser, no handler
+    seen = []
+    hot = {fastlink.HIL_SENSOR.id: (fastlink.HIL_SENSOR, lambda fields: seen.append(("hot", fields)))}
+    select.select([rx.sock], [], [], 2.0)
+    for msg in rx.recv(1, hot):  # one datagram: the handler first, then the message behind it
+        seen.append(("msg", msg.get_type()))
+    frame = sensor.pack(_link())
+    fields = fastlink.HIL_SENSOR.unpack(frame[fastlink.HEADER_LEN:-fastlink.CRC_LEN])
+    assert seen == [("hot", fields), ("msg", "NAMED_VALUE_FLOAT")]
+    select.select([rx.sock], [], [], 2.0)
+    assert list(rx.recv(8, hot)) == [] and rx.bad_datagrams == 1 and len(seen) == 2
+    rx.close()
+    tx.close()
+
+
 @pytest.mark.parametrize("make", [
     lambda: mav.MAVLink_attitude_message(1234, 0.1, -0.2, 3.0, 0.01, 0.02, -0.03),
     lambda: mav.MAVLink_attitude_target_message(99, 0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, 0.4),
