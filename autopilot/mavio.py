@@ -238,9 +238,8 @@ class SpinWait:
     """select() that first polls for up to spin_s while a core is free for it. In lockstep the answer usually
     comes within a few hundred µs, and waking a blocked process costs about as much again; but when a third
     busy process shares the cores (a GCS logging at 100 Hz or more), polling takes the core the answer needs.
-    So every CHECK_EVERY waits, and after a poll that ran out without an answer, it reads how many tasks are
-    runnable (Linux's /proc/loadavg, the poller itself included) and polls only while they fit on the cores;
-    elsewhere it polls as asked."""
+    So every CHECK_EVERY waits it reads how many tasks are runnable (Linux's /proc/loadavg, the poller itself
+    included) and polls only while they fit on the cores; elsewhere it polls as asked."""
 
     __slots__ = ("spin_s", "_cores", "_waits", "_polling", "_loadavg")
 
@@ -272,7 +271,6 @@ class SpinWait:
                     break
             if readable:
                 return readable
-            self._waits = self.CHECK_EVERY  # no answer within the poll: is a busy process in the way? Look next time
             timeout_s -= self.spin_s
         return select.select(socks, [], [], max(0.0, timeout_s))[0]
 
