@@ -60,6 +60,9 @@ class Layout:
         proto = None if self._constructor else cls(*[0 if n == 1 else [0] * n for _, n in self.slots])
         self._base = {} if proto is None else {k: v for k, v in vars(proto).items() if k not in cls.fieldnames}
         self._fields = [(name, s, n) for name, (s, n) in zip(cls.fieldnames, self.slots)]
+        # what pymavlink's own pack reads, in constructor order: a char field's raw bytes, not its decoded text
+        self.pack_attrs = [f"_{name}_raw" if ftype == "char" else name
+                           for name, ftype in zip(cls.fieldnames, cls.fieldtypes)]
         self._wire_names = None
         if all(n == 1 for n in cls.lengths):  # no arrays: the unpacked tuple is the fields in wire order
             self._wire_names = [cls.fieldnames[a] for a in self.wire_args]
@@ -160,16 +163,19 @@ def layout_for(msg_id: int) -> Layout | None:
 
 def pack_message(link_mav, msg) -> bytes:
     """A message's frame at the link's sequence number: by its class's layout when it is one of the dialect's
-    messages without a char field (the same bytes, in half the time), else by its own `pack`."""
+    messages (the same bytes, in half the time; a char field as pymavlink packs it, its raw bytes), else, or
+    for fields the layout cannot pack, by its own `pack`."""
     cls = type(msg)
     layout = _PACKERS.get(cls, False)
     if layout is False:
         known = mav.mavlink_map.get(getattr(cls, "id", None)) is cls
-        layout = layout_for(cls.id) if known else None
-        layout = _PACKERS[cls] = None if layout is None or layout._constructor else layout
+        layout = _PACKERS[cls] = layout_for(cls.id) if known else None
     if layout is None:
         return msg.pack(link_mav)
-    return layout.pack(link_mav, [getattr(msg, name) for name in cls.fieldnames])
+    try:
+        return layout.pack(link_mav, [getattr(msg, name) for name in layout.pack_attrs])
+    except (AttributeError, struct.error):  # e.g. text given as str: pymavlink's pack says what is wrong
+        return msg.pack(link_mav)
 
 
 def split_datagram(data: bytes) -> list | None:

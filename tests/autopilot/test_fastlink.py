@@ -179,6 +179,26 @@ def test_any_message_packs_to_pymavlinks_bytes(make):
     assert fastlink.pack_message(_link(), make()) == make().pack(_link())
 
 
+def test_every_message_of_the_dialect_packs_to_pymavlinks_bytes():
+    """Telemetry packs through the layouts: each message of the dialect, char fields and truncated tails
+    included, the frame pymavlink's own pack makes; a field the layout cannot pack falls back to it."""
+    rng = random.Random(21)
+    for msg_id, cls in sorted(mav.mavlink_map.items()):
+        layout = fastlink.layout_for(msg_id)
+        for zero_tail in (False, True):
+            msg = cls(*_values(layout, rng, zero_tail))
+            expected = msg.pack(_link())
+            assert layout.pack(_link(), [getattr(msg, name) for name in layout.pack_attrs]) == expected, cls.msgname
+            assert fastlink.pack_message(_link(), msg) == expected
+    text = mav.MAVLink_statustext_message(4, b"hello")
+    text._text_raw = "hello"  # a str where pymavlink's pack wants bytes: its own error, not ours
+    with pytest.raises(Exception) as ours:
+        fastlink.pack_message(_link(), text)
+    with pytest.raises(Exception) as theirs:
+        text.pack(_link())
+    assert type(ours.value) is type(theirs.value)
+
+
 def test_every_message_of_the_dialect_decodes_as_pymavlink_decodes_it():
     """What the GCS client reads through the same path: each message of the dialect, random fields and a
     truncated tail, field for field what pymavlink's own parser makes of the frame."""
