@@ -239,17 +239,21 @@ class SpinWait:
     comes within a few hundred µs, and waking a blocked process costs about as much again; but when a third
     busy process shares the cores (a GCS logging at 100 Hz or more), polling takes the core the answer needs.
     So every CHECK_EVERY waits it reads how many tasks are runnable (Linux's /proc/loadavg, the poller itself
-    included) and polls only while they fit on the cores; elsewhere it polls as asked."""
+    included) and polls only while they fit on the cores; elsewhere it polls as asked. A logger is runnable
+    only part of the time, so it judges by the last LOOKS looks: it polls while at most one found the cores
+    taken (a moment's kernel thread is not a logger)."""
 
-    __slots__ = ("spin_s", "_cores", "_waits", "_polling", "_loadavg")
+    __slots__ = ("spin_s", "_cores", "_waits", "_polling", "_loadavg", "_taken")
 
     CHECK_EVERY = 64
+    LOOKS = 8
 
     def __init__(self, spin_s: float = 0.0):
         self.spin_s = spin_s
         self._cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
         self._waits = 0
         self._polling = spin_s > 0.0
+        self._taken = 0  # one bit per look, the newest lowest: 1 where it found more tasks runnable than cores
         self._loadavg = None
         if self._polling:
             try:
@@ -262,7 +266,9 @@ class SpinWait:
             self._waits += 1
             if self._waits >= self.CHECK_EVERY:
                 self._waits = 0
-                self._polling = self._runnable() <= self._cores
+                taken = self._runnable() > self._cores
+                self._taken = (self._taken << 1 | taken) & ((1 << self.LOOKS) - 1)
+                self._polling = self._taken.bit_count() <= 1
         if self._polling:
             end = time.perf_counter() + min(self.spin_s, timeout_s)
             while True:

@@ -24,6 +24,12 @@ def _polls(waiter, rx, monkeypatch) -> int:
     return sum(1 for t in calls if t == 0)
 
 
+def _look(waiter, rx, looks=1):
+    """Enough waits for `looks` looks at the machine."""
+    for _ in range(looks * SpinWait.CHECK_EVERY):
+        waiter.wait([rx], 0.0)
+
+
 def test_it_polls_while_the_runnable_tasks_fit_on_the_cores_and_blocks_when_they_do_not(monkeypatch):
     rx, tx = _pair()
     waiter = SpinWait(0.001)
@@ -31,15 +37,31 @@ def test_it_polls_while_the_runnable_tasks_fit_on_the_cores_and_blocks_when_they
     monkeypatch.setattr(SpinWait, "_runnable", lambda self: runnable[0])
     assert _polls(waiter, rx, monkeypatch) > 1  # 1 ms of polling before it blocks
     runnable[0] = waiter._cores + 2  # a logging GCS and the other daemon want the cores too
-    for _ in range(SpinWait.CHECK_EVERY):
-        waiter.wait([rx], 0.0)
+    _look(waiter, rx, 2)
     assert _polls(waiter, rx, monkeypatch) == 0  # straight to the blocking select
     runnable[0] = 1
-    for _ in range(SpinWait.CHECK_EVERY):
-        waiter.wait([rx], 0.0)
-    assert _polls(waiter, rx, monkeypatch) > 1
+    _look(waiter, rx, SpinWait.LOOKS - 2)
+    assert _polls(waiter, rx, monkeypatch) == 0  # the busy looks are still among the last LOOKS
+    _look(waiter, rx, 1)
+    assert _polls(waiter, rx, monkeypatch) > 1  # one is left: it polls again
     tx.sendto(b"x", rx.getsockname())
     assert waiter.wait([rx], 1.0) == [rx]
+    rx.close()
+    tx.close()
+
+
+def test_a_logger_busy_part_of_the_time_stops_the_polling_and_a_moments_load_does_not(monkeypatch):
+    rx, tx = _pair()
+    waiter = SpinWait(0.001)
+    looks = []
+    monkeypatch.setattr(SpinWait, "_runnable", lambda self: looks.pop(0))
+    busy, free = waiter._cores + 1, 1
+    looks[:] = [free, busy, free, free, free, free, free, free, free]  # one look at a moment's kernel thread
+    _look(waiter, rx, len(looks))
+    assert _polls(waiter, rx, monkeypatch) > 1
+    looks[:] = [busy, free, free, busy, free, free, busy, free]  # a logger runnable a third of the time
+    _look(waiter, rx, len(looks))
+    assert _polls(waiter, rx, monkeypatch) == 0
     rx.close()
     tx.close()
 
