@@ -23,6 +23,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--gcs", action="append", default=None, metavar="ENDPOINT",
                    help="GCS endpoint, repeatable: udpout:HOST:PORT (we speak first) or udpin:HOST:PORT "
                         "(we listen). Default: udpout:127.0.0.1:14550 and udpout:127.0.0.1:14540")
+    p.add_argument("--gcs-batched", action="append", default=[], metavar="ENDPOINT",
+                   help="a GCS endpoint as --gcs whose telemetry goes out batched, the messages due in one step in "
+                        "one datagram (as PX4 fills its network buffer): for clients that read every frame of a "
+                        "datagram (tri-gcs, QGroundControl, MAVSDK), not mavutil (pymavlink, MAVProxy), which falls "
+                        "behind at lockstep speed; given alone, it replaces the default GCS endpoints")
     p.add_argument("--controller", choices=CONTROLLERS, default=None,
                    help="ftc: the paper's FTC; smc: the paper's baseline; ftc_wls: physical FTC; ftc_relaxed: "
                         "physical FTC that gives up yaw and flies on after a stuck servo "
@@ -64,10 +69,13 @@ def main(argv: list[str] | None = None) -> int:
         estimator = args.estimator or profile.defaults.estimator
         host, port = parse_hostport(args.sim)
         sim_link = UdpLink(EndpointSpec("udpout", host, port), 1, 1)
-        gcs_links = [UdpLink(parse_endpoint(e), 1, 1) for e in (args.gcs or DEFAULT_GCS)]
+        batched = [UdpLink(parse_endpoint(e), 1, 1) for e in args.gcs_batched]
+        plain = args.gcs or ([] if batched else DEFAULT_GCS)
+        gcs_links = [UdpLink(parse_endpoint(e), 1, 1) for e in plain] + batched
         storage = Storage(args.storage or default_storage_dir() / profile.airframe.name)  # one set per airframe
         ap = Autopilot(profile, sim_link, gcs_links, controller=controller, lockstep=args.lockstep,
-                       estimator=estimator, signing_key=key, log=log, spin_s=args.spin_us * 1e-6, storage=storage)
+                       estimator=estimator, signing_key=key, log=log, spin_s=args.spin_us * 1e-6, storage=storage,
+                       batched_gcs=batched)
         for name, value in settings:
             ap.params.set(name, value)
     except (ProfileError, EndpointError, ValueError, OSError) as exc:

@@ -62,7 +62,7 @@ class Autopilot:
 
     def __init__(self, profile: Profile, sim_link: UdpLink, gcs_links: list[UdpLink], controller: str = "ftc",
                  lockstep: bool = True, estimator: str = "mahony", signing_key: bytes | None = None, log=print,
-                 spin_s: float = DEFAULT_SPIN_US * 1e-6, storage: Storage | None = None):
+                 spin_s: float = DEFAULT_SPIN_US * 1e-6, storage: Storage | None = None, batched_gcs=()):
         self.profile = profile
         self.settings = Settings(controller=CONTROLLERS.index(controller),
                                  estimator=ESTIMATORS.index(estimator),
@@ -75,7 +75,7 @@ class Autopilot:
         # lockstep: poll spin_s for the next sensor packet before blocking
         self._lockstep_wait, self._plain_wait = SpinWait(spin_s), SpinWait()
         self.log = log
-        self.server = GcsServer(self, gcs_links, signing_key)
+        self.server = GcsServer(self, gcs_links, signing_key, batched_gcs)
         self._socks = [sim_link.sock] + [link.sock for link in gcs_links]  # what the loop waits on
         self.storage = storage
         self.param_defaults = param_values(self.params)

@@ -22,6 +22,7 @@ from . import fastlink
 mav = mavlink2  # the `common` dialect, MAVLink 2
 
 SIM_COMPONENT_ID = 160  # tri-sim speaks as a peripheral of vehicle 1 on the sim link
+DATAGRAM_BYTES = 1400  # a batch of messages per datagram stays under a 1500-byte Ethernet MTU
 
 
 class EndpointError(ValueError):
@@ -130,6 +131,24 @@ class UdpLink:
         data = fastlink.pack_message(self.mav, msg)
         self.mav.seq = (self.mav.seq + 1) % 256
         self.send_bytes(data)
+
+    def send_batch(self, msgs) -> None:
+        """Several messages in as few datagrams as fit in DATAGRAM_BYTES each, as PX4's mavlink module fills its
+        network buffer: one system call per batch instead of one per message. Only for a reader that parses
+        every frame of a datagram (tri-gcs, QGroundControl, MAVSDK): mavutil returns one message per datagram
+        it reads, so at lockstep speed batches pile up in it."""
+        if self.peer is None:
+            return
+        batch = b""
+        for msg in msgs:
+            data = fastlink.pack_message(self.mav, msg)
+            self.mav.seq = (self.mav.seq + 1) % 256
+            if batch and len(batch) + len(data) > DATAGRAM_BYTES:
+                self.send_bytes(batch)
+                batch = b""
+            batch += data
+        if batch:
+            self.send_bytes(batch)
 
     def send_fast(self, layout: "fastlink.Layout", fields) -> None:
         """A message of the 2 ms step (`fastlink`'s layouts), its fields in wire order (`Layout.unpack`'s)."""

@@ -19,7 +19,7 @@ WALL_S = 10.0
 
 def measure(controller: str, estimator: str, log_hz: float, tmp: str, spin_us: float = 0.0) -> float:
     with SitlProcesses(airframe="paper", plant="ideal", controller=controller, estimator=estimator,
-                       spin_us=spin_us) as sitl:
+                       spin_us=spin_us, batched=True) as sitl:
         client = GcsClient(sitl.gcs_endpoint)
         try:
             client.wait_heartbeat(20)
@@ -52,7 +52,7 @@ def measure_flight(spin_us: float = DEFAULT_SPIN_US) -> float:
     import math
 
     with SitlProcesses(airframe="tri1", plant="free", controller="ftc_wls", estimator="mahony",
-                       spin_us=spin_us) as sitl:
+                       spin_us=spin_us, batched=True) as sitl:
         client = GcsClient(sitl.gcs_endpoint)
         try:
             sitl.wait_ready(client)

@@ -86,6 +86,7 @@ class SitlProcesses:
     log_dir: Path | None = None
     extra_gcs: list[str] = field(default_factory=list)
     spin_us: float = DEFAULT_SPIN_US
+    batched: bool = False  # the GCS endpoint's telemetry batched: only for a tri-gcs client (GcsClient)
 
     def start(self) -> "SitlProcesses":
         self.sim_port = free_udp_port()
@@ -97,7 +98,8 @@ class SitlProcesses:
         if self.scenario_path:
             sim_cmd += ["--scenario", str(self.scenario_path)]
         ap_cmd = [*_console_script("tri-autopilot"), "--sim", f"127.0.0.1:{self.sim_port}",
-                  "--gcs", f"udpout:127.0.0.1:{self.gcs_port}", "--controller", self.controller,
+                  "--gcs-batched" if self.batched else "--gcs", f"udpout:127.0.0.1:{self.gcs_port}",
+                  "--controller", self.controller,
                   "--airframe", self.airframe, "--estimator", self.estimator, "--lockstep",
                   "--spin-us", str(self.spin_us)]
         for endpoint in self.extra_gcs:
@@ -219,7 +221,8 @@ def _run_controllers(sc: Scenario, out_dir: Path, controllers: list[str], log,
         params = dict(sc.params)
         if sc.thrust_n is not None:
             params["THR_HOVER_N"] = sc.thrust_n
-        sitl = SitlProcesses(sc.airframe, sc.plant, controller, sc.estimator, sc.path, sc.seed, params, out_dir)
+        sitl = SitlProcesses(sc.airframe, sc.plant, controller, sc.estimator, sc.path, sc.seed, params, out_dir,
+                             batched=True)
         mcap_path = out_dir / f"{controller}.mcap"
         with sitl:
             client = GcsClient(sitl.gcs_endpoint)

@@ -52,7 +52,7 @@ class Sitl:
             airframe, plant or (sc.plant if sc else "stand"), controller,
             estimator or (sc.estimator if sc else profile.defaults.estimator), sc.path if sc else None,
             seed if seed is not None else (sc.seed if sc else 0), {**(sc.params if sc else {}), **(params or {})},
-            self.log_dir)
+            self.log_dir, batched=True)
         self.telemetry_hz = telemetry_hz
         self.mcap_path = self.log_dir / f"{controller}.mcap"
         self._samples: dict[str, list] = {"truth": [], "estimate": []}

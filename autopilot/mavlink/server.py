@@ -36,10 +36,12 @@ _POS_BITS, _VEL_BITS, _ACC_BITS, _YAW_BIT = (0, 1, 2), (3, 4, 5), (6, 7, 8), 10
 
 
 class GcsLink:
-    """One GCS endpoint with its own stream rates (SET_MESSAGE_INTERVAL is per link, as in PX4)."""
+    """One GCS endpoint with its own stream rates (SET_MESSAGE_INTERVAL is per link, as in PX4); a batched one
+    gets the messages its streams send in one step in one datagram (`UdpLink.send_batch`)."""
 
-    def __init__(self, link: UdpLink):
+    def __init__(self, link: UdpLink, batched: bool = False):
         self.link = link
+        self.batched = batched
         self.interval_s = {mid: (1.0 / hz if hz > 0 else None) for mid, hz in DEFAULT_STREAMS_HZ.items()}
         self.next_due_s: dict[int, float] = {}
         self.streams_changed()
@@ -53,9 +55,9 @@ class GcsLink:
 
 
 class GcsServer(ParameterProtocol, CommandProtocol, MissionProtocol, StandardModesProtocol):
-    def __init__(self, autopilot, links: list[UdpLink], signing_key: bytes | None = None):
+    def __init__(self, autopilot, links: list[UdpLink], signing_key: bytes | None = None, batched=()):
         self.ap = autopilot
-        self.links = [GcsLink(link) for link in links]
+        self.links = [GcsLink(link, any(link is b for b in batched)) for link in links]
         self.signing_key = signing_key
         self.recent_commands: dict[tuple, tuple[float, int]] = {}
         self.pending_relay: dict[int, tuple[GcsLink, object, float]] = {}
@@ -123,6 +125,7 @@ class GcsServer(ParameterProtocol, CommandProtocol, MissionProtocol, StandardMod
                 g.stream_clock_s = clock_s
                 continue
             wake = math.inf
+            batch = [] if g.batched else None
             for mid, interval in g.interval_s.items():
                 if interval is None:
                     continue
@@ -131,9 +134,15 @@ class GcsServer(ParameterProtocol, CommandProtocol, MissionProtocol, StandardMod
                     # keep the phase (due + interval) so the mean rate is exact on a 2 ms clock
                     late = due is None or clock_s - due > interval or clock_s < due - 2 * interval
                     due = g.next_due_s[mid] = clock_s + interval if late else due + interval
-                    for msg in telemetry.stream_messages(self.ap, mid):
-                        g.link.send(msg)  # a datagram each: pymavlink's reader takes one message per datagram read
+                    msgs = telemetry.stream_messages(self.ap, mid)
+                    if batch is not None:
+                        batch += msgs
+                    else:
+                        for msg in msgs:
+                            g.link.send(msg)  # a datagram each: mavutil's reader takes one message per datagram read
                 wake = min(wake, due)
+            if batch:
+                g.link.send_batch(batch)
             g.stream_clock_s, g.stream_wake_s = clock_s, wake
 
     # --- receiving ----------------------------------------------------------------------------

@@ -248,6 +248,47 @@ def test_several_gcs_endpoints_at_once(spawn):
         b.close()
 
 
+def test_a_batched_gcs_endpoint_gets_the_same_telemetry_in_fewer_datagrams(spawn):
+    """--gcs-batched: a step's stream messages in one datagram; the same messages, at the same rates, as the
+    plain endpoint beside it gets one per datagram."""
+    sim_port, plain_port, batched_port = free_udp_port(), free_udp_port(), free_udp_port()
+    socks = {}
+    for name, port in (("plain", plain_port), ("batched", batched_port)):
+        socks[name] = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        socks[name].setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 8 << 20)
+        socks[name].bind(("127.0.0.1", port))
+        socks[name].settimeout(0.2)
+    spawn("tri-sim", "--bind", f"127.0.0.1:{sim_port}", "--lockstep", "--quiet")
+    spawn("tri-autopilot", "--sim", f"127.0.0.1:{sim_port}", "--gcs", f"udpout:127.0.0.1:{plain_port}",
+          "--gcs-batched", f"udpout:127.0.0.1:{batched_port}", "--lockstep", "--quiet")
+    seen = {name: {"datagrams": 0, "types": {}, "sim_ms": []} for name in socks}
+    parsers = {name: mav.MAVLink(None) for name in socks}
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline and min(len(seen[n]["sim_ms"]) for n in socks) < 400:
+        for name, sock in socks.items():
+            try:
+                data = sock.recv(65535)
+            except socket.timeout:
+                continue
+            seen[name]["datagrams"] += 1
+            for msg in parsers[name].parse_buffer(data) or []:
+                kind = msg.get_type()
+                seen[name]["types"][kind] = seen[name]["types"].get(kind, 0) + 1
+                if kind == "ATTITUDE":
+                    seen[name]["sim_ms"].append(msg.time_boot_ms)
+    for sock in socks.values():
+        sock.close()
+    plain, batched = seen["plain"], seen["batched"]
+    assert len(plain["sim_ms"]) >= 400 and len(batched["sim_ms"]) >= 400, (plain["types"], batched["types"])
+    streamed = ("ATTITUDE", "SERVO_OUTPUT_RAW", "NAMED_VALUE_FLOAT", "ATTITUDE_QUATERNION")
+    for name in (plain, batched):  # ATTITUDE at its 50 Hz of sim time, and the other streams beside it
+        span_s = (name["sim_ms"][-1] - name["sim_ms"][0]) / 1000
+        assert (len(name["sim_ms"]) - 1) / span_s == pytest.approx(50.0, rel=0.02)
+        assert all(name["types"].get(kind, 0) >= len(name["sim_ms"]) - 5 for kind in streamed), name["types"]
+    assert plain["datagrams"] >= sum(plain["types"].values())  # one message per datagram
+    assert batched["datagrams"] * 3 < sum(batched["types"].values())  # several per datagram
+
+
 def test_garbage_flood_leaves_telemetry_rates_unchanged(vehicle):
     """10 000 random datagrams at a GCS port (udpin) of a real-time autopilot."""
     start, _ = vehicle
