@@ -22,7 +22,7 @@ def measure(controller: str, estimator: str, log_hz: float, tmp: str, spin_us: f
                        spin_us=spin_us, batched=True) as sitl:
         client = GcsClient(sitl.gcs_endpoint)
         try:
-            client.wait_heartbeat(20)
+            sitl.wait_ready(client)  # a daemon that exits first is reported with its reason
             for msg_id in (mav.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, *LOG_STREAMS):
                 client.set_message_rate(msg_id, 0)
             if log_hz:

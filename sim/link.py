@@ -138,18 +138,25 @@ class SimServer:
         state = (reading.time_usec, *q, *omega, int(round(truth.lat_deg * 1e7)), int(round(truth.lon_deg * 1e7)),
                  int(round(truth.alt_m * 1000)), clamp_int16(vn * 100), clamp_int16(ve * 100), clamp_int16(vd * 100),
                  0, 0, 0, 0, 0)
-        data = HIL_SENSOR.pack_wire(m, sensor) + HIL_STATE_QUATERNION.pack_wire(m, state)  # fields in wire order
+        data = self._counted(HIL_SENSOR.pack_wire(m, sensor)) + self._counted(HIL_STATE_QUATERNION.pack_wire(m, state))
         if w.gps_due():
-            data += HIL_GPS.pack(m, _gps_values(w, reading.time_usec))
+            data += self._counted(HIL_GPS.pack(m, _gps_values(w, reading.time_usec)))
         if w.battery is not None and w.steps % BATTERY_EVERY_STEPS == 0:
-            data += BATTERY_STATUS.pack(m, _battery_values(w))
+            data += self._counted(BATTERY_STATUS.pack(m, _battery_values(w)))
         if w.steps % 10 == 0:
-            data += NAMED_VALUE_FLOAT.pack(m, (reading.time_usec // 1000, b"sim_tilt", math.degrees(w.servo_rad)))
+            data += self._counted(NAMED_VALUE_FLOAT.pack(m, (reading.time_usec // 1000, b"sim_tilt",
+                                                             math.degrees(w.servo_rad))))
         speed = w.take_touchdown()
         if speed is not None:
-            data += NAMED_VALUE_FLOAT.pack(m, (reading.time_usec // 1000, b"touchdown", speed))
+            data += self._counted(NAMED_VALUE_FLOAT.pack(m, (reading.time_usec // 1000, b"touchdown", speed)))
             self._report_touchdown(speed)
         return data
+
+    def _counted(self, frame: bytes) -> bytes:
+        """A frame packed at the link's sequence number, which then counts on: one number per message."""
+        m = self.link.mav
+        m.seq = (m.seq + 1) % 256
+        return frame
 
     def _report_touchdown(self, speed_m_s: float) -> None:
         if speed_m_s > self.world.config.hard_landing_m_s:

@@ -2,6 +2,7 @@
 import math
 import os
 import socket
+import time
 
 import pytest
 
@@ -50,6 +51,39 @@ def test_lockstep_is_deterministic_over_udp(spawn, fake_autopilot, tmp_path):
         assert sim.stop() == 0
     assert runs[0] == runs[1]
     assert runs[0][-1][1] != runs[0][0][1]  # the vehicle did move: the comparison is not vacuous
+
+
+def test_every_message_of_a_step_has_the_next_sequence_number(spawn):
+    """MAVLink counts `seq` up per message: a receiver counts lost packets by it. The frames of one sensor
+    datagram and the datagrams after it follow on; a step the sim sends again carries the same numbers."""
+    port = free_udp_port()
+    spawn("tri-sim", "--bind", f"127.0.0.1:{port}", "--quiet")
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    sock.settimeout(0.3)
+    ours = mav.MAVLink(None, 1, 1)
+    seqs, previous = [], None
+    deadline = time.monotonic() + 20
+    try:
+        while len(seqs) < 120 and time.monotonic() < deadline:
+            try:
+                data = sock.recv(65535)
+            except socket.timeout:  # not listening yet (or a reply lost): say hello, the sim re-sends anyway
+                sock.sendto(HELLO.pack(ours), ("127.0.0.1", port))
+                continue
+            msgs = mav.MAVLink(None).parse_buffer(data)
+            sensor = [m for m in msgs if m.get_type() == "HIL_SENSOR"]
+            if not sensor:
+                continue
+            if data != previous:  # not a re-sent step
+                seqs += [m.get_seq() for m in msgs]
+            previous = data
+            sock.sendto(mav.MAVLink_hil_actuator_controls_message(sensor[0].time_usec, [0.1] * 3 + [0.0] * 13, 0, 1)
+                        .pack(ours), ("127.0.0.1", port))
+    finally:
+        sock.close()
+    assert all(b == (a + 1) % 256 for a, b in zip(seqs, seqs[1:])), seqs
+    assert len(set(seqs)) > 100  # it did wrap past many numbers, not repeat one
 
 
 def test_sim_waits_for_the_reply_and_resends(spawn, fake_autopilot):
