@@ -75,27 +75,29 @@ class Layout:
             payload = payload + bytes(size - len(payload))
         return self.struct.unpack_from(payload)
 
+    def wire_fields(self, values) -> list:
+        """Values in the constructor's order as `unpack` gives them: wire order, arrays flattened."""
+        flat = []
+        for arg, n in zip(self.wire_args, self.wire_lengths):
+            if n == 1:
+                flat.append(values[arg])
+            else:
+                flat.extend(values[arg])
+        return flat
+
     def wire_values(self, msg) -> tuple:
         """A message object's fields as `unpack` gives them (for a message pymavlink's parser made)."""
-        flat = []
-        for name, n in zip(self.cls.ordered_fieldnames, self.wire_lengths):
-            value = getattr(msg, name)
-            if n == 1:
-                flat.append(value)
-            else:
-                flat.extend(value)
-        return tuple(flat)
+        return tuple(self.wire_fields([getattr(msg, name) for name in self.pack_attrs]))
 
     def message(self, flat) -> mav.MAVLink_message:
-        """The message object of fields in wire order (for a message without char fields)."""
-        return self.cls(*[flat[s] if n == 1 else list(flat[s:s + n]) for s, n in self.slots])
+        """The message object of fields in wire order; strings cut at their first NUL, as pymavlink's decode."""
+        return self.cls(*[flat[s].rstrip(b"\x00") if isinstance(flat[s], bytes) else flat[s] if n == 1
+                          else list(flat[s:s + n]) for s, n in self.slots])
 
     def decode(self, payload: bytes, header: tuple) -> mav.MAVLink_message:
         flat = self.unpack(payload)
-        if self._constructor:  # as pymavlink's decode: strings cut at their first NUL
-            msg = self.cls(*[flat[s].rstrip(b"\x00") if isinstance(flat[s], bytes) else flat[s] if n == 1
-                             else list(flat[s:s + n]) for s, n in self.slots])
-            return self._finish(msg, payload, header)
+        if self._constructor:  # a char field: pymavlink's constructor derives attributes from it
+            return self._finish(self.message(flat), payload, header)
         msg = self.cls.__new__(self.cls)
         attrs = msg.__dict__
         attrs.update(self._base)
@@ -117,13 +119,7 @@ class Layout:
         a signing link gets pymavlink's own (signed) frame."""
         if link_mav.signing.sign_outgoing:
             return self.cls(*values).pack(link_mav)
-        flat = []
-        for arg, n in zip(self.wire_args, self.wire_lengths):
-            if n == 1:
-                flat.append(values[arg])
-            else:
-                flat.extend(values[arg])
-        return self.pack_wire(link_mav, flat)
+        return self.pack_wire(link_mav, self.wire_fields(values))
 
     def pack_wire(self, link_mav, flat) -> bytes:
         """`pack` with the fields in wire order, arrays flattened (`unpack`'s order): the 2 ms step's messages

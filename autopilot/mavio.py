@@ -128,9 +128,21 @@ class UdpLink:
         and its signing state: pymavlink's messages and the hand-packed `HandPacked` ones alike."""
         if self.peer is None:
             return
-        data = fastlink.pack_message(self.mav, msg)
+        self.send_bytes(self._counted(fastlink.pack_message(self.mav, msg)))
+
+    def _counted(self, frame: bytes) -> bytes:
+        """A frame just packed at this link's sequence number, which then counts on: one number per message."""
         self.mav.seq = (self.mav.seq + 1) % 256
-        self.send_bytes(data)
+        return frame
+
+    def frame(self, layout: "fastlink.Layout", values) -> bytes:
+        """One frame of `layout` at this link's sequence number, `values` in its constructor's order (to send
+        with others in one datagram)."""
+        return self._counted(layout.pack(self.mav, values))
+
+    def frame_wire(self, layout: "fastlink.Layout", fields) -> bytes:
+        """`frame` with the fields in wire order (`Layout.unpack`'s): the 2 ms step's messages."""
+        return self._counted(layout.pack_wire(self.mav, fields))
 
     def send_batch(self, msgs) -> None:
         """Several messages in as few datagrams as fit in DATAGRAM_BYTES each, as PX4's mavlink module fills its
@@ -141,8 +153,7 @@ class UdpLink:
             return
         batch = b""
         for msg in msgs:
-            data = fastlink.pack_message(self.mav, msg)
-            self.mav.seq = (self.mav.seq + 1) % 256
+            data = self._counted(fastlink.pack_message(self.mav, msg))
             if batch and len(batch) + len(data) > DATAGRAM_BYTES:
                 self.send_bytes(batch)
                 batch = b""
@@ -154,9 +165,7 @@ class UdpLink:
         """A message of the 2 ms step (`fastlink`'s layouts), its fields in wire order (`Layout.unpack`'s)."""
         if self.peer is None:
             return
-        data = layout.pack_wire(self.mav, fields)
-        self.mav.seq = (self.mav.seq + 1) % 256
-        self.send_bytes(data)
+        self.send_bytes(self.frame_wire(layout, fields))
 
     def send_bytes(self, data: bytes) -> None:
         if self.peer is None:

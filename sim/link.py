@@ -132,31 +132,24 @@ class SimServer:
         if self._truth_at is None or self._truth_at[0] != position:  # the stand and ideal plants never move
             self._truth_at = position, geodetic_from_ned(position, w.config.home)
         truth = self._truth_at[1]
-        m = self.link.mav
+        link = self.link
         sensor = (reading.time_usec, *reading.accel, *reading.gyro, *reading.mag, baro.pressure_hpa, 0.0,
                   baro.pressure_alt_m, baro.temperature_c, fields, 0)
         state = (reading.time_usec, *q, *omega, int(round(truth.lat_deg * 1e7)), int(round(truth.lon_deg * 1e7)),
                  int(round(truth.alt_m * 1000)), clamp_int16(vn * 100), clamp_int16(ve * 100), clamp_int16(vd * 100),
                  0, 0, 0, 0, 0)
-        data = self._counted(HIL_SENSOR.pack_wire(m, sensor)) + self._counted(HIL_STATE_QUATERNION.pack_wire(m, state))
+        data = link.frame_wire(HIL_SENSOR, sensor) + link.frame_wire(HIL_STATE_QUATERNION, state)  # wire order
         if w.gps_due():
-            data += self._counted(HIL_GPS.pack(m, _gps_values(w, reading.time_usec)))
+            data += link.frame(HIL_GPS, _gps_values(w, reading.time_usec))
         if w.battery is not None and w.steps % BATTERY_EVERY_STEPS == 0:
-            data += self._counted(BATTERY_STATUS.pack(m, _battery_values(w)))
+            data += link.frame(BATTERY_STATUS, _battery_values(w))
         if w.steps % 10 == 0:
-            data += self._counted(NAMED_VALUE_FLOAT.pack(m, (reading.time_usec // 1000, b"sim_tilt",
-                                                             math.degrees(w.servo_rad))))
+            data += link.frame(NAMED_VALUE_FLOAT, (reading.time_usec // 1000, b"sim_tilt", math.degrees(w.servo_rad)))
         speed = w.take_touchdown()
         if speed is not None:
-            data += self._counted(NAMED_VALUE_FLOAT.pack(m, (reading.time_usec // 1000, b"touchdown", speed)))
+            data += link.frame(NAMED_VALUE_FLOAT, (reading.time_usec // 1000, b"touchdown", speed))
             self._report_touchdown(speed)
         return data
-
-    def _counted(self, frame: bytes) -> bytes:
-        """A frame packed at the link's sequence number, which then counts on: one number per message."""
-        m = self.link.mav
-        m.seq = (m.seq + 1) % 256
-        return frame
 
     def _report_touchdown(self, speed_m_s: float) -> None:
         if speed_m_s > self.world.config.hard_landing_m_s:

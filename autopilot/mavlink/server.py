@@ -125,7 +125,7 @@ class GcsServer(ParameterProtocol, CommandProtocol, MissionProtocol, StandardMod
                 g.stream_clock_s = clock_s
                 continue
             wake = math.inf
-            batch = [] if g.batched else None
+            due_msgs = []
             for mid, interval in g.interval_s.items():
                 if interval is None:
                     continue
@@ -134,15 +134,13 @@ class GcsServer(ParameterProtocol, CommandProtocol, MissionProtocol, StandardMod
                     # keep the phase (due + interval) so the mean rate is exact on a 2 ms clock
                     late = due is None or clock_s - due > interval or clock_s < due - 2 * interval
                     due = g.next_due_s[mid] = clock_s + interval if late else due + interval
-                    msgs = telemetry.stream_messages(self.ap, mid)
-                    if batch is not None:
-                        batch += msgs
-                    else:
-                        for msg in msgs:
-                            g.link.send(msg)  # a datagram each: mavutil's reader takes one message per datagram read
+                    due_msgs += telemetry.stream_messages(self.ap, mid)
                 wake = min(wake, due)
-            if batch:
-                g.link.send_batch(batch)
+            if g.batched:
+                g.link.send_batch(due_msgs)
+            else:
+                for msg in due_msgs:
+                    g.link.send(msg)  # a datagram each: mavutil's reader takes one message per datagram read
             g.stream_clock_s, g.stream_wake_s = clock_s, wake
 
     # --- receiving ----------------------------------------------------------------------------

@@ -261,6 +261,10 @@ class _Capture:
     def send(self, msg):
         self.sent.append(msg)
 
+    from autopilot.mavio import UdpLink
+    frame, frame_wire, _counted = UdpLink.frame, UdpLink.frame_wire, UdpLink._counted  # they use `mav` only
+    del UdpLink
+
 
 def test_touchdown_and_sim_parameters_reach_the_world_in_process():
     from autopilot.control import load_profile
