@@ -34,10 +34,14 @@ def parse_home(text: str) -> GeoPoint:
 
 
 def geodetic_from_ned(ned_m, home: GeoPoint) -> GeoPoint:
-    n, e, d = ned_m
-    lat = home.lat_deg + math.degrees(n / EARTH_RADIUS_M)
-    lon = home.lon_deg + math.degrees(e / (EARTH_RADIUS_M * math.cos(math.radians(home.lat_deg))))
-    return GeoPoint(lat, lon, home.alt_m - d)
+    return GeoPoint(*geodetic_deg(*ned_m, home.lat_deg, home.lon_deg, home.alt_m))
+
+
+def geodetic_deg(n_m: float, e_m: float, d_m: float, lat0_deg: float, lon0_deg: float, alt0_m: float):
+    """`geodetic_from_ned` on plain numbers, (lat °, lon °, alt m AMSL): compiled code calls it too."""
+    lat = lat0_deg + math.degrees(n_m / EARTH_RADIUS_M)
+    lon = lon0_deg + math.degrees(e_m / (EARTH_RADIUS_M * math.cos(math.radians(lat0_deg))))
+    return lat, lon, alt0_m - d_m
 
 
 def ned_from_geodetic(point: GeoPoint, home: GeoPoint) -> tuple[float, float, float]:

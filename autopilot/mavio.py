@@ -132,8 +132,15 @@ class UdpLink:
 
     def _counted(self, frame: bytes) -> bytes:
         """A frame just packed at this link's sequence number, which then counts on: one number per message."""
-        self.mav.seq = (self.mav.seq + 1) % 256
+        self.take_seq(1)
         return frame
+
+    def take_seq(self, count: int) -> int:
+        """The sequence number for the next `count` frames, packed elsewhere (compiled code); the link counts
+        on past them."""
+        seq = self.mav.seq
+        self.mav.seq = (seq + count) % 256
+        return seq
 
     def frame(self, layout: "fastlink.Layout", values) -> bytes:
         """One frame of `layout` at this link's sequence number, `values` in its constructor's order (to send

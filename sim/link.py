@@ -15,12 +15,14 @@ import time
 from dataclasses import dataclass
 
 from autopilot.daemon import DEFAULT_SPIN_US
-from autopilot.fastlink import (BATTERY_STATUS, HIL_ACTUATOR_CONTROLS, HIL_GPS, HIL_SENSOR, HIL_STATE_QUATERNION,
-                                NAMED_VALUE_FLOAT)
-from autopilot.geo import geodetic_from_ned
+import numpy as np
+
+from autopilot.fastlink import BATTERY_STATUS, HIL_ACTUATOR_CONTROLS, HIL_GPS, NAMED_VALUE_FLOAT
+from autopilot.kernel_call import DirectCall
 from autopilot.mavio import SpinWait, UdpLink, clamp_int16, mav, safe_int, statustext_messages
 
 from .faults import Fault
+from .hil_frames import DATAGRAM_BYTES, SENSOR_CODES, STATE_CODES, message_ids, sensor_datagram
 from .sensors import FIELDS_BARO, FIELDS_IMU_MAG
 from .world import World
 
@@ -28,6 +30,7 @@ FAILURE_UNIT_MOTOR = mav.FAILURE_UNIT_SYSTEM_MOTOR  # 101
 FAILURE_UNIT_SERVO = mav.FAILURE_UNIT_SYSTEM_SERVO  # 102
 BATTERY_EVERY_STEPS = 50  # 10 Hz at 2 ms
 UINT16_UNKNOWN = 65535
+_sensor_datagram = DirectCall(sensor_datagram)
 
 
 @dataclass
@@ -112,7 +115,10 @@ class SimServer:
         self._reply_wait, self._plain_wait = SpinWait(spin_s), SpinWait()  # lockstep: poll spin_s for the reply
         self.params = sim_parameters(world)
         _apply_sim_parameters(world, self.params)
-        self._truth_at: tuple | None = None  # the truth position's NED and geodetic point, computed when it moves
+        self._datagram = np.zeros(DATAGRAM_BYTES, dtype=np.uint8)  # `hil_frames.sensor_datagram` writes it
+        home = world.config.home
+        self._home = np.array([home.lat_deg, home.lon_deg, home.alt_m])
+        self._ids = message_ids(link.mav.srcSystem, link.mav.srcComponent)
         self.controls = [0.0, 0.0, 0.0, 0.0]
         self.reply_time_usec: int | None = None
         self.running = True
@@ -122,32 +128,22 @@ class SimServer:
     # --- messages ------------------------------------------------------------------------
     def _sensor_datagram(self) -> bytes:
         w = self.world
-        reading = w.read_sensors()
         baro, baro_fresh = w.read_baro()
-        fields = FIELDS_IMU_MAG | (FIELDS_BARO if baro_fresh else 0)
-        q = w.quaternion()
-        omega = w.omega()
-        vn, ve, vd = w.velocity_ned()
-        position = w.position_ned()
-        if self._truth_at is None or self._truth_at[0] != position:  # the stand and ideal plants never move
-            self._truth_at = position, geodetic_from_ned(position, w.config.home)
-        truth = self._truth_at[1]
+        time_usec = int(round(w.t_s * 1e6))
         link = self.link
-        sensor = (reading.time_usec, *reading.accel, *reading.gyro, *reading.mag, baro.pressure_hpa, 0.0,
-                  baro.pressure_alt_m, baro.temperature_c, fields, 0)
-        state = (reading.time_usec, *q, *omega, int(round(truth.lat_deg * 1e7)), int(round(truth.lon_deg * 1e7)),
-                 int(round(truth.alt_m * 1000)), clamp_int16(vn * 100), clamp_int16(ve * 100), clamp_int16(vd * 100),
-                 0, 0, 0, 0, 0)
-        data = link.frame_wire(HIL_SENSOR, sensor) + link.frame_wire(HIL_STATE_QUATERNION, state)  # wire order
+        n = _sensor_datagram.call(self._datagram, *w.imu_args(), time_usec, baro.pressure_hpa, baro.pressure_alt_m,
+                                  baro.temperature_c, FIELDS_IMU_MAG | (FIELDS_BARO if baro_fresh else 0), self._home,
+                                  link.take_seq(2), self._ids, SENSOR_CODES, STATE_CODES)
+        data = self._datagram[:n].tobytes()  # HIL_SENSOR + HIL_STATE_QUATERNION
         if w.gps_due():
-            data += link.frame(HIL_GPS, _gps_values(w, reading.time_usec))
+            data += link.frame(HIL_GPS, _gps_values(w, time_usec))
         if w.battery is not None and w.steps % BATTERY_EVERY_STEPS == 0:
             data += link.frame(BATTERY_STATUS, _battery_values(w))
         if w.steps % 10 == 0:
-            data += link.frame(NAMED_VALUE_FLOAT, (reading.time_usec // 1000, b"sim_tilt", math.degrees(w.servo_rad)))
+            data += link.frame(NAMED_VALUE_FLOAT, (time_usec // 1000, b"sim_tilt", math.degrees(w.servo_rad)))
         speed = w.take_touchdown()
         if speed is not None:
-            data += link.frame(NAMED_VALUE_FLOAT, (reading.time_usec // 1000, b"touchdown", speed))
+            data += link.frame(NAMED_VALUE_FLOAT, (time_usec // 1000, b"touchdown", speed))
             self._report_touchdown(speed)
         return data
 

@@ -19,6 +19,7 @@ Layouts (indices into the arrays; the Python side packs them with these names):
 params  `P_*`: the plant (PlantParams.packed())    rotors  `R_*` columns, one row per rotor (rotor_geometry)
 inputs  `U_*`: held over one sub-step               buffer  `B_*`: actuators, ground contact, then the state
 schedule `S_*` columns, one row per sub-step: the faults resolved in Python (FaultSet.schedule)
+noise   `N_*`: the IMU's (sensors.Imu)
 """
 from __future__ import annotations
 
@@ -82,6 +83,14 @@ BAT_RESISTANCE = 6  # whole pack, ohm
 BAT_AVIONICS = 7  # constant avionics current, A
 BAT_EFFICIENCY = 8  # electrical → ideal rotor power
 BAT_SIZE = 9
+
+N_BIAS = 0  # 3: gyro bias, rad/s
+N_GYRO = 3  # white noise σ: gyro rad/s, accelerometer m/s², magnetometer gauss
+N_ACCEL = 4
+N_MAG = 5
+N_GYRO_TOP = 6  # the gyro's full scale, rad/s
+N_FIELD = 7  # 3: the earth's field NED, gauss
+N_SIZE = 10
 
 # Resting LiPo cell voltage vs state of charge (typical discharge curve at low C).
 LIPO_OCV_V = ((0.0, 3.27), (0.05, 3.61), (0.1, 3.69), (0.2, 3.73), (0.3, 3.77), (0.4, 3.79), (0.5, 3.82),
@@ -444,19 +453,21 @@ def euler_quaternion(phi, theta, psi):
 
 
 @njit(cache=True)
-def imu_reading(rot, wx, wy, wz, fn, fe, fd, z, row, bias, sg, sa, sm, top, mag_ned):
+def imu_reading(rot, wx, wy, wz, fn, fe, fd, z, row, noise):
     """Body-frame gyro, accelerometer and magnetometer of the true rates and the NED specific force and
     field, with white noise σ × z[row] (9 standard normals), a gyro bias, and the gyro's full scale."""
     ax, ay, az = mat_t_vec(rot, fn, fe, fd)
-    mx, my, mz = mat_t_vec(rot, mag_ned[0], mag_ned[1], mag_ned[2])
-    return ((saturate(wx + bias[0] + sg * z[row, 0], top), saturate(wy + bias[1] + sg * z[row, 1], top),
-             saturate(wz + bias[2] + sg * z[row, 2], top)),
+    mx, my, mz = mat_t_vec(rot, noise[N_FIELD], noise[N_FIELD + 1], noise[N_FIELD + 2])
+    sg, sa, sm, top = noise[N_GYRO], noise[N_ACCEL], noise[N_MAG], noise[N_GYRO_TOP]
+    bx, by, bz = noise[N_BIAS], noise[N_BIAS + 1], noise[N_BIAS + 2]
+    return ((saturate(wx + bx + sg * z[row, 0], top), saturate(wy + by + sg * z[row, 1], top),
+             saturate(wz + bz + sg * z[row, 2], top)),
             (ax + sa * z[row, 3], ay + sa * z[row, 4], az + sa * z[row, 5]),
             (mx + sm * z[row, 6], my + sm * z[row, 7], mz + sm * z[row, 8]))
 
 
 @njit(cache=True)
-def imu_sample(plant, buf, p, rotors, wind_n, wind_e, wind_d, z, row, bias, sg, sa, sm, top, mag_ned):
+def imu_sample(plant, buf, p, rotors, wind_n, wind_e, wind_d, z, row, noise):
     """`imu_reading` of the plant's own state: its attitude and rates, and the specific force."""
     x = buf[B_STATE:]
     if plant == FREE:
@@ -467,7 +478,30 @@ def imu_sample(plant, buf, p, rotors, wind_n, wind_e, wind_d, z, row, bias, sg, 
         rot = quat_to_rotation(qw, qx, qy, qz)
         wx, wy, wz = x[3], x[4], x[5]
     fn, fe, fd = specific_force_ned(plant, buf, p, rotors, wind_n, wind_e, wind_d)
-    return imu_reading(rot, wx, wy, wz, fn, fe, fd, z, row, bias, sg, sa, sm, top, mag_ned)
+    return imu_reading(rot, wx, wy, wz, fn, fe, fd, z, row, noise)
+
+
+@njit(cache=True)
+def imu_latency(ring, calls, gyro, accel, mag):
+    """The IMU's latency in whole periods: keeps this reading in `ring` (one row per period of latency, and
+    one) and returns the reading of len(ring) − 1 calls ago, the first one until there is one. calls[0]
+    counts the calls."""
+    n = calls[0]
+    size = ring.shape[0]
+    slot = ring[n % size]
+    slot[0], slot[1], slot[2] = gyro
+    slot[3], slot[4], slot[5] = accel
+    slot[6], slot[7], slot[8] = mag
+    calls[0] = n + 1
+    r = ring[max(0, n - size + 1) % size]
+    return (r[0], r[1], r[2]), (r[3], r[4], r[5]), (r[6], r[7], r[8])
+
+
+@njit(cache=True)
+def imu_delivered(plant, buf, p, rotors, wind_n, wind_e, wind_d, z, row, noise, ring, calls):
+    """What the IMU delivers this period: `imu_sample` through its latency (`imu_latency`)."""
+    gyro, accel, mag = imu_sample(plant, buf, p, rotors, wind_n, wind_e, wind_d, z, row, noise)
+    return imu_latency(ring, calls, gyro, accel, mag)
 
 
 def healthy_schedule(substeps: int) -> np.ndarray:

@@ -77,8 +77,10 @@ class Imu:
         self._rng = np.random.default_rng(self.seed + 7919)
         self._block = np.zeros((0, 9))  # standard normals, a row per reading, drawn IMU_BLOCK rows at a time
         self._row = 0
-        self._queue: deque[SensorReading] = deque()
-        self._noise_args = LiveArgs(self._pack_noise, self.noise)
+        # the last readings, one per period of latency and one (`physics.imu_latency`), and the count of them
+        self.ring = np.zeros((self.noise.delay_steps + 1, 9))
+        self.calls = np.zeros(1, dtype=np.int64)
+        self._noise = LiveArgs(self._pack_noise, self.noise)
 
     def next_normals(self) -> tuple[np.ndarray, int]:
         """The block and the row of this reading's 9 standard normals (gyro, accel, mag)."""
@@ -87,31 +89,25 @@ class Imu:
         self._row += 1
         return self._block, self._row - 1
 
-    def noise_args(self) -> tuple:
-        """The noise as `physics.imu_reading` takes it: bias, σ gyro/accel/mag, full scale (rad/s), field;
-        built again only when a field changed (SIM_GYR_RANGE changes one live)."""
-        return self._noise_args.get()
+    def noise_array(self) -> np.ndarray:
+        """The noise as `physics.imu_reading` takes it (`physics.N_*`): bias, σ gyro/accel/mag, full scale
+        (rad/s), field; built again only when a field changed (SIM_GYR_RANGE changes one live)."""
+        return self._noise.get()
 
-    def _pack_noise(self) -> tuple:
+    def _pack_noise(self) -> np.ndarray:
         n = self.noise
-        return (tuple(map(float, n.gyro_bias_rad_s)), float(n.gyro_rad_s), float(n.accel_m_s2), float(n.mag_gauss),
-                math.radians(n.gyro_range_deg_s), EARTH_MAG_NED_GAUSS)
+        return np.array([*map(float, n.gyro_bias_rad_s), n.gyro_rad_s, n.accel_m_s2, n.mag_gauss,
+                         math.radians(n.gyro_range_deg_s), *EARTH_MAG_NED_GAUSS], dtype=np.float64)
 
     def read(self, time_usec: int, rot_body_to_ned, omega, specific_force_ned) -> SensorReading:
-        """Noisy body-frame readings of a true state given as rotation, rates and NED specific force."""
-        from .physics import imu_reading
+        """Noisy body-frame readings of a true state given as rotation, rates and NED specific force, through
+        the IMU's latency (stamped now: the values are `delay_steps` periods old)."""
+        from .physics import imu_latency, imu_reading
 
         rot = tuple(tuple(map(float, r)) for r in rot_body_to_ned)
         gyro, accel, mag = imu_reading(rot, *map(float, omega), *map(float, specific_force_ned),
-                                       *self.next_normals(), *self.noise_args())
-        return self.deliver(SensorReading(time_usec, gyro, accel, mag))
-
-    def deliver(self, reading: SensorReading) -> SensorReading:
-        """The reading `delay_steps` calls ago (this one when there is no delay)."""
-        self._queue.append(reading)
-        if len(self._queue) > self.noise.delay_steps:
-            return self._queue.popleft()
-        return self._queue[0]
+                                       *self.next_normals(), self.noise_array())
+        return SensorReading(time_usec, *imu_latency(self.ring, self.calls, gyro, accel, mag))
 
 
 def normal_stream(rng, n: int):

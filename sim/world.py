@@ -16,7 +16,7 @@ import numpy as np
 from autopilot.control.model import euler_to_quat, quat_to_euler
 from autopilot.control.profiles import Airframe
 from autopilot.geo import DEFAULT_HOME, GeoPoint
-from autopilot.kernel_call import entry_point
+from autopilot.kernel_call import DirectCall, entry_point
 
 from . import physics
 from .battery import BatteryModel
@@ -27,7 +27,7 @@ from .sensors import BARO_RATE_HZ, GPS_RATE_HZ, Baro, BaroReading, Gps, GpsReadi
 from .wind import Wind, WindSpec
 
 _physics_step = entry_point(physics.physics_step)  # once per 2 ms period: without the dispatcher's type checks
-_imu_sample = entry_point(physics.imu_sample)
+_imu_delivered = DirectCall(physics.imu_delivered)  # compiled on first use
 
 ZERO3 = (0.0, 0.0, 0.0)
 
@@ -219,11 +219,17 @@ class World:
         return physics.specific_force_ned(self._plant, self._buf, self.params.packed(), self.params.rotors,
                                           *self.wind.velocity_ned_m_s)
 
+    def imu_args(self) -> tuple:
+        """`physics.imu_delivered`'s arguments for this period (its normals drawn): the plant's state, the wind,
+        the IMU's noise and latency. The sim's sensor datagram (`sim.hil_frames`) takes them too."""
+        imu = self.imu
+        return (self._plant, self._buf, self.params.packed(), self.params.rotors, *self.wind.velocity_ned_m_s,
+                *imu.next_normals(), imu.noise_array(), imu.ring, imu.calls)
+
     def read_sensors(self) -> SensorReading:
-        """The IMU now: one `physics.imu_sample` call on the plant's own state."""
-        gyro, accel, mag = _imu_sample(self._plant, self._buf, self.params.packed(), self.params.rotors,
-                                       *self.wind.velocity_ned_m_s, *self.imu.next_normals(), *self.imu.noise_args())
-        return self.imu.deliver(SensorReading(int(round(self.t_s * 1e6)), gyro, accel, mag))
+        """What the IMU delivers now: one `physics.imu_delivered` call on the plant's own state, stamped now
+        (its values are `delay_steps` periods old)."""
+        return SensorReading(int(round(self.t_s * 1e6)), *_imu_delivered.call(*self.imu_args()))
 
     def altitude_amsl_m(self) -> float:
         return self.config.home.alt_m - self.position_ned()[2]

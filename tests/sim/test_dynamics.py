@@ -194,5 +194,7 @@ def test_sensor_delay_shifts_readings_by_whole_periods():
         now.append(prompt.read_sensors())
         delayed.step((0.1, 0.0, 0.0), 0.0)
         prompt.step((0.1, 0.0, 0.0), 0.0)
-    assert [r.time_usec for r in late[3:]] == [r.time_usec for r in now[:-3]]
+    # stamped when delivered (the lockstep echoes the current sensor time), the values 3 periods old
+    assert [r.time_usec for r in late] == [r.time_usec for r in now] == [2000 * k for k in range(20)]
     assert [r.gyro for r in late[3:]] == [r.gyro for r in now[:-3]]
+    assert [r.gyro for r in late[:3]] == [now[0].gyro] * 3 and now[3].gyro != now[0].gyro

@@ -262,7 +262,7 @@ class _Capture:
         self.sent.append(msg)
 
     from autopilot.mavio import UdpLink
-    frame, frame_wire, _counted = UdpLink.frame, UdpLink.frame_wire, UdpLink._counted  # they use `mav` only
+    frame, frame_wire, _counted, take_seq = UdpLink.frame, UdpLink.frame_wire, UdpLink._counted, UdpLink.take_seq  # `mav` only
     del UdpLink
 
 

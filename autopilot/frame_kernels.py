@@ -1,0 +1,89 @@
+"""MAVLink 2 frames written by compiled code, for a 2 ms step that packs its messages in one call (issue 12).
+
+`put_frame` lays a message's fields out by its struct codes (`struct_codes` of a `fastlink.Layout`), truncates
+the payload's trailing zeros as MAVLink 2 does, and adds the header and the checksum (MCRF4XX over the
+header after the magic byte and the payload, then the message's CRC_EXTRA): the bytes of
+`fastlink.Layout.pack_wire`, which tests check against pymavlink's own. Unsigned frames only.
+
+The fields come as float64 in wire order: integers up to 2⁵³ are exact in it (a uint64 time_usec in µs is
+exact for 285 years). The caller keeps integer fields within their type's range.
+"""
+from __future__ import annotations
+
+import re
+
+import numpy as np
+from numba import njit
+
+from .fastlink import CRC_LEN, HEADER_LEN, MAGIC_V2
+
+# struct's codes -> `put_frame`'s, and their sizes in bytes
+_CODES = {"Q": 0, "q": 1, "d": 2, "f": 3, "I": 4, "i": 5, "H": 6, "h": 7, "B": 8, "b": 9}
+_SIZES = (8, 8, 8, 4, 4, 4, 2, 2, 1, 1)
+_DOUBLE, _FLOAT = 2, 3
+
+
+def struct_codes(layout) -> np.ndarray:
+    """A layout's wire fields as `put_frame`'s codes, arrays flattened (`<Q4ff` -> Q f f f f f)."""
+    fmt = layout.struct.format
+    codes = []
+    for count, char in re.findall(r"(\d*)([A-Za-z?])", fmt.lstrip("<")):
+        if char not in _CODES:
+            raise ValueError(f"{layout.cls.__name__}: field type {char!r} has no compiled writer")
+        codes += [_CODES[char]] * int(count or 1)
+    return np.array(codes, dtype=np.int64)
+
+
+@njit(cache=True)
+def _crc(crc, byte):
+    """One byte into MCRF4XX (X.25), MAVLink's checksum."""
+    tmp = (byte ^ (crc & 0xFF)) & 0xFF
+    tmp = (tmp ^ (tmp << 4)) & 0xFF
+    return ((crc >> 8) ^ (tmp << 8) ^ (tmp << 3) ^ (tmp >> 4)) & 0xFFFF
+
+
+@njit(cache=True)
+def put_frame(out, at, values, codes, msg_id, crc_extra, seq, sysid, compid):
+    """The frame of one message at out[at:]; returns where it ends. `values` are its fields in wire order."""
+    f4 = np.empty(1, np.float32)
+    u4 = f4.view(np.uint32)
+    f8 = np.empty(1, np.float64)
+    u8 = f8.view(np.uint64)
+    p = at + HEADER_LEN
+    for i in range(codes.shape[0]):
+        code = codes[i]
+        if code == _FLOAT:
+            f4[0] = values[i]
+            bits = np.uint64(u4[0])
+            size = 4
+        elif code == _DOUBLE:
+            f8[0] = values[i]
+            bits = u8[0]
+            size = 8
+        else:
+            bits = np.uint64(np.int64(values[i]))  # a negative field as two's complement, cut to its size below
+            size = _SIZES[code]
+        for b in range(size):
+            out[p + b] = (bits >> np.uint64(8 * b)) & np.uint64(0xFF)
+        p += size
+    end = p
+    while end > at + HEADER_LEN + 1 and out[end - 1] == 0:  # MAVLink 2 truncation, one byte kept
+        end -= 1
+    length = end - at - HEADER_LEN
+    out[at] = MAGIC_V2
+    out[at + 1] = length
+    out[at + 2] = 0
+    out[at + 3] = 0
+    out[at + 4] = seq & 0xFF
+    out[at + 5] = sysid
+    out[at + 6] = compid
+    out[at + 7] = msg_id & 0xFF
+    out[at + 8] = (msg_id >> 8) & 0xFF
+    out[at + 9] = (msg_id >> 16) & 0xFF
+    crc = 0xFFFF
+    for k in range(at + 1, end):
+        crc = _crc(crc, out[k])
+    crc = _crc(crc, crc_extra)
+    out[end] = crc & 0xFF
+    out[end + 1] = crc >> 8
+    return end + CRC_LEN
