@@ -180,17 +180,15 @@ class FlightStack:
 
     # --- the step -----------------------------------------------------------------------------------
     def step(self, dt_s: float) -> ControlOutput | None:
-        """One 2 ms control step on the latest inputs; None while the motors must stay idle."""
+        """One 2 ms attitude step on the latest sample: the attitude estimate and the attitude controller on
+        the set-point the outer loops left; None while the motors must stay idle. The caller sends its output,
+        then runs `step_outer` (as PX4's rate loop runs on the gyro sample and its slower modules publish
+        set-points the next iteration takes): in lockstep the reply does not wait for them."""
         if self._reading is None:
             return None
         self._steps += 1
         self._select_controller()
-        if self.commander.home_request is not None:
-            self._move_home(self.commander.home_request)
-            self.commander.home_request = None
-        self._estimate(dt_s)
-        if self._steps % COMMANDER_DIVIDER == 1:
-            self._command()
+        self._estimate_attitude(dt_s)
         if not self.armed:
             self._was_armed = False
             self.output = None
@@ -198,37 +196,54 @@ class FlightStack:
         if not self._was_armed:  # just armed: every loop starts from rest where the vehicle is
             self._was_armed = True
             self._restart_loops()
-        if self.mode not in ATTITUDE_MODES:
-            if self._steps % POSITION_DIVIDER == 1:
-                self._position_step(dt_s * POSITION_DIVIDER)
-            else:  # between position steps the set-point moves on at its feed-forward rate
-                sp = self.attitude_setpoint
-                e, rate = sp.eta_rad, sp.eta_dot_rad_s
-                sp.eta_rad = (e[0] + rate[0] * dt_s, e[1] + rate[1] * dt_s, e[2] + rate[2] * dt_s)
-                n, rate = sp.body_z_ned, sp.body_z_rate_ned
-                sp.body_z_ned = _unit((n[0] + rate[0] * dt_s, n[1] + rate[1] * dt_s, n[2] + rate[2] * dt_s))
         sp = self._attitude_setpoint()
         self.output = self.controller.step(self.eta, self.omega, sp, dt_s)
         return self.output
+
+    def step_outer(self, dt_s: float) -> None:
+        """The outer loops on this step's sample, for the next step's attitude set-point: the position
+        estimate, the commander and navigator (50 Hz), the trajectory and position control (100 Hz)."""
+        if self._reading is None:
+            return
+        if self.commander.home_request is not None:
+            self._move_home(self.commander.home_request)
+            self.commander.home_request = None
+        self._estimate_position(dt_s)
+        if self._steps % COMMANDER_DIVIDER == 1:
+            self._command()
+        if not self.armed or not self._was_armed or self.mode in ATTITUDE_MODES:
+            return
+        if self._steps % POSITION_DIVIDER == 1:
+            self._position_step(dt_s * POSITION_DIVIDER)
+        else:  # between position steps the set-point moves on at its feed-forward rate
+            sp = self.attitude_setpoint
+            e, rate = sp.eta_rad, sp.eta_dot_rad_s
+            sp.eta_rad = (e[0] + rate[0] * dt_s, e[1] + rate[1] * dt_s, e[2] + rate[2] * dt_s)
+            n, rate = sp.body_z_ned, sp.body_z_rate_ned
+            sp.body_z_ned = _unit((n[0] + rate[0] * dt_s, n[1] + rate[1] * dt_s, n[2] + rate[2] * dt_s))
 
     def _select_controller(self, force: bool = False) -> None:
         if force or self._controller_index != self.settings.controller:
             self._controller_index = self.settings.controller
             self.controller = make_controller(CONTROLLERS[self.settings.controller], self.profile)
 
-    def _estimate(self, dt_s: float) -> None:
+    def _estimate_attitude(self, dt_s: float) -> None:
         gyro, accel, mag = self._reading
         if self.settings.estimator == 0:
             self.eta, self.omega = self.truth.update(gyro, accel, mag, dt_s)
-            if self.truth_position_ned is not None:
-                self.position_ned, self.velocity_ned = self.truth_position_ned, self.truth_velocity_ned
             return
         flying = self.armed and self.mode not in ATTITUDE_MODES
         self.eta, self.omega = self.mahony.update(gyro, accel, mag, dt_s, self.gps_accel_ned,
                                                   FLIGHT_ACCEL_WEIGHT if flying else 1.0)
+
+    def _estimate_position(self, dt_s: float) -> None:
+        if self.settings.estimator == 0:
+            if self.truth_position_ned is not None:
+                self.position_ned, self.velocity_ned = self.truth_position_ned, self.truth_velocity_ned
+            return
         pe = self.position_estimator
         if self.mahony.q is not None:
-            pe.predict_attitude(self.mahony.q, accel, dt_s)
+            pe.predict_attitude(self.mahony.q, self._reading[1], dt_s)
         if math.isfinite(self._baro_alt_m):
             pe.update_baro(self.time_s, self._baro_alt_m)
         fix, self._gps_pending = self._gps_pending, None

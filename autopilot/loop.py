@@ -111,9 +111,9 @@ class Autopilot:
         return self.stack.output
 
     def control_step(self, dt_s: float) -> list[float]:
-        """The flight stack on the latest sample; the HIL_ACTUATOR_CONTROLS.controls it implies."""
+        """The flight stack's attitude step on the latest sample: the HIL_ACTUATOR_CONTROLS.controls it implies.
+        The outer loops run after the answer is sent (`after_answer`)."""
         out = self.stack.step(dt_s)
-        self.server.flush_flight_events()
         controls = [0.0] * 16
         if out is not None and not self.failsafe and out.finite:
             af = self.profile.airframe
@@ -121,6 +121,12 @@ class Autopilot:
                 controls[i] = max(-1.0, min(1.0, out.forces_n[i] / af.f_max_n))
             controls[3] = max(-1.0, min(1.0, out.tilt_cmd_rad / math.radians(af.tilt_max_deg)))
         return controls
+
+    def after_answer(self, dt_s: float, stream_time_s: float) -> None:
+        """What the step's answer need not wait for: the outer loops, their events, the telemetry streams."""
+        self.stack.step_outer(dt_s)
+        self.server.flush_flight_events()
+        self.server.stream_tick(stream_time_s)
 
     # --- sim link ---------------------------------------------------------------------------------
     def _on_sim_message(self, msg) -> None:
@@ -191,7 +197,7 @@ class Autopilot:
         controls = self.control_step(dt)
         self.last_actuators = (t, LOCKSTEP_FLAG, *controls, 0)  # HIL_ACTUATOR_CONTROLS in wire order
         self.sim.send_fast(HIL_ACTUATOR_CONTROLS, self.last_actuators)
-        self.server.stream_tick(t * 1e-6)
+        self.after_answer(dt, t * 1e-6)
         self.load_permille = 0.99 * self.load_permille + 0.01 * (time.perf_counter() - started) / DT_S * 1000
 
     def relay_command(self, msg, command: int, p: tuple) -> bool:
@@ -363,4 +369,4 @@ class Autopilot:
             return
         controls = self.control_step(DT_S)
         self.sim.send_fast(HIL_ACTUATOR_CONTROLS, (self.time_usec(), 0, *controls, 0))
-        self.server.stream_tick(self._realtime_clock_s)
+        self.after_answer(DT_S, self._realtime_clock_s)

@@ -90,6 +90,7 @@ def fly_mission_inprocess(sc: Scenario, controller: str) -> tuple[RunData, float
     while world.t_s < sc.duration_s:
         feed(world, stack)
         out = stack.step(dt)
+        stack.step_outer(dt)
         if not started and world.t_s >= next_arm:
             next_arm = world.t_s + ARM_RETRY_S
             armed = stack.commander.arm()
