@@ -55,7 +55,7 @@ def step(sim: SimServer, ap: Autopilot) -> tuple[float, float]:
     ap._service_sockets(0.0)
     t2 = time.perf_counter()
     while sim.reply_time_usec != t_usec:
-        sim._poll(0.0)
+        sim._poll(0.1, sim._reply_wait)  # as run_lockstep waits: the answer is there, one datagram read
     sim._apply_controls_and_step()
     return t2 - t1, time.perf_counter() - t2 + t1 - t0
 
