@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import math
+import operator
 import struct
 import time
 from pathlib import Path
@@ -44,6 +45,37 @@ def json_safe(value):
     return value
 
 
+class _JsonFormat:
+    """One message class's JSON, the text `json.dumps(msg.to_dict())` writes, by one %-format of its fields read
+    in one call: a fifth of what building the dict and encoding it cost per logged message. None where the
+    message is not all finite numbers and text (a NaN, bytes): the caller's general path says what JSON can."""
+
+    def __init__(self, cls):
+        names = cls.fieldnames
+        self._get = operator.attrgetter(*names) if len(names) > 1 else (lambda m, _n=names[0]: (getattr(m, _n),))
+        self._text = [i for i, ftype in enumerate(cls.fieldtypes) if ftype == "char"]
+        self._arrays = [i for i, ftype in enumerate(cls.fieldtypes)  # array lengths are in wire order
+                        if cls.array_lengths[cls.orders[i]] and ftype != "char"]
+        self._numbers = [i for i in range(len(names)) if i not in self._text and i not in self._arrays]
+        fields = "".join(f", {json.dumps(name)}: %s" if i in self._text else f", {json.dumps(name)}: %r"
+                         for i, name in enumerate(names))
+        self._format = "{" + f'"mavpackettype": {json.dumps(cls.msgname)}' + fields + "}"
+
+    def __call__(self, msg) -> str | None:
+        values = list(self._get(msg))
+        try:
+            total = math.fsum([values[i] for i in self._numbers]) + sum(math.fsum(values[i]) for i in self._arrays)
+        except (TypeError, OverflowError):  # not numbers where the dialect has them
+            return None
+        if not math.isfinite(total):  # a NaN or an infinity somewhere (or a sum too large: the general path)
+            return None
+        for i in self._text:
+            if not isinstance(values[i], str):
+                return None
+            values[i] = json.dumps(values[i])
+        return self._format % tuple(values)
+
+
 class TelemetryLogger:
     """A GcsClient listener: every message to MCAP (and raw to .tlog)."""
 
@@ -54,6 +86,7 @@ class TelemetryLogger:
         self._writer = Writer(self._fh, compression=CompressionType.ZSTD, chunk_size=4 << 20)
         self._writer.start(profile="", library="tri-ftc")
         self._channels: dict[str, int] = {}
+        self._formats: dict[type, _JsonFormat | None] = {}  # per message class
         self._tlog = open(tlog_path, "wb") if tlog_path else None
         self.flush_s = flush_s
         self._last_flush = time.monotonic()
@@ -73,17 +106,27 @@ class TelemetryLogger:
         if self._closed:
             return
         now_ns = time.time_ns()
-        fields = msg.to_dict()
-        try:  # most messages are plain numbers: JSON as they are
-            data = json.dumps(fields, allow_nan=False)
-        except (ValueError, TypeError):  # a NaN, bytes: made JSON-safe first
-            data = json.dumps({k: json_safe(v) for k, v in fields.items()})
+        data = self._json(msg)
         self._writer.add_message(self._channel(msg), log_time=now_ns, data=data.encode(), publish_time=now_ns)
         if self._tlog is not None:
             self._tlog.write(struct.pack(">Q", now_ns // 1000) + bytes(msg.get_msgbuf()))
         self.count += 1
         if time.monotonic() - self._last_flush >= self.flush_s:
             self.flush()
+
+    def _json(self, msg) -> str:
+        cls = type(msg)
+        fast = self._formats.get(cls, False)
+        if fast is False:  # a message of the dialect (UNKNOWN_n and BAD_DATA have no fields of their own)
+            fast = self._formats[cls] = _JsonFormat(cls) if getattr(cls, "fieldnames", None) else None
+        data = fast(msg) if fast is not None else None
+        if data is not None:
+            return data
+        fields = msg.to_dict()
+        try:  # plain numbers: JSON as they are
+            return json.dumps(fields, allow_nan=False)
+        except (ValueError, TypeError):  # a NaN, bytes: made JSON-safe first
+            return json.dumps({k: json_safe(v) for k, v in fields.items()})
 
     def flush(self) -> None:
         self._writer.flush()

@@ -22,7 +22,7 @@ def _values(layout, rng, zero_tail=False):
     for i, ftype in enumerate(cls.fieldtypes):  # constructor (XML) order; array lengths are in wire order
         n = cls.array_lengths[cls.orders[i]]
         if ftype == "char":  # a string up to the field's length
-            out.append(bytes(rng.choice(b"abcxyz_019") for _ in range(rng.randint(1, n))))
+            out.append(bytes(rng.choice(b"abcxyz_019") for _ in range(rng.randint(1, max(1, n)))))  # char: 1
             continue
 
         def one():

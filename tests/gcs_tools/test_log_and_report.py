@@ -1,4 +1,5 @@
 """MCAP logging survives SIGKILL; the report's metrics on data with known answers."""
+import math
 import signal
 import subprocess
 import sys
@@ -162,3 +163,34 @@ def test_a_flight_is_judged_in_the_air_and_without_a_hold_verdict():
                                    "max |error| roll 0.0°, pitch 6.0°")
     run.eta_deg[(t > 14) & (t < 15), 0] = 70.0
     assert metrics(run, None)["outcome"] == "attitude lost in flight at t = 14.01 s (beyond ±60°)"
+
+
+def test_the_logger_s_json_is_what_json_dumps_makes_of_every_message_of_the_dialect(tmp_path):
+    """The logger formats each message class's JSON itself (issue 12); the text must be json.dumps(to_dict())
+    for every message of the dialect, and a NaN or infinity anywhere, in an array too, still becomes null."""
+    import json
+    import random
+
+    from autopilot import fastlink
+    from gcs_tools.connection import mav
+    from gcs_tools.log import TelemetryLogger
+    from tests.autopilot.test_fastlink import _values
+
+    logger = TelemetryLogger(tmp_path / "x.mcap")
+    rng, checked, with_floats = random.Random(5), 0, 0
+    for msg_id, cls in sorted(mav.mavlink_map.items()):
+        layout = fastlink.Layout(cls)  # the client's dialect: every message pymavlink's "all" knows
+        parser = mav.MAVLink(None, srcSystem=1, srcComponent=1)
+        msg = parser.parse_buffer(cls(*_values(layout, rng)).pack(parser))[0]  # as the client reads it
+        assert logger._json(msg) == json.dumps(msg.to_dict()), cls.msgname
+        checked += 1
+        floats = [name for name, ftype in zip(cls.fieldnames, cls.fieldtypes) if ftype in ("float", "double")]
+        if floats:
+            name = rng.choice(floats)
+            value = getattr(msg, name)
+            setattr(msg, name, [math.nan] * len(value) if isinstance(value, list) else math.inf)
+            decoded = json.loads(logger._json(msg))
+            assert decoded[name] in (None, [None] * len(value) if isinstance(value, list) else None), cls.msgname
+            with_floats += 1
+    logger.close()
+    assert checked > 300 and with_floats > 150
