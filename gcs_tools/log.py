@@ -64,7 +64,9 @@ class _JsonFormat:
     def __call__(self, msg) -> str | None:
         values = list(self._get(msg))
         try:
-            total = math.fsum([values[i] for i in self._numbers]) + sum(math.fsum(values[i]) for i in self._arrays)
+            total = math.fsum([values[i] for i in self._numbers])
+            for i in self._arrays:
+                total += math.fsum(values[i])
         except (TypeError, OverflowError):  # not numbers where the dialect has them
             return None
         if not math.isfinite(total):  # a NaN or an infinity somewhere (or a sum too large: the general path)
