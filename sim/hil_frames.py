@@ -34,7 +34,8 @@ drop_stale_cache(cache_dir_of(_here), HERE.stem, SOURCES)  # Numba watches this 
 
 _geodetic = njit(cache=True)(geo.geodetic_deg)
 SENSOR_CODES, STATE_CODES = struct_codes(HIL_SENSOR), struct_codes(HIL_STATE_QUATERNION)
-DATAGRAM_BYTES = 2 * (fastlink.HEADER_LEN + fastlink.CRC_LEN) + HIL_SENSOR.struct.size + HIL_STATE_QUATERNION.struct.size
+FRAME_OVERHEAD = fastlink.HEADER_LEN + fastlink.CRC_LEN
+DATAGRAM_BYTES = 2 * FRAME_OVERHEAD + HIL_SENSOR.struct.size + HIL_STATE_QUATERNION.struct.size
 INT32_MAX = 2 ** 31 - 1
 
 

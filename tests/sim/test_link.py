@@ -262,7 +262,8 @@ class _Capture:
         self.sent.append(msg)
 
     from autopilot.mavio import UdpLink
-    frame, frame_wire, _counted, take_seq = UdpLink.frame, UdpLink.frame_wire, UdpLink._counted, UdpLink.take_seq  # `mav` only
+    frame, frame_wire = UdpLink.frame, UdpLink.frame_wire  # they use `mav` only
+    _counted, take_seq = UdpLink._counted, UdpLink.take_seq
     del UdpLink
 
 
