@@ -11,11 +11,23 @@ exact for 285 years). The caller keeps integer fields within their type's range.
 from __future__ import annotations
 
 import re
+from pathlib import Path
 
 import numpy as np
 from numba import njit
 
 from .fastlink import CRC_LEN, HEADER_LEN, MAGIC_V2
+from .kernel_cache import cache_dir_of, drop_stale_cache
+
+HERE = Path(__file__).resolve()
+SOURCES = (HERE, HERE.parent / "fastlink.py")  # fastlink's frame constants are frozen into the cached code
+
+
+def _here() -> None:
+    """A function of this file, for `cache_dir_of`."""
+
+
+drop_stale_cache(cache_dir_of(_here), HERE.stem, SOURCES)  # before the first @njit below loads anything
 
 # struct's codes -> `put_frame`'s, and their sizes in bytes
 _CODES = {"Q": 0, "q": 1, "d": 2, "f": 3, "I": 4, "i": 5, "H": 6, "h": 7, "B": 8, "b": 9}

@@ -47,7 +47,7 @@ def json_safe(value):
 
 class _JsonFormat:
     """One message class's JSON, the text `json.dumps(msg.to_dict())` writes, by one %-format of its fields read
-    in one call: a fifth of what building the dict and encoding it cost per logged message. None where the
+    in one call: about half what building the dict and encoding it cost per logged message. None where the
     message is not all finite numbers and text (a NaN, bytes): the caller's general path says what JSON can."""
 
     def __init__(self, cls):

@@ -52,7 +52,7 @@ def test_sensor_datagram_is_pymavlink_s_packing_of_the_world(plant, delay):
             datagram = server._sensor_datagram()
             expected = _reference(reference, seq)
             assert datagram[:len(expected)] == expected, f"step {k}"
-            assert server.link.mav.seq == (seq + 2 + (len(mav.MAVLink(None).parse_buffer(datagram)) - 2)) % 256
+            assert server.link.mav.seq == (seq + len(mav.MAVLink(None).parse_buffer(datagram))) % 256  # one a frame
             forces, tilt = (9.0 + 0.5 * math.sin(k / 20), 9.0, 9.5), 0.1 * math.sin(k / 50)
             for world in (compiled, reference):
                 world.step(forces, tilt)
