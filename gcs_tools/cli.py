@@ -6,6 +6,7 @@ import math
 import signal
 import sys
 import time
+from functools import partial
 from pathlib import Path
 
 from .connection import GcsClient, GcsError, mav
@@ -91,10 +92,12 @@ def cmd_inject(args) -> int:
 
     client = _client(args)
     if args.fault == "servo-stuck":
-        return _result("servo-stuck", inject.servo_stuck(client, args.instance, args.angle))
-    if args.fault == "motor-loss":
-        return _result("motor-loss", inject.motor_loss(client, args.instance, args.factor))
-    return _result("clear", inject.clear(client))
+        send = partial(inject.servo_stuck, client, args.instance, args.angle)
+    elif args.fault == "motor-loss":
+        send = partial(inject.motor_loss, client, args.instance, args.factor)
+    else:
+        send = partial(inject.clear, client)
+    return _result(args.fault, send() if args.at is None else inject.at(client, args.at, send))
 
 
 def cmd_params(args) -> int:
@@ -226,12 +229,15 @@ def build_parser() -> argparse.ArgumentParser:
     md.set_defaults(func=cmd_flight)
 
     inj = sub.add_parser("inject", help="inject or clear a fault (MAV_CMD_INJECT_FAILURE)")
+    when = argparse.ArgumentParser(add_help=False)
+    when.add_argument("--at", type=_finite, default=None, metavar="S",
+                      help="sim time it takes effect at (sets SIM_FLT_AT_S, then 0 again; default: at once)")
     isub = inj.add_subparsers(dest="fault", required=True)
-    s = isub.add_parser("servo-stuck", help="stick the rear tilt servo")
+    s = isub.add_parser("servo-stuck", help="stick the rear tilt servo", parents=[when])
     s.add_argument("--instance", type=int, default=1, help="servo instance, 1 = tail tilt")
     s.add_argument("--angle", type=_finite, default=None, metavar="DEG", help="stuck angle (default: where it is)")
-    isub.add_parser("clear", help="clear every fault")
-    m = isub.add_parser("motor-loss", help="reduce a motor's thrust")
+    isub.add_parser("clear", help="clear every fault", parents=[when])
+    m = isub.add_parser("motor-loss", help="reduce a motor's thrust", parents=[when])
     m.add_argument("--instance", type=int, required=True, help="motor 1..3")
     m.add_argument("--factor", type=_finite, required=True, help="remaining thrust fraction 0..1 (0 = off)")
     inj.set_defaults(func=cmd_inject)

@@ -28,7 +28,7 @@ from sim.scenario import Scenario
 from sim.world import World
 
 from .connection import GcsClient, GcsError, mav
-from .inject import FaultInjector
+from .inject import schedule
 from .report import FlightTrace, RunData, tilt_deg
 
 RECORD_EVERY = 5  # record every 5th 2 ms step: 100 Hz, the rate SITL logs at
@@ -168,7 +168,7 @@ def upload_mission(client: GcsClient, items: list[MissionItem], timeout_s: float
 
 def fly_mission(client: GcsClient, sc: Scenario, items_reached: list, progress=None,
                 wall_timeout_s: float | None = None) -> float:
-    """Upload, arm, MISSION_START; inject the scenario's faults at their sim times; wait until landed and
+    """Send the scenario's faults ahead for their sim times; upload, arm, MISSION_START; wait until landed and
     disarmed (or duration_s). `items_reached` gets (sim time, seq) per MISSION_ITEM_REACHED. Returns sim speed ×."""
     for msg_id in FLIGHT_STREAMS:
         if client.set_message_rate(msg_id, 10.0 if msg_id == mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE else 100.0) \
@@ -190,7 +190,7 @@ def fly_mission(client: GcsClient, sc: Scenario, items_reached: list, progress=N
         _, reason = client.param_set("SYS_FAILURE_EN", 1)
         if reason:
             raise GcsError(f"SYS_FAILURE_EN refused: {reason}")
-    faults = FaultInjector(client, sc.faults)
+    schedule(client, sc.faults)
     upload_mission(client, sc.mission_items())
     deadline = time.monotonic() + (wall_timeout_s or max(120.0, sc.duration_s * 5))
     if not client.wait_sim_time(ARM_NOT_BEFORE_S, max(1.0, deadline - time.monotonic())):
@@ -207,7 +207,6 @@ def fly_mission(client: GcsClient, sc: Scenario, items_reached: list, progress=N
         if time.monotonic() > deadline:
             raise GcsError(f"mission did not end by t={sc.duration_s:g}s (at {client.sim_time_s:.2f}s)")
         client.pump(0.05)
-        faults.inject_due(client.sim_time_s)
         if progress and client.sim_time_s >= next_report:
             progress(client.sim_time_s)
             next_report = client.sim_time_s + 5.0

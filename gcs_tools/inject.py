@@ -1,7 +1,8 @@
 """Fault injection over standard MAVLink: MAV_CMD_INJECT_FAILURE (DESIGN §5).
 
 The stuck angle and the motor-loss factor are simulator parameters (SIM_SRV_STK_*,
-SIM_MOT_LOSS_F) set just before the command, so any GCS can do the same by hand.
+SIM_MOT_LOSS_F) set just before the command, so any GCS can do the same by hand; so is
+the sim time the fault takes effect at (SIM_FLT_AT_S, 0 = at once).
 """
 from __future__ import annotations
 
@@ -46,12 +47,9 @@ def clear(client: GcsClient) -> CommandResult:
     return client.command(mav.MAV_CMD_INJECT_FAILURE, (SERVO, mav.FAILURE_TYPE_OK, 0))
 
 
-def apply_fault(client: GcsClient, fault, configured: bool = False) -> int:
-    """One scenario fault (`sim.scenario`'s FaultSpec) now. `configured`: the SIM_ parameters were set ahead,
-    so only the command is sent (no latency)."""
+def apply_fault(client: GcsClient, fault) -> int:
+    """One scenario fault (`sim.scenario`'s InjectedFault), taking effect at SIM_FLT_AT_S or now."""
     if fault.kind == "servo_stuck":
-        if configured:
-            return send_servo_stuck(client, fault.instance)
         return servo_stuck(client, fault.instance, fault.angle_deg)
     if fault.kind == "motor_loss":
         return motor_loss(client, fault.instance, fault.factor)
@@ -60,29 +58,20 @@ def apply_fault(client: GcsClient, fault, configured: bool = False) -> int:
     return clear(client)
 
 
-class FaultInjector:
-    """A scenario's faults, injected when the vehicle's clock reaches their times. The next stuck angle is
-    set ahead (SIM_SRV_STK_*), so that when it is due the injection is a single command: its latency in sim
-    time is one command's round trip at the lockstep's speed, not three."""
+def schedule(client: GcsClient, faults) -> None:
+    """A scenario's faults, sent ahead in time order, each with SIM_FLT_AT_S set to its time: the sim applies
+    each at its own sim time, so when it happens does not depend on how far the GCS lags a fast lockstep.
+    Raises GcsError when one is refused."""
+    for fault in sorted(faults, key=lambda f: f.t_s):
+        result = at(client, fault.t_s, lambda: apply_fault(client, fault))
+        if result != mav.MAV_RESULT_ACCEPTED:
+            raise GcsError(f"fault {fault.kind} at {fault.t_s:g}s refused: MAV_RESULT {result}")
 
-    def __init__(self, client: GcsClient, faults):
-        self.client = client
-        self.pending = sorted(faults, key=lambda f: f.t_s)
-        self.configured = self._configure_next()
 
-    def _configure_next(self):
-        upcoming = [f for f in self.pending if f.kind == "servo_stuck"]
-        if not upcoming:
-            return None
-        configure_servo_stuck(self.client, upcoming[0].angle_deg)
-        return upcoming[0]
-
-    def inject_due(self, sim_time_s: float) -> None:
-        """Every fault due by `sim_time_s`, in time order; raises GcsError when one is refused."""
-        while self.pending and sim_time_s >= self.pending[0].t_s:
-            fault = self.pending.pop(0)
-            result = apply_fault(self.client, fault, configured=fault is self.configured)
-            if result != mav.MAV_RESULT_ACCEPTED:
-                raise GcsError(f"fault {fault.kind} at {fault.t_s:g}s refused: MAV_RESULT {result}")
-            if fault is self.configured:
-                self.configured = self._configure_next()
+def at(client: GcsClient, t_s: float, send):
+    """`send()`'s injection, taking effect at sim time `t_s` (at once if that has passed); SIM_FLT_AT_S is 0 after."""
+    _set(client, "SIM_FLT_AT_S", t_s)
+    try:
+        return send()
+    finally:
+        _set(client, "SIM_FLT_AT_S", 0)

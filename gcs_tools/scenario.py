@@ -1,7 +1,8 @@
 """`tri-gcs scenario run`: start tri-sim and tri-autopilot, fly the scenario over MAVLink, report.
 
 Each controller the scenario lists is one run with its own processes on free ports; the
-faults are injected over MAVLink at their sim times, exactly as a user would from a GCS.
+faults are injected over MAVLink, exactly as a user could from a GCS: sent ahead, each with
+SIM_FLT_AT_S set to its sim time, at which the sim applies it.
 Processes are always reaped: on success, on error and on Ctrl-C.
 """
 from __future__ import annotations
@@ -44,7 +45,7 @@ LOG_STREAMS = (mav.MAVLINK_MSG_ID_ATTITUDE, mav.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW,
 QUIET_STREAMS = (mav.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,)
 
 
-INJECTION_SIM_PARAMS = ("SIM_SRV_STK_EN", "SIM_SRV_STK_DEG", "SIM_MOT_LOSS_F")
+INJECTION_SIM_PARAMS = ("SIM_SRV_STK_EN", "SIM_SRV_STK_DEG", "SIM_MOT_LOSS_F", "SIM_FLT_AT_S")
 
 
 def _die_with_parent() -> None:
@@ -184,7 +185,7 @@ def prepare(client: GcsClient, rate_hz: float = LOG_RATE_HZ) -> None:
 
 
 def fly(client: GcsClient, sc: Scenario, progress=None, wall_timeout_s: float | None = None) -> float:
-    """Arm, follow the set-point schedule, inject faults at their sim times; returns sim speed ×."""
+    """Arm, send the faults ahead for their sim times, follow the set-point schedule; returns sim speed ×."""
     _, reason = client.param_set("SYS_FAILURE_EN", 1)
     if reason:
         raise GcsError(f"SYS_FAILURE_EN refused: {reason}")
@@ -192,7 +193,7 @@ def fly(client: GcsClient, sc: Scenario, progress=None, wall_timeout_s: float | 
     if not armed.accepted:
         raise GcsError(f"arming refused: {armed.describe()}")
     setpoints = sorted(sc.setpoints, key=lambda sp: sp["t_s"])
-    faults = inject.FaultInjector(client, sc.faults)
+    inject.schedule(client, sc.faults)
     start_wall, start_sim = time.monotonic(), client.sim_time_s
     deadline = time.monotonic() + (wall_timeout_s or max(120.0, sc.duration_s * 5))
     next_report = 0.0
@@ -200,7 +201,6 @@ def fly(client: GcsClient, sc: Scenario, progress=None, wall_timeout_s: float | 
         if time.monotonic() > deadline:
             raise GcsError(f"scenario did not reach t={sc.duration_s:g}s (at {client.sim_time_s:.2f}s)")
         client.pump(0.05)
-        faults.inject_due(client.sim_time_s)
         while setpoints and client.sim_time_s >= setpoints[0]["t_s"]:
             for name, value in zip(("SP_ROLL_DEG", "SP_PITCH_DEG", "SP_YAW_DEG"), setpoints.pop(0)["eta_deg"]):
                 client.param_set(name, value)

@@ -62,6 +62,8 @@ def sim_parameters(world: World) -> dict[str, SimParam]:
         "SIM_SRV_STK_DEG": SimParam(0.0 if stuck is None else stuck, -tilt_max, tilt_max, False,
                                     "stuck servo angle, deg"),
         "SIM_MOT_LOSS_F": SimParam(0.5, 0.0, 1.0, False, "remaining thrust fraction of a motor-loss fault"),
+        "SIM_FLT_AT_S": SimParam(0.0, 0.0, 1e6, False,
+                                 "sim time, s, a MAV_CMD_INJECT_FAILURE takes effect at; earlier (0): at once"),
         **{f"SIM_WIND_{axis}": SimParam(wind.mean_ned_m_s[i], -30.0, 30.0, False, f"mean wind, {name}, m/s")
            for i, (axis, name) in enumerate((("N", "towards north"), ("E", "towards east"), ("D", "downwards")))},
         "SIM_WIND_GUST": SimParam(wind.gust_std_m_s, 0.0, 15.0, False, "gust standard deviation per axis, m/s"),
@@ -123,6 +125,7 @@ class SimServer:
         self.reply_time_usec: int | None = None
         self.running = True
         self.steps_without_autopilot = 0
+        self._scheduled: list = []  # (sim time, text): faults sent ahead, announced when they take effect
         self._hot = {HIL_ACTUATOR_CONTROLS.id: (HIL_ACTUATOR_CONTROLS, self._on_actuators)}  # `UdpLink.recv`
 
     # --- messages ------------------------------------------------------------------------
@@ -217,29 +220,32 @@ class SimServer:
                                                        msg.target_component))
 
     def _inject(self, unit: int, ftype: int, instance: int) -> int:
+        """A fault from now, or from SIM_FLT_AT_S when that is later: a GCS sends it ahead, and the sim applies it
+        at its own sim time, however far a fast lockstep runs ahead of the GCS's view of it."""
         w = self.world
-        t = w.t_s
+        t = max(w.t_s, self.params["SIM_FLT_AT_S"].value)
         if ftype == mav.FAILURE_TYPE_OK:
             if unit not in (FAILURE_UNIT_MOTOR, FAILURE_UNIT_SERVO):
                 self._statustext(f"SIM: failure unit {unit} not simulated (servo 102, motor 101)",
                                  mav.MAV_SEVERITY_WARNING)
                 return mav.MAV_RESULT_UNSUPPORTED
             w.faults.clear(t)
-            self._statustext(f"SIM: faults cleared at t={t:.3f}s")
+            self._announce(t, "faults cleared", lambda: f"SIM: faults cleared at t={t:.3f}s")
             return mav.MAV_RESULT_ACCEPTED
         try:
             if unit == FAILURE_UNIT_SERVO and ftype == mav.FAILURE_TYPE_STUCK:
                 angle = self.params["SIM_SRV_STK_DEG"].value if self.params["SIM_SRV_STK_EN"].value else None
-                fault = Fault("servo_stuck", instance, t, angle_deg=angle)
-                w.faults.add(fault)
-                held = math.degrees(w.faults.servo_angle(t, w.servo_rad))
-                self._statustext(f"SIM: servo {instance} stuck at {held:.2f} deg t={t:.3f}s")
+                w.faults.add(Fault("servo_stuck", instance, t, angle_deg=angle))
+                self._announce(t, f"servo {instance} stuck", lambda: (
+                    f"SIM: servo {instance} stuck at {math.degrees(w.faults.servo_angle(t, w.servo_rad)):.2f} deg "
+                    f"t={t:.3f}s"))
                 return mav.MAV_RESULT_ACCEPTED
             if unit == FAILURE_UNIT_MOTOR and ftype in (mav.FAILURE_TYPE_OFF, mav.FAILURE_TYPE_WRONG):
                 factor = 0.0 if ftype == mav.FAILURE_TYPE_OFF else self.params["SIM_MOT_LOSS_F"].value
                 kind = "motor_off" if ftype == mav.FAILURE_TYPE_OFF else "motor_loss"
                 w.faults.add(Fault(kind, instance, t, factor=factor))
-                self._statustext(f"SIM: motor {instance} at {factor:.2f} thrust t={t:.3f}s")
+                self._announce(t, f"motor {instance} at {factor:.2f} thrust",
+                               lambda: f"SIM: motor {instance} at {factor:.2f} thrust t={t:.3f}s")
                 return mav.MAV_RESULT_ACCEPTED
         except ValueError as exc:
             self._statustext(f"SIM: {exc}", mav.MAV_SEVERITY_WARNING)
@@ -248,12 +254,28 @@ class SimServer:
                          "off 1, wrong 4; 0 clears)", mav.MAV_SEVERITY_WARNING)
         return mav.MAV_RESULT_UNSUPPORTED
 
+    def _announce(self, t_s: float, what: str, text) -> None:
+        """`text()` as STATUSTEXT when the fault takes effect (now, or at the step that reaches t_s): the report
+        reads a fault's time and stuck angle from it."""
+        if t_s <= self.world.t_s:
+            self._statustext(text())
+            return
+        self._statustext(f"SIM: {what} from t={t_s:.3f}s (scheduled)")
+        self._scheduled.append((t_s, text))
+        self._scheduled.sort(key=lambda item: item[0])
+
+    def _announce_due(self) -> None:
+        while self._scheduled and self._scheduled[0][0] <= self.world.t_s:
+            self._statustext(self._scheduled.pop(0)[1]())
+
     # --- stepping ------------------------------------------------------------------------
     def _apply_controls_and_step(self) -> None:
         af = self.world.airframe
         c = self.controls
         forces = (c[0] * af.f_max_n, c[1] * af.f_max_n, c[2] * af.f_max_n)
         self.world.step(forces, max(-1.0, min(1.0, c[3])) * math.radians(af.tilt_max_deg))
+        if self._scheduled:
+            self._announce_due()
 
     def _poll(self, timeout_s: float, waiter: SpinWait | None = None) -> None:
         readable = timeout_s > 0 and (waiter or self._plain_wait).wait([self.link.sock], timeout_s)

@@ -32,6 +32,16 @@ def test_inject_is_denied_until_enabled_then_accepted(endpoint):
     assert bad.returncode == 1 and "MAV_RESULT_DENIED: SIM: motor instance must be 1..3, got 5" in bad.stderr, bad.stderr
 
 
+def test_inject_at_a_sim_time_is_accepted_ahead_and_leaves_sim_flt_at_s_at_zero(endpoint):
+    assert gcs(endpoint, "params", "set", "SYS_FAILURE_EN", "1").returncode == 0
+    ahead = gcs(endpoint, "inject", "servo-stuck", "--angle", "-2.5", "--at", "100000")
+    assert ahead.returncode == 0 and "ACCEPTED" in ahead.stdout, ahead.stderr
+    echoed = gcs(endpoint, "params", "get", "SIM_FLT_AT_S")
+    assert echoed.returncode == 0 and echoed.stdout.split()[-1] in ("0", "0.0"), echoed.stdout
+    before = gcs(endpoint, "inject", "clear", "--at", "-1")
+    assert before.returncode == 1 and "SIM_FLT_AT_S: -1 outside 0..1e+06" in before.stderr, before.stderr
+
+
 def test_refusals_are_shown_whole_with_the_vehicles_reason(endpoint):
     assert gcs(endpoint, "params", "set", "SYS_FAILURE_EN", "1").returncode == 0
     angle = gcs(endpoint, "inject", "servo-stuck", "--angle", "999")

@@ -36,7 +36,7 @@ def test_over_udp_it_completes_the_mission_after_the_servo_sticks(sitl_report):
     report, out = sitl_report
     run = report["runs"]["ftc_relaxed"]
     _assert_flew_on(run, 2.0, 1.0)
-    assert run["fault_detected_at_s"] == pytest.approx(24.0, abs=0.05)  # injected over MAVLink at its time
+    assert run["fault_detected_at_s"] == pytest.approx(24.0, abs=1e-9)  # sent over MAVLink ahead, for its time
     text = (out / "report.md").read_text()
     assert "gave up yaw after the fault by design" in text and "horizontal error max" in text
 

@@ -40,7 +40,7 @@ def test_fault_was_injected_over_mavlink_at_its_time(paper_report):
     _, report = paper_report
     for run in report["runs"].values():
         assert run["fault_angle_deg"] == pytest.approx(-2.5)
-        assert 30.0 <= run["fault_detected_at_s"] < 30.5
+        assert run["fault_detected_at_s"] == pytest.approx(30.0, abs=1e-9)  # sent ahead: at its step
 
 
 def test_report_files(paper_report):

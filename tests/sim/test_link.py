@@ -287,3 +287,41 @@ def test_touchdown_and_sim_parameters_reach_the_world_in_process():
     assert world.wind.spec.mean_ned_m_s == (3.0, 0.0, 0.0) and world.battery.drain_factor == 7.0
     assert touchdowns == [pytest.approx(math.sqrt(2 * 9.80665 * 0.5), rel=0.02)]  # drag on: a little slower
     assert texts == [f"SIM: hard landing at {touchdowns[0]:.2f} m/s"]
+
+
+def test_an_injection_sent_ahead_takes_effect_at_sim_flt_at_s():
+    """A GCS lags a fast lockstep by its wall-clock lag × the speed-up: with SIM_FLT_AT_S set, the command is
+    accepted at once and the fault acts from that sim time, to the step; a clear can be sent ahead too."""
+    from autopilot.control import load_profile
+    from sim.link import SimServer
+    from sim.world import World, WorldConfig
+
+    world = World(load_profile("tri1").airframe, WorldConfig(plant="stand"))
+    server = SimServer(world, _Capture(), log=lambda text: None)
+    for name, value in (("SIM_SRV_STK_EN", 1), ("SIM_SRV_STK_DEG", -2.5), ("SIM_FLT_AT_S", 0.1)):
+        assert server.set_param(name, value) is None
+    assert server.set_param("SIM_FLT_AT_S", math.nan) is not None and server.params["SIM_FLT_AT_S"].value == 0.1
+
+    def command(ftype):
+        server.handle(mav.MAVLink_command_long_message(1, 1, mav.MAV_CMD_INJECT_FAILURE, 0,
+                                                       mav.FAILURE_UNIT_SYSTEM_SERVO, ftype, 1, 0, 0, 0, 0))
+        acks = [m for m in server.link.sent if m.get_type() == "COMMAND_ACK"]
+        return acks[-1].result
+
+    assert command(mav.FAILURE_TYPE_STUCK) == mav.MAV_RESULT_ACCEPTED
+    assert server.set_param("SIM_FLT_AT_S", 0.2) is None
+    assert command(mav.FAILURE_TYPE_OK) == mav.MAV_RESULT_ACCEPTED
+    server.controls = [0.3, 0.3, 0.3, 0.5]  # the servo slews towards half its range
+    seen, servo_deg = {}, {}
+    for _ in range(150):
+        server._apply_controls_and_step()
+        t_ms = round(world.t_s * 1000)
+        servo_deg[t_ms] = math.degrees(world.servo_rad)
+        for m in server.link.sent:
+            if m.get_type() == "STATUSTEXT" and m.text not in seen:
+                seen[m.text] = t_ms
+    assert list(seen) == ["SIM: servo 1 stuck from t=0.100s (scheduled)", "SIM: faults cleared from t=0.200s (scheduled)",
+                          "SIM: servo 1 stuck at -2.50 deg t=0.100s", "SIM: faults cleared at t=0.200s"]
+    assert seen["SIM: servo 1 stuck at -2.50 deg t=0.100s"] == 100 and seen["SIM: faults cleared at t=0.200s"] == 200
+    assert servo_deg[98] > 0.0 and all(servo_deg[t] == pytest.approx(-2.5) for t in range(102, 202, 2))
+    assert servo_deg[300] > servo_deg[204] > -2.5  # following its command again after the clear
