@@ -29,7 +29,7 @@ import math
 from pathlib import Path
 
 import numpy as np
-from numba import boolean, float64, int64, njit, types
+from .jit import boolean, float64, int64, njit, types
 
 from .control import model
 from .kernel_cache import cache_dir_of, drop_stale_cache

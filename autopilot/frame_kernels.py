@@ -14,7 +14,7 @@ import re
 from pathlib import Path
 
 import numpy as np
-from numba import njit
+from .jit import njit
 
 from .fastlink import CRC_LEN, HEADER_LEN, MAGIC_V2
 from .kernel_cache import cache_dir_of, drop_stale_cache

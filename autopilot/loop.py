@@ -282,14 +282,16 @@ class Autopilot:
         self.sim.send(mav.MAVLink_heartbeat_message(mav.MAV_TYPE_TRICOPTER, mav.MAV_AUTOPILOT_GENERIC, 0, 0, state, 3))
 
     def fetch_sim_parameters(self, timeout_s: float = 2.0) -> None:
-        """Ask the sim for its SIM_ parameters before serving GCSs, so param_count stays fixed."""
+        """Ask the sim for its SIM_ parameters before serving GCSs, so param_count stays fixed. The sim starts
+        beside us and may not listen yet: ask every 50 ms until it answers at all (a start waits on it), then
+        give its list 0.3 s before asking again."""
         deadline = time.monotonic() + timeout_s
         next_ask = 0.0
         while time.monotonic() < deadline:
             if time.monotonic() >= next_ask:
                 self._hello_sim(mav.MAV_STATE_BOOT)
                 self.sim.send(mav.MAVLink_param_request_list_message(1, SIM_COMPONENT_ID))
-                next_ask = time.monotonic() + 0.3
+                next_ask = time.monotonic() + (0.05 if self._sim_params_total is None else 0.3)
             select.select([self.sim.sock], [], [], 0.05)
             for msg in self.sim.recv():
                 if msg.get_type() == "PARAM_VALUE":

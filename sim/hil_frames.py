@@ -13,7 +13,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from numba import njit
+from autopilot.jit import njit
 
 from autopilot import fastlink, frame_kernels, geo
 from autopilot.fastlink import HIL_SENSOR, HIL_STATE_QUATERNION

@@ -26,7 +26,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import float64, int64, njit, types, void
+from autopilot.jit import float64, int64, njit, types, void
 
 PLANTS = ("ideal", "stand", "free")
 IDEAL, STAND, FREE = 0, 1, 2  # the plant argument: an index into PLANTS

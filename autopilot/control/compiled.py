@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from numba import njit
+from ..jit import njit
 
 from ..kernel_cache import cache_dir_of, drop_stale_cache
 from . import model

@@ -19,7 +19,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+from ..jit import njit
 
 from .allocation import WlsAllocator, wls_allocate
 from .live import LiveArgs

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 
-from numba import njit
+from ..jit import njit
 
 SPIN_NOTCH_MIN_RAD_S = 3.0  # below this the notch is off (a healthy vehicle turning, not spinning)
 NOTCH_Q = 1.0  # quality factor: the notch is as wide as its centre frequency

@@ -21,7 +21,7 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
-from numba import njit
+from ..jit import njit
 
 from ..kernel_cache import cache_dir_of, drop_stale_cache
 from ..kernel_call import DirectCall

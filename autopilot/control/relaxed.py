@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import math
 
-from numba import njit
+from ..jit import njit
 
 from ..kernel_call import DirectCall
 from .allocation import wls_allocate

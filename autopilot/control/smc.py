@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import math
 
-from numba import njit
+from ..jit import njit
 
 from ..kernel_call import DirectCall
 from .allocation import smc_allocate

@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from numba import njit
+from ..jit import njit
 
 from ..kernel_call import DirectCall
 from .model import Vec3
