@@ -112,13 +112,16 @@ class Session:
         """The first MAVProxy output line from index `start` matching the regex (its prompt may prefix it)."""
         return next((line for line in self.mp.lines[start:] if re.search(pattern, line)), None)
 
-    def command(self, line: str, answer: str, timeout_s: float = 10.0) -> str:
-        """Type a command, wait for MAVProxy to print the answer (regex); the matching line."""
+    def command(self, line: str, answer: str, timeout_s: float = 10.0, tries: int = 1) -> str:
+        """Type a command, wait for MAVProxy to print the answer (regex); the matching line. `tries` > 1 types an
+        idempotent command again after timeout_s / tries without its answer, as a user would when an answer
+        was lost (MAVProxy's socket overflows while it is flooded)."""
         mark = len(self.mp.lines)
-        self.mp.send(line)
-        assert self.until(lambda: self.said(answer, mark), timeout_s), \
-            f"no '{answer}' within {timeout_s:g} s after '{line}'\n{self.transcript()}"
-        return self.said(answer, mark)
+        for _ in range(tries):
+            self.mp.send(line)
+            if self.until(lambda: self.said(answer, mark), timeout_s / tries):
+                return self.said(answer, mark)
+        raise AssertionError(f"no '{answer}' within {timeout_s:g} s after '{line}' ({tries}x)\n{self.transcript()}")
 
     def transcript(self, n: int = 60) -> str:
         return ("MAVProxy:\n" + "\n".join(self.mp.lines[-n:]) + "\nvehicle STATUSTEXT: "
@@ -147,12 +150,13 @@ def test_mavproxy_loads_a_waypoint_file_and_flies_it(tmp_path):
                 assert s.until(lambda: s.said(r"Received \d+ parameters"), 30.0), s.transcript()
                 # A link's defaults stream ~480 messages per second of sim time: at the lockstep's 10-15x more
                 # than MAVProxy parses, so on a loaded machine its socket overflows and STATUSTEXTs are lost.
-                # As a user would, MAVProxy asks for the 50 Hz streams at 10 Hz on its own link.
+                # As a user would, MAVProxy asks for the 50 Hz streams at 10 Hz on its own link (again, while
+                # still flooded, when an answer was lost).
                 for msg_id in (mav.MAVLINK_MSG_ID_ATTITUDE, mav.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
                                mav.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW, mav.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT,
                                mav.MAVLINK_MSG_ID_DEBUG_VECT):
                     s.command(f"long SET_MESSAGE_INTERVAL {msg_id} 100000",
-                              r"COMMAND_ACK: SET_MESSAGE_INTERVAL: ACCEPTED")
+                              r"COMMAND_ACK: SET_MESSAGE_INTERVAL: ACCEPTED", timeout_s=20.0, tries=4)
 
                 # upload: MAVProxy's own words, then read back
                 s.command("wp load mission.txt", r"Sent all 3 waypoints")
