@@ -129,22 +129,22 @@ class Sitl:
         if self.client.param_get("SYS_FAILURE_EN") != 1:
             self.set_param("SYS_FAILURE_EN", 1)
 
-    def inject_servo_stuck(self, angle_deg: float | None = None, instance: int = 1) -> None:
+    def _inject(self, what: str, send, at_s: float | None) -> None:
+        """`send()`'s injection now, or from sim time `at_s` (SIM_FLT_AT_S): to the step, however far the
+        lockstep has run ahead of this client's view of its clock."""
         self._failure_injection()
-        result = inject.servo_stuck(self.client, instance, angle_deg)
+        result = send() if at_s is None else inject.at(self.client, at_s, send)
         if result != mav.MAV_RESULT_ACCEPTED:
-            raise GcsError(f"servo-stuck injection refused: MAV_RESULT {result}")
+            raise GcsError(f"{what} refused: MAV_RESULT {result}")
 
-    def inject_motor_loss(self, instance: int, factor: float = 0.0) -> None:
-        self._failure_injection()
-        result = inject.motor_loss(self.client, instance, factor)
-        if result != mav.MAV_RESULT_ACCEPTED:
-            raise GcsError(f"motor-loss injection refused: MAV_RESULT {result}")
+    def inject_servo_stuck(self, angle_deg: float | None = None, instance: int = 1, at_s: float | None = None) -> None:
+        self._inject("servo-stuck injection", lambda: inject.servo_stuck(self.client, instance, angle_deg), at_s)
 
-    def clear_faults(self) -> None:
-        self._failure_injection()
-        if inject.clear(self.client) != mav.MAV_RESULT_ACCEPTED:
-            raise GcsError("clearing faults refused")
+    def inject_motor_loss(self, instance: int, factor: float = 0.0, at_s: float | None = None) -> None:
+        self._inject("motor-loss injection", lambda: inject.motor_loss(self.client, instance, factor), at_s)
+
+    def clear_faults(self, at_s: float | None = None) -> None:
+        self._inject("clearing faults", lambda: inject.clear(self.client), at_s)
 
     def set_attitude_target(self, roll_deg: float = 0.0, pitch_deg: float = 0.0, yaw_deg: float = 0.0) -> None:
         """Attitude set-point via the SP_* parameters (the same registry SET_ATTITUDE_TARGET writes)."""

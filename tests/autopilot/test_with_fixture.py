@@ -52,6 +52,22 @@ def test_cleared_fault_gives_the_servo_back(tri_sitl_factory):
     assert actual == pytest.approx(command, abs=1.0) and actual != pytest.approx(-2.5, abs=1e-3)
 
 
+def test_a_fault_injected_for_a_sim_time_acts_from_that_time(tri_sitl_factory):
+    """Sent ahead, the injection does not depend on how far the lockstep ran past this client's clock."""
+    sitl = tri_sitl_factory(scenario=None, plant="stand", airframe="tri1", controller="ftc_wls", estimator="truth")
+    sitl.arm()
+    at_s = float(round(sitl.sim_time_s)) + 5.0  # whole seconds: exact as the parameter's float32
+    sitl.inject_servo_stuck(angle_deg=-2.5, at_s=at_s)
+    assert sitl.get_param("SIM_FLT_AT_S") == 0.0  # the next injection acts at once again
+    assert sitl.sim_time_s < at_s
+    sitl.run_for(at_s + 0.5 - sitl.sim_time_s)
+    texts = sitl.client.statustexts
+    assert f"SIM: servo 1 stuck from t={at_s:.3f}s (scheduled)" in texts, texts
+    assert f"SIM: servo 1 stuck at -2.50 deg t={at_s:.3f}s" in texts, texts
+    stuck = sitl.client.wait_type("NAMED_VALUE_FLOAT", 2, lambda m: m.name == "sim_tilt").value
+    assert stuck == pytest.approx(-2.5, abs=1e-4)
+
+
 def test_motor_loss_is_seen_by_the_plant_only(tri_sitl_factory):
     """Motor 2 at 95 %: the FTC is not told and its robust term absorbs the roll torque.
 
