@@ -70,6 +70,8 @@ def sim_parameters(world: World) -> dict[str, SimParam]:
         "SIM_BAT_DRAIN": SimParam(1.0, 0.0, 1000.0, False, "battery drain time factor (1 = real time)"),
         "SIM_GYR_RANGE": SimParam(world.imu.noise.gyro_range_deg_s, 125.0, 4000.0, False,
                                   "gyro full scale, deg/s: readings saturate beyond it"),
+        "SIM_SPEEDUP": SimParam(0.0, 0.0, 1000.0, False,
+                                "lockstep: at most this many times real time (0: as fast as the autopilot answers)"),
     }
 
 
@@ -126,6 +128,7 @@ class SimServer:
         self.running = True
         self.steps_without_autopilot = 0
         self._scheduled: list = []  # (sim time, text): faults sent ahead, announced when they take effect
+        self._pace_from = None  # SIM_SPEEDUP: (wall s, sim s) the lockstep's pace is counted from
         self._hot = {HIL_ACTUATOR_CONTROLS.id: (HIL_ACTUATOR_CONTROLS, self._on_actuators)}  # `UdpLink.recv`
 
     # --- messages ------------------------------------------------------------------------
@@ -200,6 +203,7 @@ class SimServer:
         if reason is None:
             self.params[name].value = float(value)
             _apply_sim_parameters(self.world, self.params)
+            self._pace_from = None  # a new SIM_SPEEDUP counts from now
         return reason
 
     def _param_set(self, msg) -> None:
@@ -305,6 +309,23 @@ class SimServer:
                 break
             self._apply_controls_and_step()
             steps += 1
+            if self.params["SIM_SPEEDUP"].value > 0.0:
+                self._pace(self.params["SIM_SPEEDUP"].value)
+
+    def _pace(self, speedup: float) -> None:
+        """Hold the lockstep to `speedup` × real time (ArduPilot's SIM_SPEEDUP), for a GCS that cannot follow
+        it faster; commands and parameters are served while it waits. Behind by more than 0.1 s (a slow
+        autopilot), it counts from now instead of catching up in a burst."""
+        now, t = time.monotonic(), self.world.t_s
+        if self._pace_from is None:
+            self._pace_from = (now, t)
+            return
+        due = self._pace_from[0] + (t - self._pace_from[1]) / speedup
+        if now - due > 0.1:
+            self._pace_from = (now, t)
+        while self.running and due - now > 0.0:
+            self._poll(due - now)
+            now = time.monotonic()
 
     def run_realtime(self, max_steps: int | None = None) -> None:
         """Paced to the wall clock; the latest actuator command is held between steps."""

@@ -42,6 +42,14 @@ def test_inject_at_a_sim_time_is_accepted_ahead_and_leaves_sim_flt_at_s_at_zero(
     assert before.returncode == 1 and "SIM_FLT_AT_S: -1 outside 0..1e+06" in before.stderr, before.stderr
 
 
+def test_sim_speedup_is_set_through_the_autopilot(endpoint):
+    """The lockstep's pace cap is one of the sim's parameters, relayed like the others (pacing: tests/sim)."""
+    assert gcs(endpoint, "params", "set", "SIM_SPEEDUP", "2").returncode == 0
+    assert gcs(endpoint, "params", "get", "SIM_SPEEDUP").stdout.split()[-1] in ("2", "2.0")
+    refused = gcs(endpoint, "params", "set", "SIM_SPEEDUP", "-1")
+    assert refused.returncode == 1 and "outside 0..1000" in refused.stderr, refused.stderr
+
+
 def test_refusals_are_shown_whole_with_the_vehicles_reason(endpoint):
     assert gcs(endpoint, "params", "set", "SYS_FAILURE_EN", "1").returncode == 0
     angle = gcs(endpoint, "inject", "servo-stuck", "--angle", "999")

@@ -249,6 +249,30 @@ def test_wind_and_battery_drain_parameters_are_settable(spawn, fake_autopilot):
     assert echo.param_value == 1.5  # a negative std is refused
 
 
+def test_sim_speedup_holds_the_lockstep_to_its_pace_and_changes_live(spawn, fake_autopilot):
+    """SIM_SPEEDUP caps the lockstep (for a GCS that cannot follow 15x). The checks are lower bounds on wall
+    time, which a busy machine only makes larger; the second one fails if the live change did not apply."""
+    port = free_udp_port()
+    spawn("tri-sim", "--bind", f"127.0.0.1:{port}", "--quiet", "--param", "SIM_SPEEDUP=8")
+
+    def wall_s_for(steps):
+        started = time.monotonic()
+        states = _fly(link, steps)
+        return time.monotonic() - started, (states[-1][0] - states[0][0]) * 1e-6
+
+    link = fake_autopilot(port)
+    _fly(link, 10)
+    wall, sim = wall_s_for(500)
+    assert wall >= 0.95 * sim / 8.0
+    link.send(mav.MAVLink_param_set_message(1, 160, b"SIM_SPEEDUP", 1.0, mav.MAV_PARAM_TYPE_REAL32))
+    _fly(link, 10)  # the sim takes the PARAM_SET while it waits for an answer
+    link.send(mav.MAVLink_param_request_read_message(1, 160, b"SIM_SPEEDUP", -1))
+    echoed = recv_until(link, lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "SIM_SPEEDUP", 5.0)
+    assert echoed is not None and echoed.param_value == 1.0
+    wall, sim = wall_s_for(250)
+    assert wall >= 0.95 * sim  # at 8x this half second of sim time would have taken 62 ms
+
+
 class _Capture:
     """A link that keeps what the server sends (in-process, no socket)."""
 
