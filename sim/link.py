@@ -127,7 +127,7 @@ class SimServer:
         self.reply_time_usec: int | None = None
         self.running = True
         self.steps_without_autopilot = 0
-        self._scheduled: list = []  # (sim time, text): faults sent ahead, announced when they take effect
+        self._scheduled: list = []  # (sim time, what, fault, text): faults sent ahead, said when they act
         self._pace_from = None  # SIM_SPEEDUP: (wall s, sim s) the lockstep's pace is counted from
         self._hot = {HIL_ACTUATOR_CONTROLS.id: (HIL_ACTUATOR_CONTROLS, self._on_actuators)}  # `UdpLink.recv`
 
@@ -234,21 +234,23 @@ class SimServer:
                                  mav.MAV_SEVERITY_WARNING)
                 return mav.MAV_RESULT_UNSUPPORTED
             w.faults.clear(t)
-            self._announce(t, "faults cleared", lambda: f"SIM: faults cleared at t={t:.3f}s")
+            self._announce(t, "faults cleared", None, lambda: f"SIM: faults cleared at t={t:.3f}s")
             return mav.MAV_RESULT_ACCEPTED
         try:
             if unit == FAILURE_UNIT_SERVO and ftype == mav.FAILURE_TYPE_STUCK:
                 angle = self.params["SIM_SRV_STK_DEG"].value if self.params["SIM_SRV_STK_EN"].value else None
-                w.faults.add(Fault("servo_stuck", instance, t, angle_deg=angle))
-                self._announce(t, f"servo {instance} stuck", lambda: (
+                fault = Fault("servo_stuck", instance, t, angle_deg=angle)
+                w.faults.add(fault)
+                self._announce(t, f"servo {instance} stuck", fault, lambda: (
                     f"SIM: servo {instance} stuck at {math.degrees(w.faults.servo_angle(t, w.servo_rad)):.2f} deg "
                     f"t={t:.3f}s"))
                 return mav.MAV_RESULT_ACCEPTED
             if unit == FAILURE_UNIT_MOTOR and ftype in (mav.FAILURE_TYPE_OFF, mav.FAILURE_TYPE_WRONG):
                 factor = 0.0 if ftype == mav.FAILURE_TYPE_OFF else self.params["SIM_MOT_LOSS_F"].value
                 kind = "motor_off" if ftype == mav.FAILURE_TYPE_OFF else "motor_loss"
-                w.faults.add(Fault(kind, instance, t, factor=factor))
-                self._announce(t, f"motor {instance} at {factor:.2f} thrust",
+                fault = Fault(kind, instance, t, factor=factor)
+                w.faults.add(fault)
+                self._announce(t, f"motor {instance} at {factor:.2f} thrust", fault,
                                lambda: f"SIM: motor {instance} at {factor:.2f} thrust t={t:.3f}s")
                 return mav.MAV_RESULT_ACCEPTED
         except ValueError as exc:
@@ -258,19 +260,23 @@ class SimServer:
                          "off 1, wrong 4; 0 clears)", mav.MAV_SEVERITY_WARNING)
         return mav.MAV_RESULT_UNSUPPORTED
 
-    def _announce(self, t_s: float, what: str, text) -> None:
-        """`text()` as STATUSTEXT when the fault takes effect (now, or at the step that reaches t_s): the report
-        reads a fault's time and stuck angle from it."""
+    def _announce(self, t_s: float, what: str, fault: Fault | None, text) -> None:
+        """`text()` as STATUSTEXT when `fault` takes effect (now, or at the step that reaches t_s): the report
+        reads a fault's time and stuck angle from it. A scheduled fault cleared before its time says so."""
         if t_s <= self.world.t_s:
             self._statustext(text())
             return
         self._statustext(f"SIM: {what} from t={t_s:.3f}s (scheduled)")
-        self._scheduled.append((t_s, text))
+        self._scheduled.append((t_s, what, fault, text))
         self._scheduled.sort(key=lambda item: item[0])
 
     def _announce_due(self) -> None:
         while self._scheduled and self._scheduled[0][0] <= self.world.t_s:
-            self._statustext(self._scheduled.pop(0)[1]())
+            t_s, what, fault, text = self._scheduled.pop(0)
+            if fault is None or fault.active(t_s):
+                self._statustext(text())
+            else:
+                self._statustext(f"SIM: {what} from t={t_s:.3f}s: cleared before")
 
     # --- stepping ------------------------------------------------------------------------
     def _apply_controls_and_step(self) -> None:

@@ -349,3 +349,30 @@ def test_an_injection_sent_ahead_takes_effect_at_sim_flt_at_s():
     assert seen["SIM: servo 1 stuck at -2.50 deg t=0.100s"] == 100 and seen["SIM: faults cleared at t=0.200s"] == 200
     assert servo_deg[98] > 0.0 and all(servo_deg[t] == pytest.approx(-2.5) for t in range(102, 202, 2))
     assert servo_deg[300] > servo_deg[204] > -2.5  # following its command again after the clear
+
+
+def test_a_fault_sent_ahead_and_cleared_before_its_time_never_acts():
+    from autopilot.control import load_profile
+    from sim.link import SimServer
+    from sim.world import World, WorldConfig
+
+    world = World(load_profile("tri1").airframe, WorldConfig(plant="stand"))
+    server = SimServer(world, _Capture(), log=lambda text: None)
+    for name, value in (("SIM_SRV_STK_EN", 1), ("SIM_SRV_STK_DEG", -2.5), ("SIM_FLT_AT_S", 0.1)):
+        assert server.set_param(name, value) is None
+    server.handle(mav.MAVLink_command_long_message(1, 1, mav.MAV_CMD_INJECT_FAILURE, 0, mav.FAILURE_UNIT_SYSTEM_SERVO,
+                                                   mav.FAILURE_TYPE_STUCK, 1, 0, 0, 0, 0))
+    assert server.set_param("SIM_FLT_AT_S", 0.0) is None
+    server.controls = [0.3, 0.3, 0.3, 0.5]
+    for _ in range(25):
+        server._apply_controls_and_step()
+    server.handle(mav.MAVLink_command_long_message(1, 1, mav.MAV_CMD_INJECT_FAILURE, 0, mav.FAILURE_UNIT_SYSTEM_SERVO,
+                                                   mav.FAILURE_TYPE_OK, 0, 0, 0, 0, 0))
+    servo_deg = []
+    for _ in range(75):
+        server._apply_controls_and_step()
+        servo_deg.append(math.degrees(world.servo_rad))
+    texts = [m.text for m in server.link.sent if m.get_type() == "STATUSTEXT"]
+    assert texts == ["SIM: servo 1 stuck from t=0.100s (scheduled)", "SIM: faults cleared at t=0.050s",
+                     "SIM: servo 1 stuck from t=0.100s: cleared before"]
+    assert all(d == pytest.approx(15.0) for d in servo_deg[25:])  # at its command, half its range, not -2.5
