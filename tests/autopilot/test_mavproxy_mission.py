@@ -134,8 +134,11 @@ def _main_sub(custom_mode: int | None) -> tuple[int, int] | None:
 
 def test_mavproxy_loads_a_waypoint_file_and_flies_it(tmp_path):
     watch_port = free_udp_port()
+    # A link's defaults stream ~480 messages per second of sim time: at the lockstep's 10-20x more than MAVProxy
+    # parses, so on a loaded machine its socket overflows and STATUSTEXTs are lost (a CI run lost "mission
+    # finished"). As a user would, the lockstep is held to a pace MAVProxy follows (SIM_SPEEDUP) ...
     with SitlProcesses(airframe="tri1", plant="free", controller="ftc_wls", estimator="mahony", log_dir=tmp_path,
-                       extra_gcs=[f"udpout:127.0.0.1:{watch_port}"]) as sitl:
+                       extra_gcs=[f"udpout:127.0.0.1:{watch_port}"], params={"SIM_SPEEDUP": 4}) as sitl:
         watcher = GcsClient(f"udpin:127.0.0.1:{watch_port}")
         try:
             sitl.wait_ready(watcher)
@@ -148,10 +151,8 @@ def test_mavproxy_loads_a_waypoint_file_and_flies_it(tmp_path):
             try:
                 s = Session(mp, watcher)
                 assert s.until(lambda: s.said(r"Received \d+ parameters"), 30.0), s.transcript()
-                # A link's defaults stream ~480 messages per second of sim time: at the lockstep's 10-15x more
-                # than MAVProxy parses, so on a loaded machine its socket overflows and STATUSTEXTs are lost.
-                # As a user would, MAVProxy asks for the 50 Hz streams at 10 Hz on its own link (again, while
-                # still flooded, when an answer was lost).
+                # ... and MAVProxy asks for the 50 Hz streams at 10 Hz on its own link (again when an answer was
+                # lost).
                 for msg_id in (mav.MAVLINK_MSG_ID_ATTITUDE, mav.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
                                mav.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW, mav.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT,
                                mav.MAVLINK_MSG_ID_DEBUG_VECT):
