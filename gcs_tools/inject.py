@@ -17,22 +17,14 @@ def _set(client: GcsClient, name: str, value: float) -> None:
         raise GcsError(f"{name}={value:g} refused: {reason}")
 
 
-def configure_servo_stuck(client: GcsClient, angle_deg: float | None) -> None:
-    """Where a stuck servo will hold: `angle_deg`, or None for wherever it is at that instant."""
+def servo_stuck(client: GcsClient, instance: int = 1, angle_deg: float | None = None) -> CommandResult:
+    """The servo stuck at `angle_deg` (SIM_SRV_STK_*), or None for wherever it is at that instant."""
     if angle_deg is None:
         _set(client, "SIM_SRV_STK_EN", 0)
     else:
         _set(client, "SIM_SRV_STK_DEG", angle_deg)
         _set(client, "SIM_SRV_STK_EN", 1)
-
-
-def send_servo_stuck(client: GcsClient, instance: int = 1) -> CommandResult:
     return client.command(mav.MAV_CMD_INJECT_FAILURE, (SERVO, mav.FAILURE_TYPE_STUCK, instance))
-
-
-def servo_stuck(client: GcsClient, instance: int = 1, angle_deg: float | None = None) -> CommandResult:
-    configure_servo_stuck(client, angle_deg)
-    return send_servo_stuck(client, instance)
 
 
 def motor_loss(client: GcsClient, instance: int, factor: float) -> CommandResult:

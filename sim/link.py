@@ -315,8 +315,9 @@ class SimServer:
                 break
             self._apply_controls_and_step()
             steps += 1
-            if self.params["SIM_SPEEDUP"].value > 0.0:
-                self._pace(self.params["SIM_SPEEDUP"].value)
+            speedup = self.params["SIM_SPEEDUP"].value
+            if speedup > 0.0:
+                self._pace(speedup)
 
     def _pace(self, speedup: float) -> None:
         """Hold the lockstep to `speedup` × real time (ArduPilot's SIM_SPEEDUP), for a GCS that cannot follow

@@ -313,9 +313,8 @@ def test_touchdown_and_sim_parameters_reach_the_world_in_process():
     assert texts == [f"SIM: hard landing at {touchdowns[0]:.2f} m/s"]
 
 
-def test_an_injection_sent_ahead_takes_effect_at_sim_flt_at_s():
-    """A GCS lags a fast lockstep by its wall-clock lag × the speed-up: with SIM_FLT_AT_S set, the command is
-    accepted at once and the fault acts from that sim time, to the step; a clear can be sent ahead too."""
+def _server_with_a_servo_fault_at_0_1_s():
+    """A stand world's SimServer (in-process) whose next servo fault holds -2.5 deg from t = 0.1 s."""
     from autopilot.control import load_profile
     from sim.link import SimServer
     from sim.world import World, WorldConfig
@@ -324,17 +323,24 @@ def test_an_injection_sent_ahead_takes_effect_at_sim_flt_at_s():
     server = SimServer(world, _Capture(), log=lambda text: None)
     for name, value in (("SIM_SRV_STK_EN", 1), ("SIM_SRV_STK_DEG", -2.5), ("SIM_FLT_AT_S", 0.1)):
         assert server.set_param(name, value) is None
+    return world, server
+
+
+def _servo_command(server, ftype: int) -> int:
+    """MAV_CMD_INJECT_FAILURE for servo 1 (stuck, or 0: clear) handled by `server`; its COMMAND_ACK's result."""
+    server.handle(mav.MAVLink_command_long_message(1, 1, mav.MAV_CMD_INJECT_FAILURE, 0, mav.FAILURE_UNIT_SYSTEM_SERVO,
+                                                   ftype, 1, 0, 0, 0, 0))
+    return [m for m in server.link.sent if m.get_type() == "COMMAND_ACK"][-1].result
+
+
+def test_an_injection_sent_ahead_takes_effect_at_sim_flt_at_s():
+    """A GCS lags a fast lockstep by its wall-clock lag × the speed-up: with SIM_FLT_AT_S set, the command is
+    accepted at once and the fault acts from that sim time, to the step; a clear can be sent ahead too."""
+    world, server = _server_with_a_servo_fault_at_0_1_s()
     assert server.set_param("SIM_FLT_AT_S", math.nan) is not None and server.params["SIM_FLT_AT_S"].value == 0.1
-
-    def command(ftype):
-        server.handle(mav.MAVLink_command_long_message(1, 1, mav.MAV_CMD_INJECT_FAILURE, 0,
-                                                       mav.FAILURE_UNIT_SYSTEM_SERVO, ftype, 1, 0, 0, 0, 0))
-        acks = [m for m in server.link.sent if m.get_type() == "COMMAND_ACK"]
-        return acks[-1].result
-
-    assert command(mav.FAILURE_TYPE_STUCK) == mav.MAV_RESULT_ACCEPTED
+    assert _servo_command(server, mav.FAILURE_TYPE_STUCK) == mav.MAV_RESULT_ACCEPTED
     assert server.set_param("SIM_FLT_AT_S", 0.2) is None
-    assert command(mav.FAILURE_TYPE_OK) == mav.MAV_RESULT_ACCEPTED
+    assert _servo_command(server, mav.FAILURE_TYPE_OK) == mav.MAV_RESULT_ACCEPTED
     server.controls = [0.3, 0.3, 0.3, 0.5]  # the servo slews towards half its range
     seen, servo_deg = {}, {}
     for _ in range(150):
@@ -352,22 +358,13 @@ def test_an_injection_sent_ahead_takes_effect_at_sim_flt_at_s():
 
 
 def test_a_fault_sent_ahead_and_cleared_before_its_time_never_acts():
-    from autopilot.control import load_profile
-    from sim.link import SimServer
-    from sim.world import World, WorldConfig
-
-    world = World(load_profile("tri1").airframe, WorldConfig(plant="stand"))
-    server = SimServer(world, _Capture(), log=lambda text: None)
-    for name, value in (("SIM_SRV_STK_EN", 1), ("SIM_SRV_STK_DEG", -2.5), ("SIM_FLT_AT_S", 0.1)):
-        assert server.set_param(name, value) is None
-    server.handle(mav.MAVLink_command_long_message(1, 1, mav.MAV_CMD_INJECT_FAILURE, 0, mav.FAILURE_UNIT_SYSTEM_SERVO,
-                                                   mav.FAILURE_TYPE_STUCK, 1, 0, 0, 0, 0))
+    world, server = _server_with_a_servo_fault_at_0_1_s()
+    assert _servo_command(server, mav.FAILURE_TYPE_STUCK) == mav.MAV_RESULT_ACCEPTED
     assert server.set_param("SIM_FLT_AT_S", 0.0) is None
     server.controls = [0.3, 0.3, 0.3, 0.5]
     for _ in range(25):
         server._apply_controls_and_step()
-    server.handle(mav.MAVLink_command_long_message(1, 1, mav.MAV_CMD_INJECT_FAILURE, 0, mav.FAILURE_UNIT_SYSTEM_SERVO,
-                                                   mav.FAILURE_TYPE_OK, 0, 0, 0, 0, 0))
+    assert _servo_command(server, mav.FAILURE_TYPE_OK) == mav.MAV_RESULT_ACCEPTED
     servo_deg = []
     for _ in range(75):
         server._apply_controls_and_step()
