@@ -55,6 +55,15 @@ class MahonyEstimator:
         return self._q
 
     @property
+    def state_array(self) -> np.ndarray:
+        """The filter's state and gains as `mahony_update` takes them: the lockstep's compiled answer
+        (`answer_kernels`) updates it in place, then hands the quaternion back to `updated`."""
+        return self._state
+
+    def updated(self, q: tuple[float, float, float, float] | None) -> None:
+        self._q = q
+
+    @property
     def bias(self) -> tuple[float, float, float]:
         """The gyro bias correction, rad/s (added to the gyro)."""
         return tuple(self._state[_k.M_BIAS:_k.M_BIAS + 3].tolist())

@@ -20,6 +20,8 @@ import math
 from dataclasses import dataclass, field
 
 from .control import AttitudeSetpoint, CONTROLLERS, make_controller, warm_up
+from .answer_kernels import A_ACCEL, A_BARO_ALT, A_ETA, A_GYRO, A_HAS_Q, A_MAG, A_OMEGA, A_Q, A_TIME_USEC, ANSWERS
+from .answer_kernels import warm_up as warm_up_answers
 from .control.output import ControlOutput
 from .control.position import PositionController, PositionGains, PositionSetpoint
 from .control.profiles import Profile
@@ -40,6 +42,7 @@ ATTITUDE_MODES = (FlightMode.STABILIZED, FlightMode.MANUAL)
 NAN3 = (math.nan, math.nan, math.nan)
 ATTITUDE_SETTLE_S = 3.0  # the attitude filter's alignment (1 s) and gyro-bias settling before arming is allowed
 FLIGHT_ACCEL_WEIGHT = 0.1  # in position flight the accelerometer's 'up' is trusted less (PX4: ATT_W_ACC 0.2)
+NO_ACCEL, NO_QUATERNION = (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0)  # the answer kernel's unused estimator inputs
 GPS_ACCEL_TAU_S = 0.3  # low-pass of the GPS-velocity derivative that compensates the attitude filter
 
 
@@ -80,6 +83,7 @@ class FlightStack:
                  position_gains: PositionGains | None = None, limits: TrajectoryLimits | None = None,
                  estimator_params: PositionEstimatorParams | None = None):
         warm_up()  # every controller's kernels ready before the first step (a parameter may switch them)
+        warm_up_answers()
         self.profile = profile
         self.settings = settings
         self.flight_params = flight_params or FlightParams()
@@ -201,6 +205,40 @@ class FlightStack:
             self._restart_loops()
         sp = self._attitude_setpoint()
         self.output = self.controller.step(self.eta, self.omega, sp, dt_s)
+        return self.output
+
+    def answer_inputs(self) -> tuple | None:
+        """What the lockstep's compiled answer (`answer_kernels`) needs to run this step as `step` would:
+        (the law's answer kernel, the estimator's part of its arguments, the law's); None when the step must
+        take `step` (no sample yet, disarmed or just armed, a controller switch pending, no truth yet)."""
+        if self._reading is None or not self.armed or not self._was_armed:
+            return None
+        if self._controller_index != self.settings.controller:
+            return None
+        kernel = ANSWERS.get(self.controller.name)
+        if kernel is None:
+            return None
+        if self.settings.estimator == 0:
+            if self.truth.q is None:
+                return None
+            estimate = (True, self.truth.q, self.truth.omega, self.mahony.state_array, NO_ACCEL, 1.0)
+        else:
+            weight = FLIGHT_ACCEL_WEIGHT if self.mode not in ATTITUDE_MODES else 1.0
+            estimate = (False, NO_QUATERNION, NO_ACCEL, self.mahony.state_array, self.gps_accel_ned, weight)
+        return kernel, estimate, self.controller.answer_args(self._attitude_setpoint())
+
+    def take_answer(self, sample: list, result: tuple) -> ControlOutput:
+        """The compiled answer's step (`answer_inputs`): its sample and estimate (`answer_kernels.A_*`) and the
+        law's result, kept as `on_sensors` and `step` keep theirs."""
+        self.time_s = sample[A_TIME_USEC] * 1e-6
+        self._reading = (tuple(sample[A_GYRO:A_GYRO + 3]), tuple(sample[A_ACCEL:A_ACCEL + 3]),
+                         tuple(sample[A_MAG:A_MAG + 3]))
+        self._baro_alt_m = sample[A_BARO_ALT]
+        self._steps += 1
+        self.eta, self.omega = tuple(sample[A_ETA:A_ETA + 3]), tuple(sample[A_OMEGA:A_OMEGA + 3])
+        if self.settings.estimator != 0:
+            self.mahony.updated(tuple(sample[A_Q:A_Q + 4]) if sample[A_HAS_Q] else None)
+        self.output = self.controller.take(result)
         return self.output
 
     def step_outer(self, dt_s: float) -> None:

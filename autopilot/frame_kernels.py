@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 from .jit import njit
 
+from . import fastlink
 from .fastlink import CRC_LEN, HEADER_LEN, MAGIC_V2
 from .kernel_cache import cache_dir_of, drop_stale_cache
 
@@ -44,6 +45,11 @@ def struct_codes(layout) -> np.ndarray:
             raise ValueError(f"{layout.cls.__name__}: field type {char!r} has no compiled writer")
         codes += [_CODES[char]] * int(count or 1)
     return np.array(codes, dtype=np.int64)
+
+
+# the 2 ms step's messages: the sim's datagram (`sim.hil_frames`), the autopilot's answer (`answer_kernels`)
+SENSOR_CODES, STATE_CODES, ACTUATOR_CODES = (struct_codes(layout) for layout in (
+    fastlink.HIL_SENSOR, fastlink.HIL_STATE_QUATERNION, fastlink.HIL_ACTUATOR_CONTROLS))
 
 
 @njit(cache=True)
@@ -98,4 +104,47 @@ def put_frame(out, at, values, codes, msg_id, crc_extra, seq, sysid, compid):
     crc = _crc(crc, crc_extra)
     out[end] = crc & 0xFF
     out[end + 1] = crc >> 8
+    return end + CRC_LEN
+
+
+@njit(cache=True)
+def read_frame(data, at, size, values, codes, msg_id, crc_extra):
+    """The fields of the frame at data[at:size] into `values` (float64, wire order), when it is an unsigned
+    MAVLink 2 frame of `msg_id` whose length fits and whose checksum holds (MAVLink 2's truncated trailing
+    zeros restored); returns where it ends, or -1 for anything else (the caller's general parser takes it)."""
+    if size - at < HEADER_LEN + CRC_LEN or data[at] != MAGIC_V2 or data[at + 2] != 0:
+        return -1
+    length = np.int64(data[at + 1])
+    end = at + HEADER_LEN + length
+    if end + CRC_LEN > size:
+        return -1
+    if np.int64(data[at + 7]) | np.int64(data[at + 8]) << 8 | np.int64(data[at + 9]) << 16 != msg_id:
+        return -1
+    crc = 0xFFFF
+    for k in range(at + 1, end):
+        crc = _crc(crc, np.int64(data[k]))
+    crc = _crc(crc, crc_extra)
+    if crc != np.int64(data[end]) | np.int64(data[end + 1]) << 8:
+        return -1
+    f4 = np.empty(1, np.float32)
+    u4 = f4.view(np.uint32)
+    p = at + HEADER_LEN
+    for i in range(codes.shape[0]):
+        code = codes[i]
+        size_i = _SIZES[code]
+        bits = np.uint64(0)
+        for b in range(size_i):
+            if p + b < end:  # past the payload's end: a truncated zero
+                bits |= np.uint64(data[p + b]) << np.uint64(8 * b)
+        if code == _FLOAT:
+            u4[0] = np.uint32(bits)
+            values[i] = f4[0]
+        elif code == _DOUBLE:
+            values[i] = np.array([bits], np.uint64).view(np.float64)[0]
+        elif code == 1 or code == 5 or code == 7 or code == 9:  # signed: sign-extend from its size
+            shift = np.uint64(64 - 8 * size_i)
+            values[i] = np.int64(bits << shift) >> np.int64(shift)
+        else:
+            values[i] = bits
+        p += size_i
     return end + CRC_LEN

@@ -12,12 +12,16 @@ import os
 import select
 import time
 
+import numpy as np
+
+from .answer_kernels import A_DT, A_SIZE, A_TIME_USEC, ANSWER_BYTES, BARO_ALT_FRESH, LOCKSTEP_FLAG, message_ids
 from .control import CONTROLLERS, AttitudeSetpoint
 from .control.model import quat_to_euler
 from .control.profiles import Profile
 from .daemon import DEFAULT_SPIN_US
 from .estimator import ESTIMATORS
 from .fastlink import HIL_ACTUATOR_CONTROLS, HIL_SENSOR, HIL_STATE_QUATERNION
+from .frame_kernels import ACTUATOR_CODES, SENSOR_CODES
 from .flight.modes import FlightMode
 from .flight_stack import BatteryReading, FlightStack, GpsFix
 from .geo import GeoPoint
@@ -27,8 +31,8 @@ from .params import Settings
 from .storage import Storage, apply_params, changed_params, param_values, preflight_storage, restore_missions
 
 DT_S = 0.002  # 500 Hz
-LOCKSTEP_FLAG = 1  # HIL_ACTUATOR_CONTROLS.flags: lockstep
-BARO_ALT_FRESH = 1 << 11  # HIL_SENSOR.fields_updated: pressure_alt is a new sample (PX4 HIL convention)
+MAX_DT_S = 10 * DT_S  # a longer gap between sensor samples is a jump: estimator and controller reset
+MAX_STEP_USEC = MAX_DT_S * 1e6
 REALTIME_SPIN_S = 0.0004  # real time: busy-wait this long before each 2 ms deadline
 WALL_TICK_S = 0.005  # the wall-clock timers' grain: 1 Hz heartbeat, retries after 0.5 s and more, FS_TIMEOUT_MS
 
@@ -62,7 +66,8 @@ class Autopilot:
 
     def __init__(self, profile: Profile, sim_link: UdpLink, gcs_links: list[UdpLink], controller: str = "ftc",
                  lockstep: bool = True, estimator: str = "mahony", signing_key: bytes | None = None, log=print,
-                 spin_s: float = DEFAULT_SPIN_US * 1e-6, storage: Storage | None = None, batched_gcs=()):
+                 spin_s: float = DEFAULT_SPIN_US * 1e-6, storage: Storage | None = None, batched_gcs=(),
+                 compiled_answer: bool = True):
         self.profile = profile
         self.settings = Settings(controller=CONTROLLERS.index(controller),
                                  estimator=ESTIMATORS.index(estimator),
@@ -98,6 +103,13 @@ class Autopilot:
         self._sim_hot = {HIL_SENSOR.id: (HIL_SENSOR, self._on_sensor),
                          HIL_STATE_QUATERNION.id: (HIL_STATE_QUATERNION, self._on_truth)}
         self.sim_tilt_deg = None
+        # the lockstep's compiled answer (`_answer_compiled`): its buffers, made once
+        self._compiled_answer = compiled_answer
+        self.compiled_answers = 0  # steps answered so
+        self._rx = np.zeros(65535, dtype=np.uint8)
+        self._tx = np.zeros(ANSWER_BYTES, dtype=np.uint8)
+        self._sample = np.zeros(A_SIZE)
+        self._answer_ids = message_ids(sim_link.mav.srcSystem, sim_link.mav.srcComponent)
         self._realtime_clock_s = 0.0
         self._sim_params_total = None
 
@@ -113,7 +125,11 @@ class Autopilot:
     def control_step(self, dt_s: float) -> list[float]:
         """The flight stack's attitude step on the latest sample: the HIL_ACTUATOR_CONTROLS.controls it implies.
         The outer loops run after the answer is sent (`after_answer`)."""
-        out = self.stack.step(dt_s)
+        return self.controls_of(self.stack.step(dt_s))
+
+    def controls_of(self, out) -> list[float]:
+        """HIL_ACTUATOR_CONTROLS.controls of a step's output: the forces over f_max and the tilt over its range,
+        each within ±1 (`answer_kernels._answer` writes the same); zeros for none or a non-finite one."""
         controls = [0.0] * 16
         if out is not None and not self.failsafe and out.finite:
             af = self.profile.airframe
@@ -184,7 +200,7 @@ class Autopilot:
                 self.sim.send_fast(HIL_ACTUATOR_CONTROLS, self.last_actuators)  # the sim re-sent this step:
                 # the same answer, no second step
             return
-        if previous is not None and (t < previous or t - previous > 10 * DT_S * 1e6):
+        if previous is not None and (t < previous or t - previous > MAX_STEP_USEC):
             self.stack.reset()
             self.server.statustext("sim time jumped: estimator and controller reset", mav.MAV_SEVERITY_NOTICE)
         self.sensor_time_usec = t
@@ -192,13 +208,49 @@ class Autopilot:
         self.stack.on_sensors(t * 1e-6, (xgyro, ygyro, zgyro), (xacc, yacc, zacc), (xmag, ymag, zmag), baro)
         if not self.lockstep:
             return
-        dt = DT_S if previous is None or t <= previous else min((t - previous) * 1e-6, 10 * DT_S)
+        dt = DT_S if previous is None or t <= previous else min((t - previous) * 1e-6, MAX_DT_S)
         started = time.perf_counter()
         controls = self.control_step(dt)
         self.last_actuators = (t, LOCKSTEP_FLAG, *controls, 0)  # HIL_ACTUATOR_CONTROLS in wire order
         self.sim.send_fast(HIL_ACTUATOR_CONTROLS, self.last_actuators)
         self.after_answer(dt, t * 1e-6)
         self.load_permille = 0.99 * self.load_permille + 0.01 * (time.perf_counter() - started) / DT_S * 1000
+
+    def _answer_compiled(self, size: int, addr) -> bool:
+        """The lockstep step of the datagram in `_rx` in one compiled call (`answer_kernels`), when it is an
+        ordinary next step the flight stack can run there: the answer goes out first, then the step is kept
+        as `_on_sensor` keeps it, the outer loops run, and the datagram's other frames are taken in order.
+        False (nothing done) for anything else: the caller takes the datagram's Python path."""
+        inputs = self.stack.answer_inputs()
+        if inputs is None:
+            return False
+        kernel, estimate, law_args = inputs
+        link, af = self.sim, self.profile.airframe
+        now = time.monotonic()
+        started = time.perf_counter()
+        try:
+            size_out, result = kernel.call(
+                (self._rx, size, self._tx, self._answer_ids, SENSOR_CODES, ACTUATOR_CODES, link.mav.seq),
+                (self.sensor_time_usec, MAX_STEP_USEC, MAX_DT_S, *estimate),
+                (float(af.f_max_n), math.radians(af.tilt_max_deg)), self._sample, *law_args)
+        except TypeError:  # an argument of another type than the kernel was compiled for: the Python path
+            return False
+        if not size_out:
+            return False
+        link.take_seq(1)
+        link.send_bytes(self._tx[:size_out])
+        self.compiled_answers += 1
+        sample = self._sample.tolist()
+        out = self.stack.take_answer(sample, result)
+        t, dt = int(sample[A_TIME_USEC]), sample[A_DT]
+        self.last_sensor_wall_s = now
+        self.sensor_time_usec = t
+        self.last_actuators = (t, LOCKSTEP_FLAG, *self.controls_of(out), 0)
+        self.after_answer(dt, t * 1e-6)
+        self.load_permille = 0.99 * self.load_permille + 0.01 * (time.perf_counter() - started) / DT_S * 1000
+        for msg in link.messages(self._rx[:size].tobytes(), addr, self._sim_hot, skip=1):
+            self._on_sim_message(msg)
+        return True
 
     def relay_command(self, msg, command: int, p: tuple) -> bool:
         if self.sim.peer is None:
@@ -314,7 +366,11 @@ class Autopilot:
 
     def _service_sockets(self, timeout_s: float, waiter: SpinWait | None = None) -> None:
         readable = (waiter or self._plain_wait).wait(self._socks, max(0.0, timeout_s))
-        if self.sim.sock in readable or not readable:
+        if readable and self.sim.sock in readable and self._compiled_answer and self.lockstep and not self.failsafe \
+                and self.sensor_time_usec is not None and self.sim.signing_key is None and self.sim.peer is not None:
+            for msg in self.sim.recv_first(self._rx, self._answer_compiled, self._sim_hot):
+                self._on_sim_message(msg)
+        elif self.sim.sock in readable or not readable:
             # one datagram when the select said so (the next select sees any more): no empty read per step
             for msg in self.sim.recv(1 if readable else 64, self._sim_hot):
                 self._on_sim_message(msg)

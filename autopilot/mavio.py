@@ -200,46 +200,67 @@ class UdpLink:
                 return
             except ConnectionRefusedError:
                 continue
-            parser = self.parsers.get(addr)
-            if parser is None:
-                parser = mav.MAVLink(None, srcSystem=self.mav.srcSystem, srcComponent=self.mav.srcComponent)
-                parser.robust_parsing = True
-                if self.signing_key is not None:
-                    self._setup_signing(parser)
-                self.parsers[addr] = parser
-            frames = fastlink.split_datagram(data) if self.signing_key is None else None
-            if frames is not None:
-                self._heard(addr, len(frames))
-                for frame, header in frames:
-                    if hot is not None:
-                        taker = hot.get(header[7] | header[8] << 16)
-                        if taker is not None:
-                            taker[1](taker[0].unpack(frame[fastlink.HEADER_LEN:-fastlink.CRC_LEN]))
-                            continue
-                    try:
-                        msg = fastlink.decode_frame(frame, header)
-                    except Exception:  # a checked frame pymavlink's constructor still refuses: dropped, counted
-                        self.bad_datagrams += 1
-                        continue
-                    msg._addr = addr
-                    yield msg
-                continue
-            try:  # anything but well-formed unsigned frames of known messages: pymavlink's robust parser
-                msgs = parser.parse_buffer(data) or []
-            except Exception:  # robust_parsing covers framing; this covers anything pymavlink missed
-                msgs = []
-                parser.buf = bytearray()
-                parser.buf_index = 0
-            good = [m for m in msgs if m.get_type() != "BAD_DATA" and not m.get_type().startswith("UNKNOWN")]
-            if len(good) != len(msgs) or not msgs:
-                self.bad_datagrams += 1
-            if good:
-                self._heard(addr, len(good))
-                for m in good:
-                    m._addr = addr
-                yield from good
+            yield from self.messages(data, addr, hot)
 
-    def _heard(self, addr, count: int) -> None:
+    def recv_first(self, buffer, take, hot: dict | None = None):
+        """One waiting datagram (non-blocking), read into `buffer` (a uint8 array) and offered to
+        `take(size, sender)`, a compiled reader of the 2 ms step's datagram: when it took the datagram (True),
+        nothing more; else its messages, as `recv` yields them. An unsigned link only."""
+        while True:
+            try:
+                size, addr = self.sock.recvfrom_into(buffer)
+                break
+            except (BlockingIOError, InterruptedError):
+                return ()
+            except ConnectionRefusedError:
+                continue
+        if take(size, addr):
+            return ()
+        return self.messages(buffer[:size].tobytes(), addr, hot)
+
+    def messages(self, data: bytes, addr, hot: dict | None = None, skip: int = 0):
+        """One received datagram's messages, as `recv` yields them; the first `skip` good ones are counted
+        but left out (a reader that has already acted on them)."""
+        parser = self.parsers.get(addr)
+        if parser is None:
+            parser = mav.MAVLink(None, srcSystem=self.mav.srcSystem, srcComponent=self.mav.srcComponent)
+            parser.robust_parsing = True
+            if self.signing_key is not None:
+                self._setup_signing(parser)
+            self.parsers[addr] = parser
+        frames = fastlink.split_datagram(data) if self.signing_key is None else None
+        if frames is not None:
+            self.heard(addr, len(frames))
+            for frame, header in frames[skip:]:
+                if hot is not None:
+                    taker = hot.get(header[7] | header[8] << 16)
+                    if taker is not None:
+                        taker[1](taker[0].unpack(frame[fastlink.HEADER_LEN:-fastlink.CRC_LEN]))
+                        continue
+                try:
+                    msg = fastlink.decode_frame(frame, header)
+                except Exception:  # a checked frame pymavlink's constructor still refuses: dropped, counted
+                    self.bad_datagrams += 1
+                    continue
+                msg._addr = addr
+                yield msg
+            return
+        try:  # anything but well-formed unsigned frames of known messages: pymavlink's robust parser
+            msgs = parser.parse_buffer(data) or []
+        except Exception:  # robust_parsing covers framing; this covers anything pymavlink missed
+            msgs = []
+            parser.buf = bytearray()
+            parser.buf_index = 0
+        good = [m for m in msgs if m.get_type() != "BAD_DATA" and not m.get_type().startswith("UNKNOWN")]
+        if len(good) != len(msgs) or not msgs:
+            self.bad_datagrams += 1
+        if good:
+            self.heard(addr, len(good))
+            for m in good[skip:]:
+                m._addr = addr
+                yield m
+
+    def heard(self, addr, count: int) -> None:
         """Good messages from `addr`: a udpin link answers whoever spoke last."""
         if self.spec.mode == "udpin":
             self.peer = addr

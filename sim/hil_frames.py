@@ -17,7 +17,7 @@ from autopilot.jit import njit
 
 from autopilot import fastlink, frame_kernels, geo
 from autopilot.fastlink import HIL_SENSOR, HIL_STATE_QUATERNION
-from autopilot.frame_kernels import put_frame, struct_codes
+from autopilot.frame_kernels import SENSOR_CODES, STATE_CODES, put_frame
 from autopilot.kernel_cache import cache_dir_of, drop_stale_cache
 
 from . import physics
@@ -33,7 +33,6 @@ def _here() -> None:
 drop_stale_cache(cache_dir_of(_here), HERE.stem, SOURCES)  # Numba watches this file only; its callees are there
 
 _geodetic = njit(cache=True)(geo.geodetic_deg)
-SENSOR_CODES, STATE_CODES = struct_codes(HIL_SENSOR), struct_codes(HIL_STATE_QUATERNION)
 FRAME_OVERHEAD = fastlink.HEADER_LEN + fastlink.CRC_LEN
 DATAGRAM_BYTES = 2 * FRAME_OVERHEAD + HIL_SENSOR.struct.size + HIL_STATE_QUATERNION.struct.size
 INT32_MAX = 2 ** 31 - 1

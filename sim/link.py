@@ -14,15 +14,16 @@ import math
 import time
 from dataclasses import dataclass
 
-from autopilot.daemon import DEFAULT_SPIN_US
 import numpy as np
 
+from autopilot.daemon import DEFAULT_SPIN_US
 from autopilot.fastlink import BATTERY_STATUS, HIL_ACTUATOR_CONTROLS, HIL_GPS, NAMED_VALUE_FLOAT
+from autopilot.frame_kernels import ACTUATOR_CODES, SENSOR_CODES, STATE_CODES, read_frame
 from autopilot.kernel_call import DirectCall
 from autopilot.mavio import SpinWait, UdpLink, clamp_int16, mav, safe_int, statustext_messages
 
 from .faults import Fault
-from .hil_frames import DATAGRAM_BYTES, SENSOR_CODES, STATE_CODES, message_ids, sensor_datagram
+from .hil_frames import DATAGRAM_BYTES, message_ids, sensor_datagram
 from .sensors import FIELDS_BARO, FIELDS_IMU_MAG
 from .world import World
 
@@ -31,6 +32,7 @@ FAILURE_UNIT_SERVO = mav.FAILURE_UNIT_SYSTEM_SERVO  # 102
 BATTERY_EVERY_STEPS = 50  # 10 Hz at 2 ms
 UINT16_UNKNOWN = 65535
 _sensor_datagram = DirectCall(sensor_datagram)
+_read_frame = DirectCall(read_frame)
 
 
 @dataclass
@@ -130,6 +132,9 @@ class SimServer:
         self._scheduled: list = []  # (sim time, what, fault, text): faults sent ahead, said when they act
         self._pace_from = None  # SIM_SPEEDUP: (wall s, sim s) the lockstep's pace is counted from
         self._hot = {HIL_ACTUATOR_CONTROLS.id: (HIL_ACTUATOR_CONTROLS, self._on_actuators)}  # `UdpLink.recv`
+        self._rx = np.zeros(65535, dtype=np.uint8)  # the answer's datagram, read by `_take_answer`
+        self._answer = np.zeros(ACTUATOR_CODES.shape[0])
+        self._take_answer(0, None)  # its compiled reader loaded now, not at the first step
 
     # --- messages ------------------------------------------------------------------------
     def _sensor_datagram(self) -> bytes:
@@ -188,7 +193,7 @@ class SimServer:
         """HIL_ACTUATOR_CONTROLS' fields in wire order (time_usec, flags, controls[16], mode): the motors and
         the servo for the step whose sensor time it echoes."""
         self.controls = [c if math.isfinite(c) else 0.0 for c in fields[2:6]]
-        self.reply_time_usec = fields[0]
+        self.reply_time_usec = int(fields[0])
 
     def _send_param(self, name: str, index: int) -> None:
         p = self.params[name]
@@ -290,8 +295,22 @@ class SimServer:
     def _poll(self, timeout_s: float, waiter: SpinWait | None = None) -> None:
         readable = timeout_s > 0 and (waiter or self._plain_wait).wait([self.link.sock], timeout_s)
         # after a select that saw a datagram, that one only (the next select sees any more): no empty read
-        for msg in self.link.recv(1 if readable else 256, self._hot):
+        if readable and self.link.signing_key is None:
+            msgs = self.link.recv_first(self._rx, self._take_answer, self._hot)
+        else:
+            msgs = self.link.recv(1 if readable else 256, self._hot)
+        for msg in msgs:
             self.handle(msg)
+
+    def _take_answer(self, size: int, addr) -> bool:
+        """A datagram that is one well-formed HIL_ACTUATOR_CONTROLS (the autopilot's lockstep answer), read by
+        compiled code into its fields; False for anything else (`UdpLink.recv_first` then parses it)."""
+        if _read_frame.call(self._rx, 0, size, self._answer, ACTUATOR_CODES, HIL_ACTUATOR_CONTROLS.id,
+                            HIL_ACTUATOR_CONTROLS.crc_extra) != size:
+            return False
+        self.link.heard(addr, 1)
+        self._on_actuators(self._answer.tolist())
+        return True
 
     def run_lockstep(self, max_steps: int | None = None) -> None:
         """Never advances without the autopilot's reply to the current sensor time."""

@@ -24,6 +24,8 @@ def make_controller(name: str, profile: Profile):
 
 
 _warm = False
+WARM_UP_AIRFRAMES = {"ftc": "paper", "smc": "paper", "ftc_wls": "tri1", "ftc_relaxed": "tri1"}  # one airframe each law
+# is valid on, for compiling its kernels
 
 
 def warm_up() -> None:
@@ -41,7 +43,7 @@ def warm_up() -> None:
     from .trajectory import Trajectory
 
     still = (0.0, 0.0, 0.0)
-    for name, airframe in (("ftc", "paper"), ("smc", "paper"), ("ftc_wls", "tri1"), ("ftc_relaxed", "tri1")):
+    for name, airframe in WARM_UP_AIRFRAMES.items():
         make_controller(name, load_profile(airframe)).step(still, still, AttitudeSetpoint(thrust_n=1.0), 0.002)
     PositionController(load_profile("tri1").airframe).step(still, still, PositionSetpoint(still), 0.01)
     trajectory = Trajectory()

@@ -188,9 +188,19 @@ class PaperFtc:
 
     def step(self, eta: Vec3, omega: Vec3, sp: AttitudeSetpoint, dt_s: float) -> ControlOutput:
         inertia, gains, sigmas, bounds, geometry = self._args.get()
-        forces, tilt, tau, s, fstar, lambda_hat, integral, finite = PAPER_FTC_STEP.call(
+        return self.take(PAPER_FTC_STEP.call(
             float3(eta), float3(omega), sp.eta_rad, sp.eta_dot_rad_s, sp.eta_ddot_rad_s2, self._integral_e,
-            self._lambda_hat, float(dt_s), inertia, gains, sigmas, bounds, geometry)
+            self._lambda_hat, float(dt_s), inertia, gains, sigmas, bounds, geometry))
+
+    def answer_args(self, sp: AttitudeSetpoint) -> tuple:
+        """`paper_ftc_step`'s arguments but η, ω and dt, which the lockstep's compiled answer reads from the
+        sensor datagram (`answer_kernels`); its result comes back through `take`."""
+        return (sp.eta_rad, sp.eta_dot_rad_s, sp.eta_ddot_rad_s2, self._integral_e, self._lambda_hat,
+                *self._args.get())
+
+    def take(self, result: tuple) -> ControlOutput:
+        """The step kernel's result: the output, and the new state when it is finite."""
+        forces, tilt, tau, s, fstar, lambda_hat, integral, finite = result
         if not finite:
             return safe_output(self._lambda_hat)
         out = ControlOutput(forces, tilt, tau, s, self._lambda_hat, fstar)
@@ -258,9 +268,16 @@ class WlsFtc:
 
     def step(self, eta: Vec3, omega: Vec3, sp: AttitudeSetpoint, dt_s: float) -> ControlOutput:
         inertia, gains, alloc = self._args.get()
-        forces, tilt, tau, s, fstar, integral, finite = WLS_FTC_STEP.call(
+        return self.take(WLS_FTC_STEP.call(
             float3(eta), float3(omega), sp.eta_rad, sp.eta_dot_rad_s, sp.eta_ddot_rad_s2, sp.thrust_n, self._integral_e,
-            float(dt_s), inertia, gains, alloc)
+            float(dt_s), inertia, gains, alloc))
+
+    def answer_args(self, sp: AttitudeSetpoint) -> tuple:
+        """`wls_ftc_step`'s arguments but η, ω and dt (`PaperFtc.answer_args`)."""
+        return (sp.eta_rad, sp.eta_dot_rad_s, sp.eta_ddot_rad_s2, sp.thrust_n, self._integral_e, *self._args.get())
+
+    def take(self, result: tuple) -> ControlOutput:
+        forces, tilt, tau, s, fstar, integral, finite = result
         if not finite:
             return safe_output((0.0, 0.0))
         self._integral_e = integral

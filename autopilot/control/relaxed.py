@@ -66,11 +66,21 @@ class RelaxedFtc(WlsFtc):
 
     def step(self, eta: Vec3, omega: Vec3, sp: AttitudeSetpoint, dt_s: float) -> ControlOutput:
         inertia, gains, alloc, knobs = self._args.get()
-        state = (self._integral_e, float(self.spin_rad_s), self.forces_n, self.force_rate)
-        forces, tilt, tau, s, fstar, new_state, finite = RELAXED_STEP.call(
+        return self.take(RELAXED_STEP.call(
             float3(eta), float3(omega), sp.eta_rad, sp.eta_dot_rad_s, sp.eta_ddot_rad_s2, sp.body_z_ned,
-            sp.body_z_rate_ned, sp.thrust_n, state, float(dt_s),
-            inertia, gains, knobs, alloc)
+            sp.body_z_rate_ned, sp.thrust_n, self._state(), float(dt_s), inertia, gains, knobs, alloc))
+
+    def _state(self) -> tuple:
+        return self._integral_e, float(self.spin_rad_s), self.forces_n, self.force_rate
+
+    def answer_args(self, sp: AttitudeSetpoint) -> tuple:
+        """`relaxed_step`'s arguments but η, ω and dt (`PaperFtc.answer_args`)."""
+        inertia, gains, alloc, knobs = self._args.get()
+        return (sp.eta_rad, sp.eta_dot_rad_s, sp.eta_ddot_rad_s2, sp.body_z_ned, sp.body_z_rate_ned, sp.thrust_n,
+                self._state(), inertia, gains, knobs, alloc)
+
+    def take(self, result: tuple) -> ControlOutput:
+        forces, tilt, tau, s, fstar, new_state, finite = result
         if not finite:
             return safe_output((0.0, 0.0))
         self._integral_e, self.spin_rad_s, self.forces_n, self.force_rate = new_state

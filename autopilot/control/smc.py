@@ -33,9 +33,15 @@ class SmcBaseline:
 
     def step(self, eta: Vec3, omega: Vec3, sp: AttitudeSetpoint, dt_s: float) -> ControlOutput:
         inertia, gains, geometry = self._args.get()
-        forces, tilt, tau, s0, finite = SMC_STEP.call(
-            float3(eta), float3(omega), sp.eta_rad, sp.eta_dot_rad_s, sp.eta_ddot_rad_s2, sp.thrust_n, inertia, gains,
-            geometry)
+        return self.take(SMC_STEP.call(float3(eta), float3(omega), sp.eta_rad, sp.eta_dot_rad_s, sp.eta_ddot_rad_s2,
+                                       sp.thrust_n, inertia, gains, geometry))
+
+    def answer_args(self, sp: AttitudeSetpoint) -> tuple:
+        """`smc_step`'s arguments but η and ω (`PaperFtc.answer_args`)."""
+        return (sp.eta_rad, sp.eta_dot_rad_s, sp.eta_ddot_rad_s2, sp.thrust_n, *self._args.get())
+
+    def take(self, result: tuple) -> ControlOutput:
+        forces, tilt, tau, s0, finite = result
         return ControlOutput(forces, tilt, tau, s0, (0.0, 0.0)) if finite else safe_output((0.0, 0.0))
 
 

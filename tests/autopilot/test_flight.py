@@ -115,10 +115,12 @@ def test_low_battery_returns_to_launch(flight):
 def test_gps_loss_lands(flight, tmp_path):
     scenario = tmp_path / "gps_loss.toml"
     scenario.write_text('name = "gps_loss"\nairframe = "tri1"\nplant = "free"\n'
-                        '[[sim_faults]]\nkind = "gps_loss"\nstart_s = 15.0\n')
-    client, _ = flight(scenario=scenario)
+                        '[[sim_faults]]\nkind = "gps_loss"\nstart_s = 40.0\n')
+    client, _ = flight(scenario=scenario)  # the sim's clock runs on while the client connects and arms (at 25×
+    # and more, a wall-clock second is half a minute of sim time): the fault comes late enough for the climb
     _take_off(client)
-    _run_until(client, lambda: client.sim_time_s > 15.0, 30, "the GPS fault")
+    assert client.sim_time_s < 40.0, "the climb must end before the GPS fault"
+    _run_until(client, lambda: client.sim_time_s > 40.0, 40, "the GPS fault")
     _run_until(client, lambda: any("position lost" in t for t in client.statustexts), 30, "position-loss failsafe")
     _run_until(client, lambda: any("mode: Land" in t for t in client.statustexts), 2, "mode: Land")
     _landed_and_disarmed(client)

@@ -1,0 +1,165 @@
+"""The lockstep's compiled answer against the Python path it stands for: the same bytes, the same state.
+
+tri-sim's SimServer and tri-autopilot's Autopilot in one process over real loopback sockets, taking turns as
+the lockstep does (benchmarks/bench_link.py's harness): one pair answers through `answer_kernels`, the
+other through `FlightStack.step`, on the same seeded world. Every answer, the attitude filter's state, the
+law's state and the plant's state must agree bit for bit, and the compiled path must really have answered.
+"""
+import numpy as np
+import pytest
+
+from autopilot.control import load_profile
+from autopilot.flight.modes import FlightMode
+from autopilot.loop import Autopilot
+from autopilot.mavio import SIM_COMPONENT_ID, EndpointSpec, UdpLink, mav
+from sim.cli import DEFAULT_NOISE
+from sim.link import SimServer
+from sim.world import World, WorldConfig
+
+SETTLE_STEPS = 600  # the attitude filter settles before the commander lets it arm
+
+
+def _pair(controller: str, estimator: str, compiled: bool, airframe: str, plant: str):
+    profile = load_profile(airframe)
+    world = World(profile.airframe, WorldConfig(plant=plant, seed=3, noise=DEFAULT_NOISE))
+    sim = SimServer(world, UdpLink(EndpointSpec("udpin", "127.0.0.1", 0), 1, SIM_COMPONENT_ID), log=lambda _t: None)
+    ap = Autopilot(profile, UdpLink(EndpointSpec("udpout", "127.0.0.1", sim.link.local_address[1]), 1, 1), [],
+                   controller=controller, estimator=estimator, log=lambda _t: None, compiled_answer=compiled)
+    ap._hello_sim(mav.MAV_STATE_STANDBY)
+    sim._poll(0.0)
+    return sim, ap
+
+
+def _step(sim: SimServer, ap: Autopilot) -> None:
+    """One lockstep step, as the daemons' loops take it."""
+    t_usec = int(round(sim.world.t_s * 1e6))
+    sim.link.send_bytes(sim._sensor_datagram())
+    ap._service_sockets(0.1)
+    while sim.reply_time_usec != t_usec:
+        sim._poll(0.1, sim._reply_wait)
+    sim._apply_controls_and_step()
+
+
+def _close(sim: SimServer, ap: Autopilot) -> None:
+    sim.link.close()
+    ap.sim.close()
+
+
+def _fly(controller, estimator, compiled, airframe, plant, steps, before_arming=None):
+    sim, ap = _pair(controller, estimator, compiled, airframe, plant)
+    try:
+        for _ in range(SETTLE_STEPS):
+            _step(sim, ap)
+        if before_arming is not None:
+            before_arming(ap)
+        assert ap.stack.commander.arm().accepted
+        answers = []
+        for _ in range(steps):
+            _step(sim, ap)
+            answers.append(ap.last_actuators)
+        controller_state = {k: v for k, v in vars(ap.stack.controller).items() if isinstance(v, (tuple, float))}
+        return dict(answers=answers, eta=ap.stack.eta, omega=ap.stack.omega, output=ap.stack.output,
+                    mahony=ap.stack.mahony.state_array.copy(), q=ap.stack.mahony.q, controller=controller_state,
+                    plant=sim.world.state.copy(), compiled=ap.compiled_answers, steps=ap.stack._steps)
+    finally:
+        _close(sim, ap)
+
+
+def _assert_same(python, compiled, steps):
+    assert python["compiled"] == 0
+    assert compiled["compiled"] == steps - 1  # the first armed step restarts the loops: the Python path's
+    assert compiled["answers"] == python["answers"]
+    for key in ("eta", "omega", "output", "q", "controller", "steps"):
+        assert compiled[key] == python[key], key
+    assert np.array_equal(compiled["mahony"], python["mahony"])
+    assert np.array_equal(compiled["plant"], python["plant"])
+
+
+@pytest.mark.parametrize("controller, estimator, airframe, plant", [
+    ("ftc", "mahony", "paper", "ideal"),
+    ("ftc", "truth", "paper", "ideal"),
+    ("smc", "mahony", "paper", "ideal"),
+    ("ftc_wls", "mahony", "tri1", "stand"),
+    ("ftc_relaxed", "truth", "tri1", "stand"),
+])
+def test_the_compiled_answer_is_the_python_step_bit_for_bit(controller, estimator, airframe, plant):
+    def roll_step(ap):  # a 5° roll set-point: the law works
+        ap.params.params["SP_ROLL_DEG"].put(5.0)
+
+    steps = 400
+    python = _fly(controller, estimator, False, airframe, plant, steps, roll_step)
+    compiled = _fly(controller, estimator, True, airframe, plant, steps, roll_step)
+    _assert_same(python, compiled, steps)
+    assert max(abs(a[2] - a[3]) for a in compiled["answers"]) > 1e-3  # the law rolled: f1 ≠ f2
+
+
+def test_the_compiled_answer_flies_the_position_loop_s_set_points_bit_for_bit():
+    """Free flight in POSCTL: the set-points come from the position loop (the thrust direction the relaxed law
+    reads), the attitude filter trusts the accelerometer less, GPS and baro frames ride along."""
+    steps = 600
+    runs = []
+    for compiled in (False, True):
+        sim, ap = _pair("ftc_relaxed", "mahony", compiled, "tri1", "free")
+        try:
+            for _ in range(SETTLE_STEPS):
+                _step(sim, ap)
+            for _ in range(3000):
+                _step(sim, ap)
+                if ap.stack.position_valid() and ap.stack.commander.set_mode(FlightMode.POSCTL).accepted:
+                    break
+            assert ap.stack.mode is FlightMode.POSCTL
+            assert ap.stack.commander.arm().accepted
+            answers = []
+            for _ in range(steps):
+                _step(sim, ap)
+                answers.append(ap.last_actuators)
+            runs.append(dict(answers=answers, plant=sim.world.state.copy(), compiled=ap.compiled_answers,
+                             mahony=ap.stack.mahony.state_array.copy(), sp=ap.stack.attitude_setpoint))
+        finally:
+            _close(sim, ap)
+    python, compiled = runs
+    assert python["compiled"] == 0 and compiled["compiled"] >= steps - 2
+    assert compiled["answers"] == python["answers"]
+    assert compiled["sp"] == python["sp"]
+    assert np.isfinite(compiled["sp"].body_z_ned).all()  # the position loop's thrust direction flew
+    assert np.array_equal(compiled["mahony"], python["mahony"])
+    assert np.array_equal(compiled["plant"], python["plant"])
+
+
+def test_steps_the_compiled_answer_does_not_take_go_the_python_way():
+    """A re-sent step gets the same answer again and no second step; a bad frame is the general parser's
+    (counted, survived); a time jump resets the estimator and controller, as the Python path does."""
+    sim, ap = _pair("ftc", "mahony", True, "paper", "ideal")
+    try:
+        for _ in range(SETTLE_STEPS):
+            _step(sim, ap)
+        assert ap.stack.commander.arm().accepted
+        for _ in range(5):
+            _step(sim, ap)
+        answered, steps = ap.compiled_answers, ap.stack._steps
+        datagram = sim._sensor_datagram()
+        for _ in range(2):
+            sim.link.send_bytes(datagram)
+            ap._service_sockets(0.1)
+        assert ap.compiled_answers == answered + 1 and ap.stack._steps == steps + 1  # the re-sent one: no step
+        repeated = ap.last_actuators
+        sim._poll(0.1)
+        sim._apply_controls_and_step()
+
+        bad = bytearray(sim._sensor_datagram())
+        bad[20] ^= 0xFF  # inside HIL_SENSOR's payload: its checksum fails
+        before = ap.sim.bad_datagrams
+        sim.link.send_bytes(bytes(bad))
+        ap._service_sockets(0.1)
+        assert ap.sim.bad_datagrams == before + 1
+        assert ap.compiled_answers == answered + 1 and ap.last_actuators == repeated
+
+        sim.world.steps += 100  # the sim's clock jumps 0.2 s
+        sim.world.t_s = sim.world.steps * sim.world.config.dt_s
+        sim.link.send_bytes(sim._sensor_datagram())
+        ap._service_sockets(0.1)
+        assert ap.compiled_answers == answered + 1
+        assert ap.sensor_time_usec == int(round(sim.world.t_s * 1e6))
+        assert ap.stack._steps == 1  # the flight stack was reset, then took this step
+    finally:
+        _close(sim, ap)
