@@ -28,8 +28,8 @@ from .control.ftc import paper_ftc_step, wls_ftc_step
 from .control.relaxed import relaxed_step
 from .control.smc import smc_step
 from .estimator_kernels import mahony_update, quat_to_euler
-from .fastlink import HIL_ACTUATOR_CONTROLS, HIL_SENSOR
-from .frame_kernels import ACTUATOR_CODES, SENSOR_CODES, put_frame, read_frame
+from .fastlink import HIL_ACTUATOR_CONTROLS, HIL_SENSOR, HIL_STATE_QUATERNION
+from .frame_kernels import ACTUATOR_CODES, SENSOR_CODES, STATE_CODES, put_frame, read_frame
 from .jit import njit
 from .kernel_cache import cache_dir_of, drop_stale_cache
 from .kernel_call import DirectCall
@@ -61,24 +61,31 @@ A_ETA = 12  # 3: the attitude estimate (φ, θ, ψ)
 A_OMEGA = 15  # 3: the body rates the law used
 A_Q = 18  # 4: the attitude filter's quaternion (Mahony)
 A_HAS_Q = 22  # 1.0 when A_Q holds one
-A_SIZE = 23
+A_CONTROLS = 23  # 4: the answer's controls (motors, servo), as sent
+A_REST = 27  # where the datagram's frames the call did not read begin
+A_HAS_TRUTH = 28  # 1.0 when the next frame was a good HIL_STATE_QUATERNION, its fields at A_TRUTH
+A_TRUTH = 29  # HIL_STATE_QUATERNION's fields in wire order (`Layout.unpack`'s, as floats)
+A_SIZE = A_TRUTH + STATE_CODES.shape[0]
 
 
 def message_ids(sysid: int, compid: int) -> np.ndarray:
-    """The answer's system and component, then HIL_SENSOR's and HIL_ACTUATOR_CONTROLS' ids and CRC_EXTRAs."""
+    """The answer's system and component, then HIL_SENSOR's, HIL_ACTUATOR_CONTROLS' and HIL_STATE_QUATERNION's
+    ids and CRC_EXTRAs."""
     return np.array([sysid, compid, HIL_SENSOR.id, HIL_SENSOR.crc_extra, HIL_ACTUATOR_CONTROLS.id,
-                     HIL_ACTUATOR_CONTROLS.crc_extra], dtype=np.int64)
+                     HIL_ACTUATOR_CONTROLS.crc_extra, HIL_STATE_QUATERNION.id, HIL_STATE_QUATERNION.crc_extra],
+                    dtype=np.int64)
 
 
 @njit(cache=True)
 def _estimate(wire, estimate, sample):
     """(dt, η, ω) for the datagram's leading HIL_SENSOR, its fields kept in `sample`; dt = 0 when it is not
     an ordinary next step (the Mahony state is then untouched)."""
-    rx, size, _, ids, sensor_codes, _, _ = wire
+    rx, size, _, ids, sensor_codes, state_codes, _, _ = wire
     previous_usec, max_step_usec, max_dt_s, use_truth, truth_q, truth_omega, mahony, accel_ned, weight = estimate
     still = (0.0, 0.0, 0.0)
     v = np.empty(sensor_codes.shape[0])
-    if read_frame(rx, 0, size, v, sensor_codes, ids[2], ids[3]) < 0:
+    end = read_frame(rx, 0, size, v, sensor_codes, ids[2], ids[3])
+    if end < 0:
         return 0.0, still, still
     step_usec = v[0] - previous_usec
     if step_usec <= 0.0 or step_usec > max_step_usec:
@@ -101,6 +108,10 @@ def _estimate(wire, estimate, sample):
             sample[A_HAS_Q] = 1.0
     for i in range(3):
         sample[A_ETA + i], sample[A_OMEGA + i] = eta[i], omega[i]
+    # the sim's truth rides next (the truth estimator's for the next step: the Python side keeps it after the answer)
+    truth_end = read_frame(rx, end, size, sample[A_TRUTH:A_TRUTH + state_codes.shape[0]], state_codes, ids[6], ids[7])
+    sample[A_HAS_TRUTH] = 1.0 if truth_end > 0 else 0.0
+    sample[A_REST] = truth_end if truth_end > 0 else end
     return dt, eta, omega
 
 
@@ -109,7 +120,7 @@ def _answer(wire, scale, sample, dt, forces, tilt_rad, finite):
     """HIL_ACTUATOR_CONTROLS for the step (`Autopilot.controls_of`: forces over f_max, the tilt over its
     range, each within ±1; zeros for a non-finite output) at the start of the wire's out buffer; its length,
     0 when there is no step to answer."""
-    _, _, out, ids, _, actuator_codes, seq = wire
+    _, _, out, ids, _, _, actuator_codes, seq = wire
     if dt == 0.0:
         return 0
     f_max_n, tilt_max_rad = scale
@@ -120,6 +131,8 @@ def _answer(wire, scale, sample, dt, forces, tilt_rad, finite):
         for i in range(3):
             v[2 + i] = max(-1.0, min(1.0, forces[i] / f_max_n))
         v[5] = max(-1.0, min(1.0, tilt_rad / tilt_max_rad))
+    for i in range(4):
+        sample[A_CONTROLS + i] = v[2 + i]
     return put_frame(out, 0, v, actuator_codes, ids[4], ids[5], seq, ids[0], ids[1])
 
 
@@ -178,7 +191,7 @@ def warm_up() -> None:
     from .estimator import MahonyEstimator
 
     wire = (np.zeros(65535, dtype=np.uint8), 0, np.zeros(ANSWER_BYTES, dtype=np.uint8), message_ids(1, 1),
-            SENSOR_CODES, ACTUATOR_CODES, 0)
+            SENSOR_CODES, STATE_CODES, ACTUATOR_CODES, 0)
     estimate = (0, 20000.0, 0.02, False, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), MahonyEstimator().state_array,
                 (0.0, 0.0, 0.0), 1.0)
     for name, kernel in ANSWERS.items():

@@ -18,6 +18,7 @@ nothing here restates the protocol; the CRC is fastcrc's MCRF4XX, the one pymavl
 """
 from __future__ import annotations
 
+import re
 import struct
 
 from fastcrc.crc16 import mcrf4xx
@@ -53,6 +54,10 @@ class Layout:
         self.slots = [(starts[w], cls.lengths[w]) for w in cls.orders]  # per constructor argument
         self.wire_args = [cls.orders.index(w) for w in range(len(cls.orders))]  # per wire field: its argument
         self.wire_lengths = list(cls.lengths)
+        # struct's code of each field as `unpack` gives them (arrays flattened, a char array one bytes field)
+        self.codes = "".join(char if char == "s" else char * int(count or 1)
+                             for count, char in re.findall(r"(\d*)([A-Za-z?])", self.struct.format.lstrip("<")))
+        self._integers = [i for i, code in enumerate(self.codes) if code not in "fds"]
         # Decoding fills a new instance's __dict__ directly: the attributes pymavlink's constructor sets
         # besides the fields (taken from one real instance), then the fields from the unpacked tuple.
         # A message with a char field keeps pymavlink's constructor, which also derives attributes from it.
@@ -74,6 +79,14 @@ class Layout:
         if len(payload) < size:
             payload = payload + bytes(size - len(payload))
         return self.struct.unpack_from(payload)
+
+    def typed(self, flat) -> list:
+        """Fields in wire order as a compiled reader gives them (all floats) with the integer ones int again,
+        as `unpack` gives them."""
+        flat = list(flat)
+        for i in self._integers:
+            flat[i] = int(flat[i])
+        return flat
 
     def wire_fields(self, values) -> list:
         """Values in the constructor's order as `unpack` gives them: wire order, arrays flattened."""

@@ -119,6 +119,7 @@ class FlightStack:
         self._gps_pending: GpsFix | None = None
         self.battery: BatteryReading | None = None
         self.truth_position_ned: tuple | None = None
+        self._truth_ned_of = (None, None)  # the (point, home) truth_position_ned was computed from
         self.truth_velocity_ned = (0.0, 0.0, 0.0)
         self.eta = (0.0, 0.0, 0.0)
         self.omega = (0.0, 0.0, 0.0)
@@ -170,8 +171,9 @@ class FlightStack:
         if point is not None:
             if self.home is None and self.settings.estimator == 0:  # else home comes from the GPS, a sensor
                 self.home = point
-            if self.home is not None:
-                self.truth_position_ned = ned_from_geodetic(point, self.home)
+            if self.home is not None and (self._truth_ned_of[0] is not point or self._truth_ned_of[1] is not self.home):
+                self.truth_position_ned = ned_from_geodetic(point, self.home)  # again only when either moved (the
+                self._truth_ned_of = (point, self.home)  # loop hands the same point while the plant stands still)
             self.truth_velocity_ned = tuple(velocity_ned)
 
     def on_battery(self, reading: BatteryReading) -> None:

@@ -10,7 +10,6 @@ exact for 285 years). The caller keeps integer fields within their type's range.
 """
 from __future__ import annotations
 
-import re
 from pathlib import Path
 
 import numpy as np
@@ -38,13 +37,10 @@ _DOUBLE, _FLOAT = 2, 3
 
 def struct_codes(layout) -> np.ndarray:
     """A layout's wire fields as `put_frame`'s codes, arrays flattened (`<Q4ff` -> Q f f f f f)."""
-    fmt = layout.struct.format
-    codes = []
-    for count, char in re.findall(r"(\d*)([A-Za-z?])", fmt.lstrip("<")):
+    for char in layout.codes:
         if char not in _CODES:
             raise ValueError(f"{layout.cls.__name__}: field type {char!r} has no compiled writer")
-        codes += [_CODES[char]] * int(count or 1)
-    return np.array(codes, dtype=np.int64)
+    return np.array([_CODES[char] for char in layout.codes], dtype=np.int64)
 
 
 # the 2 ms step's messages: the sim's datagram (`sim.hil_frames`), the autopilot's answer (`answer_kernels`)

@@ -14,14 +14,15 @@ import time
 
 import numpy as np
 
-from .answer_kernels import A_DT, A_SIZE, A_TIME_USEC, ANSWER_BYTES, BARO_ALT_FRESH, LOCKSTEP_FLAG, message_ids
+from .answer_kernels import (A_CONTROLS, A_DT, A_HAS_TRUTH, A_REST, A_SIZE, A_TIME_USEC, A_TRUTH, ANSWER_BYTES,
+                             BARO_ALT_FRESH, LOCKSTEP_FLAG, message_ids)
 from .control import CONTROLLERS, AttitudeSetpoint
 from .control.model import quat_to_euler
 from .control.profiles import Profile
 from .daemon import DEFAULT_SPIN_US
 from .estimator import ESTIMATORS
-from .fastlink import HIL_ACTUATOR_CONTROLS, HIL_SENSOR, HIL_STATE_QUATERNION
-from .frame_kernels import ACTUATOR_CODES, SENSOR_CODES
+from .fastlink import HIL_ACTUATOR_CONTROLS, HIL_SENSOR, HIL_STATE_QUATERNION, NAMED_VALUE_FLOAT
+from .frame_kernels import ACTUATOR_CODES, SENSOR_CODES, STATE_CODES
 from .flight.modes import FlightMode
 from .flight_stack import BatteryReading, FlightStack, GpsFix
 from .geo import GeoPoint
@@ -33,6 +34,7 @@ from .storage import Storage, apply_params, changed_params, param_values, prefli
 DT_S = 0.002  # 500 Hz
 MAX_DT_S = 10 * DT_S  # a longer gap between sensor samples is a jump: estimator and controller reset
 MAX_STEP_USEC = MAX_DT_S * 1e6
+UNUSED_CONTROLS = (0.0,) * 12  # HIL_ACTUATOR_CONTROLS.controls[4:]
 REALTIME_SPIN_S = 0.0004  # real time: busy-wait this long before each 2 ms deadline
 WALL_TICK_S = 0.005  # the wall-clock timers' grain: 1 Hz heartbeat, retries after 0.5 s and more, FS_TIMEOUT_MS
 
@@ -101,7 +103,8 @@ class Autopilot:
         self._truth_point = None  # its (lat, lon, alt) and the GeoPoint made of them
         # the 2 ms step's messages go to their handlers as plain fields (`UdpLink.recv`)
         self._sim_hot = {HIL_SENSOR.id: (HIL_SENSOR, self._on_sensor),
-                         HIL_STATE_QUATERNION.id: (HIL_STATE_QUATERNION, self._on_truth)}
+                         HIL_STATE_QUATERNION.id: (HIL_STATE_QUATERNION, self._on_truth),
+                         NAMED_VALUE_FLOAT.id: (NAMED_VALUE_FLOAT, self._on_named_value)}
         self.sim_tilt_deg = None
         # the lockstep's compiled answer (`_answer_compiled`): its buffers, made once
         self._compiled_answer = compiled_answer
@@ -159,8 +162,8 @@ class Autopilot:
             self.stack.on_battery(BatteryReading(sum(v for v in msg.voltages[:10] if v != 65535) * 1e-3,
                                                  msg.current_battery * 0.01, msg.battery_remaining,
                                                  msg.current_consumed))
-        elif kind == "NAMED_VALUE_FLOAT" and msg.name == "sim_tilt":
-            self.sim_tilt_deg = msg.value
+        elif kind == "NAMED_VALUE_FLOAT":
+            self._on_named_value(NAMED_VALUE_FLOAT.wire_values(msg))
         elif kind == "COMMAND_ACK":
             self.server.on_sim_ack(msg.command, msg.result)
         elif kind == "PARAM_VALUE":
@@ -173,6 +176,11 @@ class Autopilot:
                 self.server.broadcast_param(name)
         elif kind == "STATUSTEXT":
             self.server.send_all(msg)
+
+    def _on_named_value(self, fields: tuple) -> None:
+        """NAMED_VALUE_FLOAT's fields in wire order (time_boot_ms, value, name): the sim's servo angle."""
+        if fields[2].split(b"\x00", 1)[0] == b"sim_tilt":
+            self.sim_tilt_deg = fields[1]
 
     def _on_truth(self, fields: tuple) -> None:
         """HIL_STATE_QUATERNION's fields in wire order: the truth estimator's attitude and position."""
@@ -230,7 +238,7 @@ class Autopilot:
         started = time.perf_counter()
         try:
             size_out, result = kernel.call(
-                (self._rx, size, self._tx, self._answer_ids, SENSOR_CODES, ACTUATOR_CODES, link.mav.seq),
+                (self._rx, size, self._tx, self._answer_ids, SENSOR_CODES, STATE_CODES, ACTUATOR_CODES, link.mav.seq),
                 (self.sensor_time_usec, MAX_STEP_USEC, MAX_DT_S, *estimate),
                 (float(af.f_max_n), math.radians(af.tilt_max_deg)), self._sample, *law_args)
         except TypeError:  # an argument of another type than the kernel was compiled for: the Python path
@@ -241,15 +249,22 @@ class Autopilot:
         link.send_bytes(self._tx[:size_out])
         self.compiled_answers += 1
         sample = self._sample.tolist()
-        out = self.stack.take_answer(sample, result)
+        self.stack.take_answer(sample, result)
         t, dt = int(sample[A_TIME_USEC]), sample[A_DT]
         self.last_sensor_wall_s = now
         self.sensor_time_usec = t
-        self.last_actuators = (t, LOCKSTEP_FLAG, *self.controls_of(out), 0)
+        self.last_actuators = (t, LOCKSTEP_FLAG, *sample[A_CONTROLS:A_CONTROLS + 4], *UNUSED_CONTROLS, 0)
         self.after_answer(dt, t * 1e-6)
         self.load_permille = 0.99 * self.load_permille + 0.01 * (time.perf_counter() - started) / DT_S * 1000
-        for msg in link.messages(self._rx[:size].tobytes(), addr, self._sim_hot, skip=1):
-            self._on_sim_message(msg)
+        # then the datagram's other frames, in order: the truth the call read, anything after it
+        truth = sample[A_HAS_TRUTH]
+        link.heard(addr, 2 if truth else 1)
+        if truth:
+            self._on_truth(sample[A_TRUTH:])
+        rest = int(sample[A_REST])
+        if rest < size:
+            for msg in link.messages(self._rx[rest:size].tobytes(), addr, self._sim_hot):
+                self._on_sim_message(msg)
         return True
 
     def relay_command(self, msg, command: int, p: tuple) -> bool:

@@ -30,6 +30,11 @@ from .world import World
 FAILURE_UNIT_MOTOR = mav.FAILURE_UNIT_SYSTEM_MOTOR  # 101
 FAILURE_UNIT_SERVO = mav.FAILURE_UNIT_SYSTEM_SERVO  # 102
 BATTERY_EVERY_STEPS = 50  # 10 Hz at 2 ms
+TILT_EVERY_STEPS = 10  # the servo angle at 50 Hz
+# The servo angle rides in the sensor datagrams of other steps than GPS and battery (step 0 of their period, so
+# that the first datagram has them): each makes the autopilot's work of its step longer, and all on one step
+# they kept the lockstep waiting for it.
+TILT_PHASE = 5
 UINT16_UNKNOWN = 65535
 _sensor_datagram = DirectCall(sensor_datagram)
 _read_frame = DirectCall(read_frame)
@@ -150,7 +155,7 @@ class SimServer:
             data += link.frame(HIL_GPS, _gps_values(w, time_usec))
         if w.battery is not None and w.steps % BATTERY_EVERY_STEPS == 0:
             data += link.frame(BATTERY_STATUS, _battery_values(w))
-        if w.steps % 10 == 0:
+        if w.steps % TILT_EVERY_STEPS == TILT_PHASE:
             data += link.frame(NAMED_VALUE_FLOAT, (time_usec // 1000, b"sim_tilt", math.degrees(w.servo_rad)))
         speed = w.take_touchdown()
         if speed is not None:

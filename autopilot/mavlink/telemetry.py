@@ -174,7 +174,7 @@ def _debug_vect(ap):
 
 
 def _truth(ap):
-    return None if ap.truth_fields is None else HIL_STATE_QUATERNION.message(ap.truth_fields)
+    return None if ap.truth_fields is None else HIL_STATE_QUATERNION.message(HIL_STATE_QUATERNION.typed(ap.truth_fields))
 
 
 def _global_position(ap):

@@ -12,6 +12,7 @@ from autopilot.control import load_profile
 from autopilot.flight.modes import FlightMode
 from autopilot.loop import Autopilot
 from autopilot.mavio import SIM_COMPONENT_ID, EndpointSpec, UdpLink, mav
+from autopilot.mavlink import telemetry
 from sim.cli import DEFAULT_NOISE
 from sim.link import SimServer
 from sim.world import World, WorldConfig
@@ -58,9 +59,12 @@ def _fly(controller, estimator, compiled, airframe, plant, steps, before_arming=
             _step(sim, ap)
             answers.append(ap.last_actuators)
         controller_state = {k: v for k, v in vars(ap.stack.controller).items() if isinstance(v, (tuple, float))}
+        # what the GCS gets relayed from the datagram's other frames: the truth, the servo angle
+        truth = telemetry.stream_messages(ap, mav.MAVLINK_MSG_ID_HIL_STATE_QUATERNION)[0].pack(mav.MAVLink(None, 1, 1))
         return dict(answers=answers, eta=ap.stack.eta, omega=ap.stack.omega, output=ap.stack.output,
                     mahony=ap.stack.mahony.state_array.copy(), q=ap.stack.mahony.q, controller=controller_state,
-                    plant=sim.world.state.copy(), compiled=ap.compiled_answers, steps=ap.stack._steps)
+                    plant=sim.world.state.copy(), compiled=ap.compiled_answers, steps=ap.stack._steps,
+                    truth=truth, sim_tilt_deg=ap.sim_tilt_deg)
     finally:
         _close(sim, ap)
 
@@ -69,7 +73,8 @@ def _assert_same(python, compiled, steps):
     assert python["compiled"] == 0
     assert compiled["compiled"] == steps - 1  # the first armed step restarts the loops: the Python path's
     assert compiled["answers"] == python["answers"]
-    for key in ("eta", "omega", "output", "q", "controller", "steps"):
+    assert compiled["sim_tilt_deg"] is not None
+    for key in ("eta", "omega", "output", "q", "controller", "steps", "truth", "sim_tilt_deg"):
         assert compiled[key] == python[key], key
     assert np.array_equal(compiled["mahony"], python["mahony"])
     assert np.array_equal(compiled["plant"], python["plant"])

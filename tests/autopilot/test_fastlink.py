@@ -214,3 +214,17 @@ def test_every_message_of_the_dialect_decodes_as_pymavlink_decodes_it():
             assert ours[0].get_msgbuf() == frame and ours[0].get_seq() == 7
         checked += 1
     assert checked > 200
+
+
+@pytest.mark.parametrize("layout", [fastlink.HIL_STATE_QUATERNION, fastlink.HIL_GPS, fastlink.HIL_ACTUATOR_CONTROLS],
+                         ids=lambda layout: layout.cls.__name__)
+def test_typed_gives_back_the_integers_a_compiled_reader_read_as_floats(layout):
+    """The compiled answer reads HIL_STATE_QUATERNION's fields as floats; relayed to a GCS they must pack as the
+    message's integers again."""
+    link = mav.MAVLink(None, srcSystem=1, srcComponent=1)
+    values = [7 + i for i in range(len(layout.unpack(b"")))]
+    frame = layout.pack_wire(link, values)
+    fields = layout.unpack(frame[10:-2])
+    typed = layout.typed([float(v) for v in fields])
+    assert typed == list(fields) and [type(v) for v in typed] == [type(v) for v in fields]
+    assert layout.pack_wire(link, typed)[10:] == frame[10:]
