@@ -59,15 +59,17 @@ class Layout:
                              for count, char in re.findall(r"(\d*)([A-Za-z?])", self.struct.format.lstrip("<")))
         self._integers = [i for i, code in enumerate(self.codes) if code not in "fds"]
         # Decoding fills a new instance's __dict__ directly: the attributes pymavlink's constructor sets
-        # besides the fields (taken from one real instance), then the fields from the unpacked tuple.
-        # A message with a char field keeps pymavlink's constructor, which also derives attributes from it.
-        self._constructor = "char" in cls.fieldtypes
-        proto = None if self._constructor else cls(*[0 if n == 1 else [0] * n for _, n in self.slots])
-        self._base = {} if proto is None else {k: v for k, v in vars(proto).items() if k not in cls.fieldnames}
-        self._fields = [(name, s, n) for name, (s, n) in zip(cls.fieldnames, self.slots)]
+        # besides the fields (taken from one real instance), then the fields from the unpacked tuple, then
+        # what the constructor derives from a char field: its raw bytes and its text up to the first NUL.
         # what pymavlink's own pack reads, in constructor order: a char field's raw bytes, not its decoded text
         self.pack_attrs = [f"_{name}_raw" if ftype == "char" else name
                            for name, ftype in zip(cls.fieldnames, cls.fieldtypes)]
+        proto = cls(*[b"" if ftype == "char" else 0 if n == 1 else [0] * n
+                      for ftype, (_, n) in zip(cls.fieldtypes, self.slots)])
+        self._base = {k: v for k, v in vars(proto).items() if k not in cls.fieldnames and k not in self.pack_attrs}
+        self._fields = [(name, s, n) for name, (s, n) in zip(cls.fieldnames, self.slots)]
+        self._chars = [(name, raw, s) for name, raw, ftype, (s, _) in zip(cls.fieldnames, self.pack_attrs,
+                                                                         cls.fieldtypes, self.slots) if ftype == "char"]
         self._wire_names = None
         if all(n == 1 for n in cls.lengths):  # no arrays: the unpacked tuple is the fields in wire order
             self._wire_names = [cls.fieldnames[a] for a in self.wire_args]
@@ -109,8 +111,6 @@ class Layout:
 
     def decode(self, payload: bytes, header: tuple) -> mav.MAVLink_message:
         flat = self.unpack(payload)
-        if self._constructor:  # a char field: pymavlink's constructor derives attributes from it
-            return self._finish(self.message(flat), payload, header)
         msg = self.cls.__new__(self.cls)
         attrs = msg.__dict__
         attrs.update(self._base)
@@ -119,6 +119,9 @@ class Layout:
         else:
             for name, s, n in self._fields:
                 attrs[name] = flat[s] if n == 1 else list(flat[s:s + n])
+        for name, raw_name, s in self._chars:  # as pymavlink's decode and constructor: trailing NULs cut, text
+            raw = attrs[raw_name] = flat[s].rstrip(b"\x00")
+            attrs[name] = raw.split(b"\x00", 1)[0].decode("ascii", errors="replace")
         return self._finish(msg, payload, header)
 
     def _finish(self, msg, payload: bytes, header: tuple) -> mav.MAVLink_message:
@@ -143,6 +146,31 @@ class Layout:
         body = HEADER.pack(MAGIC_V2, len(payload), 0, 0, link_mav.seq, link_mav.srcSystem, link_mav.srcComponent,
                            self.id & 0xFFFF, self.id >> 16) + payload
         return body + CRC.pack(frame_crc(memoryview(body)[1:], self.crc_extra))
+
+
+class Outgoing:
+    """A message to send kept as its layout and its field values, with no pymavlink object made: the telemetry
+    streams' messages, thousands a second at lockstep speed. `values` in the constructor's order, or in wire
+    order (`unpack`'s) with `wire`; `UdpLink.send` and `send_batch` pack it as any message (`pack_message`
+    calls its `pack`), and `message()` is the pymavlink message it stands for."""
+
+    __slots__ = ("layout", "values", "wire")
+
+    def __init__(self, layout: Layout, values, wire: bool = False):
+        self.layout, self.values, self.wire = layout, values, wire
+
+    def pack(self, link_mav, force_mavlink1: bool = False) -> bytes:
+        if force_mavlink1:
+            raise ValueError(f"{self.get_type()}: a MAVLink 2 frame only")
+        if self.wire:
+            return self.layout.pack_wire(link_mav, self.values)
+        return self.layout.pack(link_mav, self.values)
+
+    def get_type(self) -> str:
+        return self.layout.cls.msgname
+
+    def message(self) -> mav.MAVLink_message:
+        return self.layout.message(self.values) if self.wire else self.layout.cls(*self.values)
 
 
 HIL_SENSOR = Layout(mav.MAVLink_hil_sensor_message)

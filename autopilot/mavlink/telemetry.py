@@ -10,12 +10,17 @@ import math
 
 from ..control.model import euler_to_quat
 from ..control.position import target_attitude
-from ..fastlink import HIL_STATE_QUATERNION
+from ..fastlink import HIL_STATE_QUATERNION, NAMED_VALUE_FLOAT, Outgoing, layout_for
 from ..geo import geodetic_from_ned
 from ..mavio import clamp_int16, mav
 from .standard_modes import CURRENT_MODE, CURRENT_MODE_HZ
 
 M = mav
+# the streams a log records at up to 500 Hz: packed from their values, with no pymavlink message made
+ATTITUDE, ATTITUDE_QUATERNION, ATTITUDE_TARGET, SERVO_OUTPUT_RAW, DEBUG_VECT = (layout_for(mid) for mid in (
+    M.MAVLINK_MSG_ID_ATTITUDE, M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, M.MAVLINK_MSG_ID_ATTITUDE_TARGET,
+    M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW, M.MAVLINK_MSG_ID_DEBUG_VECT))
+NO_OFFSET_Q, NO_SERVOS_9_16 = (0, 0, 0, 0), (0,) * 8  # the extension fields' defaults
 DEFAULT_STREAMS_HZ = {
     M.MAVLINK_MSG_ID_ATTITUDE: 50.0,
     M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 50.0,
@@ -126,19 +131,18 @@ def _t_ms(ap) -> int:
 
 def _attitude(ap):
     s = ap.stack
-    return M.MAVLink_attitude_message(_t_ms(ap), *s.eta, *s.omega)
+    return Outgoing(ATTITUDE, (_t_ms(ap), *s.eta, *s.omega), wire=True)  # wire order: the fields' own
 
 
 def _attitude_quaternion(ap):
     s = ap.stack
-    return M.MAVLink_attitude_quaternion_message(_t_ms(ap), *euler_to_quat(s.eta), *s.omega)
+    return Outgoing(ATTITUDE_QUATERNION, (_t_ms(ap), *euler_to_quat(s.eta), *s.omega, NO_OFFSET_Q))
 
 
 def _attitude_target(ap):
     sp = ap.stack.attitude_setpoint
     thrust = sp.thrust_n / (3 * ap.profile.airframe.f_max_n)
-    return M.MAVLink_attitude_target_message(_t_ms(ap), 0, list(euler_to_quat(target_attitude(sp))), 0.0, 0.0, 0.0,
-                                             thrust)
+    return Outgoing(ATTITUDE_TARGET, (_t_ms(ap), 0, list(euler_to_quat(target_attitude(sp))), 0.0, 0.0, 0.0, thrust))
 
 
 def _servo_output_raw(ap):
@@ -149,7 +153,7 @@ def _servo_output_raw(ap):
         for i in range(3):
             pwm[i] = int(1000 + 1000 * max(0.0, min(1.0, out.forces_n[i] / af.f_max_n)))
         pwm[3] = int(1500 + 500 * max(-1.0, min(1.0, out.tilt_cmd_rad / math.radians(af.tilt_max_deg))))
-    return M.MAVLink_servo_output_raw_message((ap.sensor_time_usec or 0) & 0xFFFFFFFF, 0, *pwm, 0, 0, 0, 0)
+    return Outgoing(SERVO_OUTPUT_RAW, ((ap.sensor_time_usec or 0) & 0xFFFFFFFF, 0, *pwm, 0, 0, 0, 0, *NO_SERVOS_9_16))
 
 
 def _named_values(ap):
@@ -159,22 +163,26 @@ def _named_values(ap):
     msgs = []
     if out is not None:
         s_norm = math.sqrt(sum(x * x for x in out.sliding))
-        msgs = [M.MAVLink_named_value_float_message(t, b"lambda1", out.lambda_hat[0]),
-                M.MAVLink_named_value_float_message(t, b"lambda2", out.lambda_hat[1]),
-                M.MAVLink_named_value_float_message(t, b"s_norm", s_norm),
-                M.MAVLink_named_value_float_message(t, b"tilt_cmd", math.degrees(out.tilt_cmd_rad))]
+        msgs = [_named_value(t, b"lambda1", out.lambda_hat[0]), _named_value(t, b"lambda2", out.lambda_hat[1]),
+                _named_value(t, b"s_norm", s_norm), _named_value(t, b"tilt_cmd", math.degrees(out.tilt_cmd_rad))]
     if ap.sim_tilt_deg is not None:
-        msgs.append(M.MAVLink_named_value_float_message(t, b"sim_tilt", ap.sim_tilt_deg))
+        msgs.append(_named_value(t, b"sim_tilt", ap.sim_tilt_deg))
     return msgs
+
+
+def _named_value(t_ms: int, name: bytes, value: float) -> Outgoing:
+    return Outgoing(NAMED_VALUE_FLOAT, (t_ms, value, name), wire=True)  # wire order: time, value, name
 
 
 def _debug_vect(ap):
     out = ap.output
-    return None if out is None else M.MAVLink_debug_vect_message(b"forces_n", ap.sensor_time_usec or 0, *out.forces_n)
+    return None if out is None else Outgoing(DEBUG_VECT, (ap.sensor_time_usec or 0, *out.forces_n, b"forces_n"),
+                                             wire=True)  # wire order: time, x, y, z, name
 
 
 def _truth(ap):
-    return None if ap.truth_fields is None else HIL_STATE_QUATERNION.message(HIL_STATE_QUATERNION.typed(ap.truth_fields))
+    return None if ap.truth_fields is None else Outgoing(HIL_STATE_QUATERNION, HIL_STATE_QUATERNION.typed(ap.truth_fields),
+                                                           wire=True)
 
 
 def _global_position(ap):

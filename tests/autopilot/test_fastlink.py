@@ -199,6 +199,11 @@ def test_every_message_of_the_dialect_packs_to_pymavlinks_bytes():
     assert type(ours.value) is type(theirs.value)
 
 
+def _attributes(msg) -> dict:
+    return {k: v for k, v in vars(msg).items() if k not in ("_header", "_payload")}  # pymavlink's _payload starts at
+    # byte 6 of a MAVLink 2 frame, ours at the payload
+
+
 def test_every_message_of_the_dialect_decodes_as_pymavlink_decodes_it():
     """What the GCS client reads through the same path: each message of the dialect, random fields and a
     truncated tail, field for field what pymavlink's own parser makes of the frame."""
@@ -212,6 +217,9 @@ def test_every_message_of_the_dialect_decodes_as_pymavlink_decodes_it():
             reference = mav.MAVLink(None).parse_buffer(frame)
             assert len(ours) == 1 and ours[0].to_dict() == reference[0].to_dict(), cls.msgname
             assert ours[0].get_msgbuf() == frame and ours[0].get_seq() == 7
+            # every attribute pymavlink sets (a char field's raw bytes, which its pack reads, included)
+            assert _attributes(ours[0]) == _attributes(reference[0]), cls.msgname
+            assert fastlink.pack_message(_link(), ours[0]) == frame
         checked += 1
     assert checked > 200
 
