@@ -148,14 +148,17 @@ def main() -> None:
     emit("sitl_free_flight_fraction_of_attitude_only", flight / attitude_only, "ratio",
          note="goal (issue 10): ≥ 0.75, i.e. flight within 25 % of the attitude-only lockstep speed")
     emit("lockstep_fraction_of_udp_ceiling", attitude_only / ceiling, "ratio",
-         note="goal (issue 12): ≥ 0.5; attitude-only ftc + mahony against the ping-pong of this run")
+         note="goal (issue 12): ≥ 0.5; attitude-only ftc + mahony, --spin-us 0, against the ping-pong of this run")
     emit("lockstep_fraction_of_udp_ceiling_free_flight", flight / ceiling, "ratio")
     with tempfile.TemporaryDirectory() as tmp:
         for spin_us in (DEFAULT_SPIN_US, 0.0, 1000.0):
             tag = "" if spin_us == DEFAULT_SPIN_US else f"_spin{spin_us:.0f}us"
             for controller, estimator in (("ftc", "mahony"), ("smc", "mahony"), ("ftc", "truth")):
-                emit(f"sitl_lockstep_speed_x_{controller}_{estimator}{tag}",
-                     measure(controller, estimator, 0.0, tmp, spin_us), "x real time", wall_s=WALL_S)
+                speed = measure(controller, estimator, 0.0, tmp, spin_us)
+                emit(f"sitl_lockstep_speed_x_{controller}_{estimator}{tag}", speed, "x real time", wall_s=WALL_S)
+                if (controller, estimator, spin_us) == ("ftc", "mahony", DEFAULT_SPIN_US):
+                    emit("lockstep_fraction_of_udp_ceiling_default_spin", speed / ceiling, "ratio",
+                         note=f"the same at the daemons' default --spin-us {DEFAULT_SPIN_US:g}")
             for log_hz in (100.0, 500.0):
                 emit(f"sitl_lockstep_speed_x_ftc_logging_{log_hz:.0f}hz{tag}",
                      measure("ftc", "truth", log_hz, tmp, spin_us), "x real time", wall_s=WALL_S)

@@ -6,7 +6,7 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 SCRIPTS = ["bench_controller.py", "bench_position.py", "bench_estimator.py", "bench_sim.py", "bench_link.py",
-           "bench_sitl.py", "bench_realtime.py", "bench_campaign.py"]
+           "bench_sitl.py", "trace_lockstep.py", "bench_realtime.py", "bench_campaign.py"]
 
 
 def main() -> int:
