@@ -108,7 +108,7 @@ class Autopilot:
         self.sim_tilt_deg = None
         # the lockstep's compiled answer (`_answer_compiled`): its buffers, made once
         self._compiled_answer = compiled_answer
-        self.compiled_answers = 0  # steps answered so
+        self.compiled_answers = 0  # steps the compiled call answered (the others took the Python path)
         self._rx = np.zeros(65535, dtype=np.uint8)
         self._tx = np.zeros(ANSWER_BYTES, dtype=np.uint8)
         self._sample = np.zeros(A_SIZE)
