@@ -91,11 +91,17 @@ def sensor_datagram(out, plant, buf, p, rotors, wind_n, wind_e, wind_d, z, row, 
 
 
 def warm_up() -> None:
-    """Compile (or load) `sensor_datagram` for every plant: `./run` does it at install, so that no daemon
-    compiles it at start-up (one signature for all plants: the link calls its compiled entry point)."""
+    """Compile (or load) `sensor_datagram` for every plant, and the reader of the autopilot's answer: `./run` does
+    it at install, so that no daemon compiles them at start-up (one signature each: the link calls their compiled
+    entry points)."""
     from autopilot.control import load_profile
+    from autopilot.fastlink import HIL_ACTUATOR_CONTROLS
+    from autopilot.frame_kernels import ACTUATOR_CODES, read_frame
 
     from .world import World, WorldConfig
+
+    read_frame(np.zeros(64, dtype=np.uint8), 0, 0, np.zeros(ACTUATOR_CODES.shape[0]), ACTUATOR_CODES,
+               HIL_ACTUATOR_CONTROLS.id, HIL_ACTUATOR_CONTROLS.crc_extra)
 
     out = np.zeros(DATAGRAM_BYTES, dtype=np.uint8)
     for plant in physics.PLANTS:
