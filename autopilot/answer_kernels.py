@@ -48,6 +48,7 @@ drop_stale_cache(cache_dir_of(_here), HERE.stem, SOURCES)  # before the first @n
 LOCKSTEP_FLAG = 1  # HIL_ACTUATOR_CONTROLS.flags: lockstep
 BARO_ALT_FRESH = 1 << 11  # HIL_SENSOR.fields_updated: pressure_alt is a new sample (PX4 HIL convention)
 ANSWER_BYTES = fastlink.HEADER_LEN + HIL_ACTUATOR_CONTROLS.struct.size + fastlink.CRC_LEN
+EXACT_USEC = 2.0 ** 53  # sensor times from here on are not exact as the float64 the call reads them as
 NOMINAL_DT_S = 0.002  # what a law is evaluated with (and its result dropped) when there is no step to answer
 
 # the sample array the call fills for the Python side (`FlightStack.take_answer`)
@@ -88,7 +89,7 @@ def _estimate(wire, estimate, sample):
     if end < 0:
         return 0.0, still, still
     step_usec = v[0] - previous_usec
-    if step_usec <= 0.0 or step_usec > max_step_usec:
+    if step_usec <= 0.0 or step_usec > max_step_usec or v[0] >= EXACT_USEC:
         return 0.0, still, still
     dt = min(step_usec * 1e-6, max_dt_s)
     # HIL_SENSOR in wire order: time, accel, gyro, mag, abs/diff pressure, pressure_alt, temperature, fields, id

@@ -212,7 +212,8 @@ class FlightStack:
     def answer_inputs(self) -> tuple | None:
         """What the lockstep's compiled answer (`answer_kernels`) needs to run this step as `step` would:
         (the law's answer kernel, the estimator's part of its arguments, the law's); None when the step must
-        take `step` (no sample yet, disarmed or just armed, a controller switch pending, no truth yet)."""
+        take `step` (no sample yet, disarmed or just armed, a controller switch pending, no truth yet). It makes
+        the attitude set-point as `step` does, which the step the kernel may still refuse makes again alike."""
         if self._reading is None or not self.armed or not self._was_armed:
             return None
         if self._controller_index != self.settings.controller:

@@ -241,10 +241,12 @@ class Autopilot:
                 (self._rx, size, self._tx, self._answer_ids, SENSOR_CODES, STATE_CODES, ACTUATOR_CODES, link.mav.seq),
                 (self.sensor_time_usec, MAX_STEP_USEC, MAX_DT_S, *estimate),
                 (float(af.f_max_n), math.radians(af.tilt_max_deg)), self._sample, *law_args)
-        except TypeError:  # an argument of another type than the kernel was compiled for: the Python path
+        except (TypeError, OverflowError):  # an argument the kernel's types cannot take: the Python path
             return False
         if not size_out:
             return False
+        truth = self._sample[A_HAS_TRUTH]
+        link.heard(addr, 2 if truth else 1)  # as the Python path's reader: the sender is known before the answer
         link.take_seq(1)
         link.send_bytes(self._tx[:size_out])
         self.compiled_answers += 1
@@ -257,8 +259,6 @@ class Autopilot:
         self.after_answer(dt, t * 1e-6)
         self.load_permille = 0.99 * self.load_permille + 0.01 * (time.perf_counter() - started) / DT_S * 1000
         # then the datagram's other frames, in order: the truth the call read, anything after it
-        truth = sample[A_HAS_TRUTH]
-        link.heard(addr, 2 if truth else 1)
         if truth:
             self._on_truth(sample[A_TRUTH:])
         rest = int(sample[A_REST])

@@ -218,9 +218,8 @@ class UdpLink:
             return ()
         return self.messages(buffer[:size].tobytes(), addr, hot)
 
-    def messages(self, data: bytes, addr, hot: dict | None = None, skip: int = 0):
-        """One received datagram's messages, as `recv` yields them; the first `skip` good ones are counted
-        but left out (a reader that has already acted on them)."""
+    def messages(self, data: bytes, addr, hot: dict | None = None):
+        """One received datagram's messages, as `recv` yields them."""
         parser = self.parsers.get(addr)
         if parser is None:
             parser = mav.MAVLink(None, srcSystem=self.mav.srcSystem, srcComponent=self.mav.srcComponent)
@@ -231,7 +230,7 @@ class UdpLink:
         frames = fastlink.split_datagram(data) if self.signing_key is None else None
         if frames is not None:
             self.heard(addr, len(frames))
-            for frame, header in frames[skip:]:
+            for frame, header in frames:
                 if hot is not None:
                     taker = hot.get(header[7] | header[8] << 16)
                     if taker is not None:
@@ -256,7 +255,7 @@ class UdpLink:
             self.bad_datagrams += 1
         if good:
             self.heard(addr, len(good))
-            for m in good[skip:]:
+            for m in good:
                 m._addr = addr
                 yield m
 

@@ -133,7 +133,8 @@ def test_the_compiled_answer_flies_the_position_loop_s_set_points_bit_for_bit():
 
 def test_steps_the_compiled_answer_does_not_take_go_the_python_way():
     """A re-sent step gets the same answer again and no second step; a bad frame is the general parser's
-    (counted, survived); a time jump resets the estimator and controller, as the Python path does."""
+    (counted, survived); a time jump (forward, or back from beyond the kernel's integers) resets the estimator
+    and controller, as the Python path does."""
     sim, ap = _pair("ftc", "mahony", True, "paper", "ideal")
     try:
         for _ in range(SETTLE_STEPS):
@@ -166,5 +167,11 @@ def test_steps_the_compiled_answer_does_not_take_go_the_python_way():
         assert ap.compiled_answers == answered + 1
         assert ap.sensor_time_usec == int(round(sim.world.t_s * 1e6))
         assert ap.stack._steps == 1  # the flight stack was reset, then took this step
+
+        ap.sensor_time_usec = 2 ** 63  # a last time beyond the kernel's integers: the Python path, no crash
+        sim.link.send_bytes(sim._sensor_datagram())
+        ap._service_sockets(0.1)
+        assert ap.compiled_answers == answered + 1 and ap.stack._steps == 1  # a jump back: reset, one step
+        assert ap.sensor_time_usec == int(round(sim.world.t_s * 1e6))
     finally:
         _close(sim, ap)
