@@ -226,17 +226,15 @@ class FlightStack:
                 return None
             estimate = (True, self.truth.q, self.truth.omega, self.mahony.state_array, NO_ACCEL, 1.0)
         else:
-            weight = FLIGHT_ACCEL_WEIGHT if self.mode not in ATTITUDE_MODES else 1.0
-            estimate = (False, NO_QUATERNION, NO_ACCEL, self.mahony.state_array, self.gps_accel_ned, weight)
+            estimate = (False, NO_QUATERNION, NO_ACCEL, self.mahony.state_array, self.gps_accel_ned,
+                        self._accel_weight())
         return kernel, estimate, self.controller.answer_args(self._attitude_setpoint())
 
     def take_answer(self, sample: list, result: tuple) -> ControlOutput:
         """The compiled answer's step (`answer_inputs`): its sample and estimate (`answer_kernels.A_*`) and the
         law's result, kept as `on_sensors` and `step` keep theirs."""
-        self.time_s = sample[A_TIME_USEC] * 1e-6
-        self._reading = (tuple(sample[A_GYRO:A_GYRO + 3]), tuple(sample[A_ACCEL:A_ACCEL + 3]),
-                         tuple(sample[A_MAG:A_MAG + 3]))
-        self._baro_alt_m = sample[A_BARO_ALT]
+        self.on_sensors(sample[A_TIME_USEC] * 1e-6, tuple(sample[A_GYRO:A_GYRO + 3]),
+                        tuple(sample[A_ACCEL:A_ACCEL + 3]), tuple(sample[A_MAG:A_MAG + 3]), sample[A_BARO_ALT])
         self._steps += 1
         self.eta, self.omega = tuple(sample[A_ETA:A_ETA + 3]), tuple(sample[A_OMEGA:A_OMEGA + 3])
         if self.settings.estimator != 0:
@@ -276,9 +274,11 @@ class FlightStack:
         if self.settings.estimator == 0:
             self.eta, self.omega = self.truth.update(gyro, accel, mag, dt_s)
             return
-        flying = self.armed and self.mode not in ATTITUDE_MODES
-        self.eta, self.omega = self.mahony.update(gyro, accel, mag, dt_s, self.gps_accel_ned,
-                                                  FLIGHT_ACCEL_WEIGHT if flying else 1.0)
+        self.eta, self.omega = self.mahony.update(gyro, accel, mag, dt_s, self.gps_accel_ned, self._accel_weight())
+
+    def _accel_weight(self) -> float:
+        """The attitude filter's trust in the accelerometer's 'up': less while the position loops fly."""
+        return FLIGHT_ACCEL_WEIGHT if self.armed and self.mode not in ATTITUDE_MODES else 1.0
 
     def _estimate_position(self, dt_s: float) -> None:
         if self.settings.estimator == 0:

@@ -33,6 +33,7 @@ drop_stale_cache(cache_dir_of(_here), HERE.stem, SOURCES)  # before the first @n
 _CODES = {"Q": 0, "q": 1, "d": 2, "f": 3, "I": 4, "i": 5, "H": 6, "h": 7, "B": 8, "b": 9}
 _SIZES = (8, 8, 8, 4, 4, 4, 2, 2, 1, 1)
 _DOUBLE, _FLOAT = 2, 3
+_Q, _I, _H, _B = _CODES["q"], _CODES["i"], _CODES["h"], _CODES["b"]  # the signed integers
 
 
 def struct_codes(layout) -> np.ndarray:
@@ -137,7 +138,7 @@ def read_frame(data, at, size, values, codes, msg_id, crc_extra):
             values[i] = f4[0]
         elif code == _DOUBLE:
             values[i] = np.array([bits], np.uint64).view(np.float64)[0]
-        elif code == 1 or code == 5 or code == 7 or code == 9:  # signed: sign-extend from its size
+        elif code == _Q or code == _I or code == _H or code == _B:  # signed: sign-extend from its size
             shift = np.uint64(64 - 8 * size_i)
             values[i] = np.int64(bits << shift) >> np.int64(shift)
         else:
