@@ -23,8 +23,9 @@ from autopilot.kernel_call import DirectCall
 from autopilot.mavio import SpinWait, UdpLink, clamp_int16, mav, safe_int, statustext_messages
 
 from .faults import Fault
-from .hil_frames import DATAGRAM_BYTES, message_ids, sensor_datagram
-from .sensors import FIELDS_BARO, FIELDS_IMU_MAG
+from .hil_frames import (ANSWER_STEP, DATAGRAM_BYTES, NOT_AN_ANSWER, OTHER_STEP, load_answer_step, message_ids,
+                         sensor_datagram)
+from .sensors import FIELDS_BARO, FIELDS_IMU_MAG, BaroReading
 from .world import World
 
 FAILURE_UNIT_MOTOR = mav.FAILURE_UNIT_SYSTEM_MOTOR  # 101
@@ -38,6 +39,7 @@ TILT_PHASE = 5
 UINT16_UNKNOWN = 65535
 _sensor_datagram = DirectCall(sensor_datagram)
 _read_frame = DirectCall(read_frame)
+NO_BARO = BaroReading(0.0, 0.0, 0.0)  # `answer_step` writes no datagram: its barometer is not read
 
 
 @dataclass
@@ -139,18 +141,33 @@ class SimServer:
         self._hot = {HIL_ACTUATOR_CONTROLS.id: (HIL_ACTUATOR_CONTROLS, self._on_actuators)}  # `UdpLink.recv`
         self._rx = np.zeros(65535, dtype=np.uint8)  # the answer's datagram, read by `_take_answer`
         self._answer = np.zeros(ACTUATOR_CODES.shape[0])
-        self._take_answer(0, None)  # its compiled reader loaded now, not at the first step
+        # the lockstep's step in the answer's compiled call (`_answer_and_step`): when it may, the answer awaited,
+        # the next datagram it sent, the IMU normals of the next datagram (drawn while the autopilot computes)
+        self._ahead = False
+        self.compiled_steps = 0  # lockstep steps the answer's compiled call took (the others: Python's path)
+        self._awaited_usec = -1
+        self._sent_ahead: bytes | None = None
+        self._normals: tuple | None = None
+        self._datagram_sent = b""
+        self._f_max_n, self._tilt_max_rad = float(world.airframe.f_max_n), math.radians(world.airframe.tilt_max_deg)
+        self._take_answer(0, None)  # the compiled readers loaded now, not at the first step
+        load_answer_step(world)
 
     # --- messages ------------------------------------------------------------------------
     def _sensor_datagram(self) -> bytes:
         w = self.world
         baro, baro_fresh = w.read_baro()
         time_usec = int(round(w.t_s * 1e6))
-        link = self.link
-        n = _sensor_datagram.call(self._datagram, *w.imu_args(), time_usec, baro.pressure_hpa, baro.pressure_alt_m,
-                                  baro.temperature_c, FIELDS_IMU_MAG | (FIELDS_BARO if baro_fresh else 0), self._home,
-                                  link.take_seq(2), self._ids, SENSOR_CODES, STATE_CODES)
-        data = self._datagram[:n].tobytes()  # HIL_SENSOR + HIL_STATE_QUATERNION
+        normals, self._normals = self._normals, None
+        n = _sensor_datagram.call(self._datagram, *w.imu_args(normals), time_usec, baro.pressure_hpa,
+                                  baro.pressure_alt_m, baro.temperature_c,
+                                  FIELDS_IMU_MAG | (FIELDS_BARO if baro_fresh else 0), self._home,
+                                  self.link.take_seq(2), self._ids, SENSOR_CODES, STATE_CODES)
+        return self._datagram[:n].tobytes() + self._extras(time_usec)  # HIL_SENSOR + HIL_STATE_QUATERNION, …
+
+    def _extras(self, time_usec: int) -> bytes:
+        """The sensor datagram's rarer frames after its two: GPS, battery, the servo angle, a touchdown."""
+        w, link, data = self.world, self.link, b""
         if w.gps_due():
             data += link.frame(HIL_GPS, _gps_values(w, time_usec))
         if w.battery is not None and w.steps % BATTERY_EVERY_STEPS == 0:
@@ -309,12 +326,60 @@ class SimServer:
 
     def _take_answer(self, size: int, addr) -> bool:
         """A datagram that is one well-formed HIL_ACTUATOR_CONTROLS (the autopilot's lockstep answer), read by
-        compiled code into its fields; False for anything else (`UdpLink.recv_first` then parses it)."""
+        compiled code into its fields; False for anything else (`UdpLink.recv_first` then parses it). In the
+        lockstep loop, the answer it awaits also steps the world and makes the next datagram."""
+        if self._ahead:
+            taken = self._answer_and_step(size, addr)
+            if taken is not None:
+                return taken
         if _read_frame.call(self._rx, 0, size, self._answer, ACTUATOR_CODES, HIL_ACTUATOR_CONTROLS.id,
                             HIL_ACTUATOR_CONTROLS.crc_extra) != size:
             return False
         self.link.heard(addr, 1)
         self._on_actuators(self._answer.tolist())
+        return True
+
+    def _answer_and_step(self, size: int, addr) -> bool | None:
+        """`_take_answer` in one compiled call (`hil_frames.answer_step`): the answer read, the world stepped on
+        it, the next sensor datagram written (its extras in Python) and sent. None when the period's faults
+        need resolving in Python (the caller's path takes it)."""
+        w = self.world
+        rows = w.standing_rows()
+        if rows is None:
+            return None
+        rho, wind = w.begin_period()
+        held = w.baro_held_next()  # a fresh sample needs the stepped altitude: then the datagram is made after
+        baro = held or NO_BARO
+        if self._normals is None:
+            self._normals = w.imu.next_normals()
+        link = self.link
+        next_usec = int(round((w.steps + 1) * w.config.dt_s * 1e6))  # `World.end_period`'s time
+        n = ANSWER_STEP.call(self._rx, size, self._answer, self._datagram, ACTUATOR_CODES, HIL_ACTUATOR_CONTROLS.id,
+                              HIL_ACTUATOR_CONTROLS.crc_extra, self._awaited_usec, self._f_max_n, self._tilt_max_rad,
+                              w.battery_state(), rows, w.config.dt_s, *rho, *wind, *w.imu_args(self._normals), next_usec,
+                              baro.pressure_hpa, baro.pressure_alt_m, baro.temperature_c, FIELDS_IMU_MAG, self._home,
+                              link.mav.seq, self._ids, SENSOR_CODES, STATE_CODES, held is not None)
+        if n == NOT_AN_ANSWER:
+            return False
+        link.heard(addr, 1)
+        if n == OTHER_STEP:
+            self._on_actuators(self._answer.tolist())
+            return True
+        self.controls = self._answer[2:6].tolist()
+        self.reply_time_usec = self._awaited_usec
+        self._ahead = False
+        self.compiled_steps += 1
+        w.end_period()
+        if self._scheduled:
+            self._announce_due()
+        if n:
+            link.take_seq(2)
+            self._normals = None
+            data = self._datagram[:n].tobytes() + self._extras(next_usec)
+        else:
+            data = self._sensor_datagram()
+        link.send_bytes(data)  # at once, the autopilot waits for it; the loop's bookkeeping comes after
+        self._sent_ahead = data
         return True
 
     def run_lockstep(self, max_steps: int | None = None) -> None:
@@ -324,24 +389,48 @@ class SimServer:
             if self.link.peer is None:
                 self._poll(0.2)
                 continue
-            t_usec = int(round(self.world.t_s * 1e6))
-            datagram = self._sensor_datagram()
-            self.link.send_bytes(datagram)
-            deadline = time.monotonic() + self.resend_s
-            while self.running and self.reply_time_usec != t_usec:
-                remaining = deadline - time.monotonic()
-                if remaining <= 0:  # lost packet or restarted autopilot: send the same step again
-                    self.link.send_bytes(datagram)
-                    deadline = time.monotonic() + self.resend_s
-                    continue
-                self._poll(remaining, self._reply_wait)
-            if not self.running:
-                break
-            self._apply_controls_and_step()
-            steps += 1
             speedup = self.params["SIM_SPEEDUP"].value
+            t_usec = self._send_step(ahead=speedup == 0.0 and (max_steps is None or steps + 1 < max_steps))
+            if not self._await_step(t_usec):
+                break
+            steps += 1
             if speedup > 0.0:
                 self._pace(speedup)
+
+    def _send_step(self, ahead: bool) -> int:
+        """The step's sensor datagram out (unless the last answer's call sent it); its time. With `ahead` (a next
+        step follows at once), the awaited answer steps the world and sends the next datagram in one call
+        (`_answer_and_step`), and what that needs besides the answer is drawn now, while the autopilot computes."""
+        t_usec = int(round(self.world.t_s * 1e6))
+        datagram, self._sent_ahead = self._sent_ahead, None
+        if datagram is None:
+            datagram = self._sensor_datagram()
+            self.link.send_bytes(datagram)
+        self._datagram_sent = datagram
+        self._awaited_usec, self._ahead = t_usec, ahead
+        if ahead:
+            self.world.begin_period()
+            if self._normals is None:
+                self._normals = self.world.imu.next_normals()
+        return t_usec
+
+    def _await_step(self, t_usec: int) -> bool:
+        """Wait for the answer to t_usec (sending the datagram again after resend_s), then the world's step on
+        it; False when stopped first."""
+        deadline = time.monotonic() + self.resend_s
+        while self.running and self.reply_time_usec != t_usec:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:  # lost packet or restarted autopilot: send the same step again
+                self.link.send_bytes(self._datagram_sent)
+                deadline = time.monotonic() + self.resend_s
+                continue
+            self._poll(remaining, self._reply_wait)
+        self._ahead = False
+        if not self.running:
+            return False
+        if self._sent_ahead is None:  # not stepped by the answer's call
+            self._apply_controls_and_step()
+        return True
 
     def _pace(self, speedup: float) -> None:
         """Hold the lockstep to `speedup` × real time (ArduPilot's SIM_SPEEDUP), for a GCS that cannot follow

@@ -102,6 +102,7 @@ class World:
         self.steps = 0
         self._rows, self._rows_until, self._rows_revision = None, -math.inf, -1  # none kept (`_keep_rows`)
         self.rho = (0.0, 0.0, 0.0)
+        self._begun = None  # (ρ, wind) of the period begun (`begin_period`)
         self._baro_last: BaroReading | None = None
         self._baro_step = -1
         af = self.airframe
@@ -166,35 +167,57 @@ class World:
     # --- stepping ---------------------------------------------------------------------
     def step(self, forces_cmd_n, tilt_cmd_rad: float) -> None:
         """Advance one control period with these commands (N, rad): `physics.physics_step`."""
-        cfg = self.config
-        n = cfg.substeps
-        h = cfg.dt_s / n
-        self.rho = rho = ZERO3 if self._rho_zero else self.disturbance.advance(self.t_s, cfg.dt_s)
-        wind = self.wind.advance(cfg.dt_s) if self._plant == physics.FREE else ZERO3
+        rho, wind = self.begin_period()
+        rows = self.standing_rows()
         f1, f2, f3 = forces_cmd_n
-        plant, buf, p, rotors = self._plant, self._buf, self.params.packed(), self.params.rotors
-        battery = self._no_battery if self.battery is None else self.battery.state
-        faults, t_first, t_last = self.faults, self.t_s, self.t_s + (n - 1) * h
-        if t_last < self._rows_until and faults.revision == self._rows_revision:
-            _physics_step(plant, buf, battery, self._rows, p, rotors, f1, f2, f3, tilt_cmd_rad, cfg.dt_s, 0, n,
-                          *rho, *wind)  # the sub-step rows of the last period stand
-        elif not faults.affects_actuators(t_first, t_last):
-            _physics_step(plant, buf, battery, self._healthy, p, rotors, f1, f2, f3, tilt_cmd_rad, cfg.dt_s, 0, n,
-                          *rho, *wind)
-            self._keep_rows(self._healthy, faults.quiet_until(t_last))
+        plant, buf, battery, p, rotors = self._plant, self._buf, self.battery_state(), self.params.packed(), \
+            self.params.rotors
+        dt, n = self.config.dt_s, self.config.substeps
+        if rows is not None:
+            _physics_step(plant, buf, battery, rows, p, rotors, f1, f2, f3, tilt_cmd_rad, dt, 0, n, *rho, *wind)
         else:  # resolve the faults in Python, pausing where a servo fault takes the servo's position as anchor
             k = 0
             while k < n:
-                stop = faults.schedule(self.t_s, h, k, n, self.servo_rad, self._schedule)
-                _physics_step(plant, buf, battery, self._schedule, p, rotors, f1, f2, f3, tilt_cmd_rad, cfg.dt_s, k,
-                              stop, *rho, *wind)
+                stop = self.faults.schedule(self.t_s, dt / n, k, n, self.servo_rad, self._schedule)
+                _physics_step(plant, buf, battery, self._schedule, p, rotors, f1, f2, f3, tilt_cmd_rad, dt, k, stop,
+                              *rho, *wind)
                 k = stop
-            self._keep_rows(self._schedule, faults.standing_until(self._schedule, n))
+            self._keep_rows(self._schedule, self.faults.standing_until(self._schedule, n))
+        self.end_period()
+
+    def begin_period(self) -> tuple:
+        """(ρ, wind) held over the coming period, drawn once per period however often asked: a lockstep sim
+        draws them while it waits for the answer, the step takes them."""
+        if self._begun is None:
+            dt = self.config.dt_s
+            self.rho = ZERO3 if self._rho_zero else self.disturbance.advance(self.t_s, dt)
+            self._begun = (self.rho, self.wind.advance(dt) if self._plant == physics.FREE else ZERO3)
+        return self._begun
+
+    def standing_rows(self) -> np.ndarray | None:
+        """The coming period's fault rows per sub-step (`physics.S_*`) when they need no resolving inside it,
+        else None (a servo fault that acts within it takes the servo's position there)."""
+        cfg, faults = self.config, self.faults
+        t_last = self.t_s + (cfg.substeps - 1) * (cfg.dt_s / cfg.substeps)
+        if t_last < self._rows_until and faults.revision == self._rows_revision:
+            return self._rows  # the sub-step rows of the last period stand
+        if not faults.affects_actuators(self.t_s, t_last):
+            self._keep_rows(self._healthy, faults.quiet_until(t_last))
+            return self._healthy
+        return None
+
+    def end_period(self) -> None:
+        """The period's step is done (by `step`, or by the lockstep's one compiled call on `standing_rows`)."""
+        self._begun = None
         self.steps += 1
-        self.t_s = self.steps * cfg.dt_s
-        if plant == physics.FREE:  # the stand and the ideal model stay at the origin: their GPS truth is reset()'s
+        self.t_s = self.steps * self.config.dt_s
+        if self._plant == physics.FREE:  # the stand and the ideal model stay at the origin: their GPS truth is reset()'s
             x = self._xv
             self.gps.record((x[0], x[1], x[2]), (x[3], x[4], x[5]))
+
+    def battery_state(self) -> np.ndarray:
+        """The battery's `physics.BAT_*` array (empty: no battery)."""
+        return self._no_battery if self.battery is None else self.battery.state
 
     def _keep_rows(self, rows, until_s: float) -> None:
         """Let the next periods whose sub-steps all come before until_s reuse `rows` without asking the faults
@@ -219,12 +242,13 @@ class World:
         return physics.specific_force_ned(self._plant, self._buf, self.params.packed(), self.params.rotors,
                                           *self.wind.velocity_ned_m_s)
 
-    def imu_args(self) -> tuple:
-        """`physics.imu_delivered`'s arguments for this period (its normals drawn): the plant's state, the wind,
-        the IMU's noise and latency. The sim's sensor datagram (`sim.hil_frames`) takes them too."""
+    def imu_args(self, normals: tuple | None = None) -> tuple:
+        """`physics.imu_delivered`'s arguments for this period (its normals drawn, unless given as drawn by
+        `imu.next_normals`): the plant's state, the wind, the IMU's noise and latency. The sim's sensor datagram
+        (`sim.hil_frames`) takes them too."""
         imu = self.imu
         return (self._plant, self._buf, self.params.packed(), self.params.rotors, *self.wind.velocity_ned_m_s,
-                *imu.next_normals(), imu.noise_array(), imu.ring, imu.calls)
+                *(normals or imu.next_normals()), imu.noise_array(), imu.ring, imu.calls)
 
     def read_sensors(self) -> SensorReading:
         """What the IMU delivers now: one `physics.imu_delivered` call on the plant's own state, stamped now
@@ -241,6 +265,11 @@ class World:
             self._baro_last, self._baro_step = self.baro.read(self.altitude_amsl_m()), self.steps
             return self._baro_last, True
         return self._baro_last, False
+
+    def baro_held_next(self) -> BaroReading | None:
+        """The sample the next period's `read_baro` holds (None: it takes a new one), asked before its step."""
+        due = (self.steps + 1) % self._baro_every == 0 and self._baro_step != self.steps + 1
+        return None if due or self._baro_last is None else self._baro_last
 
     def gps_due(self) -> bool:
         """Whether this period carries a GPS fix (GPS_RATE_HZ: every 50th 2 ms period)."""
