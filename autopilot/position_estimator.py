@@ -72,6 +72,9 @@ from .control.model import GRAVITY_M_S2, float3
 from .kernel_call import entry_point
 
 _predict_attitude = entry_point(_k.predict_attitude)  # the hot path: called once per 2 ms step
+# and the calls of every GPS and barometer sample and of the commander's checks (50 Hz): no dispatcher either
+_update_gps, _update_baro, _aided_within = (entry_point(kernel) for kernel in (_k.update_gps, _k.update_baro,
+                                                                                _k.aided_within))
 
 HISTORY_LEN = _k.HISTORY_LEN  # past states kept for the GPS delay: 0.5 s at 500 Hz
 
@@ -164,13 +167,13 @@ class PositionEstimator:
         """Fuse one GPS sample (`gps_delay_s` old); True when any part of it was used."""
         if fix_type < 3:
             return False
-        used, self._position, self._velocity = _k.update_gps(
+        used, self._position, self._velocity = _update_gps(
             self._buf, self._packed_params(), time_s, float3(position_ned_m), float3(velocity_ned_m_s), eph_m, epv_m)
         return used
 
     def update_baro(self, time_s: float, altitude_m: float) -> bool:
         """Fuse one barometric altitude (up, above the start point, offset unknown); True when used."""
-        used, self._position, self._velocity = _k.update_baro(self._buf, self._packed_params(), time_s, altitude_m)
+        used, self._position, self._velocity = _update_baro(self._buf, self._packed_params(), time_s, altitude_m)
         return used
 
     def reset(self, position_ned, velocity_ned) -> None:
@@ -220,15 +223,15 @@ class PositionEstimator:
 
     @property
     def gps_ok(self) -> bool:
-        return _k.aided_within(self._buf, _k.S_LAST_GPS_POS, self.params.gps_timeout_s)
+        return _aided_within(self._buf, _k.S_LAST_GPS_POS, self.params.gps_timeout_s)
 
     @property
     def horizontal_valid(self) -> bool:
-        return _k.aided_within(self._buf, _k.S_LAST_HORIZ_AID, self.params.dead_reckoning_s)
+        return _aided_within(self._buf, _k.S_LAST_HORIZ_AID, self.params.dead_reckoning_s)
 
     @property
     def vertical_valid(self) -> bool:
-        return _k.aided_within(self._buf, _k.S_LAST_VERT_AID, self.params.dead_reckoning_s)
+        return _aided_within(self._buf, _k.S_LAST_VERT_AID, self.params.dead_reckoning_s)
 
     @property
     def converged(self) -> bool:

@@ -49,14 +49,11 @@ def build(controller: str, estimator: str, stream_hz: dict[int, float]):
 def step(sim: SimServer, ap: Autopilot) -> tuple[float, float]:
     """One lockstep step, as the daemons' loops take it: (autopilot s, sim s)."""
     t0 = time.perf_counter()
-    t_usec = int(round(sim.world.t_s * 1e6))
-    sim.link.send_bytes(sim._sensor_datagram())
+    t_usec = sim._send_step(ahead=True)  # as run_lockstep: the datagram out (the last answer's call sent it)
     t1 = time.perf_counter()
     ap._service_sockets(0.0)
     t2 = time.perf_counter()
-    while sim.reply_time_usec != t_usec:
-        sim._poll(0.1, sim._reply_wait)  # as run_lockstep waits: the answer is there, one datagram read
-    sim._apply_controls_and_step()
+    sim._await_step(t_usec)  # the answer is there: one datagram read, the world stepped, the next datagram sent
     return t2 - t1, time.perf_counter() - t2 + t1 - t0
 
 

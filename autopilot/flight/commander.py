@@ -25,9 +25,10 @@ FAILSAFE_MODES = {FailsafeAction.HOLD: FlightMode.AUTO_LOITER, FailsafeAction.RT
 FAILSAFE_RANK = {FlightMode.AUTO_LOITER: 1, FlightMode.AUTO_RTL: 2, FlightMode.AUTO_LAND: 3}  # never step down
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class VehicleStatus:
-    """One snapshot of what the commander judges by; times in s on the caller's clock."""
+    """One snapshot of what the commander judges by; times in s on the caller's clock (a plain dataclass: the loop
+    makes one at 50 Hz, and a frozen one's constructor costs four times as much)."""
 
     time_s: float
     position_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0)

@@ -56,9 +56,9 @@ class StatusText:
     text: str
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class NavState:
-    """What the navigator needs of the vehicle each step."""
+    """What the navigator needs of the vehicle each step (plain: made at 50 Hz, see `VehicleStatus`)."""
 
     time_s: float
     position_ned_m: tuple[float, float, float]
