@@ -113,6 +113,10 @@ class Autopilot:
         self._tx = np.zeros(ANSWER_BYTES, dtype=np.uint8)
         self._sample = np.zeros(A_SIZE)
         self._answer_ids = message_ids(sim_link.mav.srcSystem, sim_link.mav.srcComponent)
+        # the next step's `FlightStack.answer_inputs`, made after this step's work while the sim steps; dropped
+        # (made again on the answer's path) when anything else ran in between: a GCS message, a timer
+        self._next_inputs = None
+        self._answer_scale = (float(profile.airframe.f_max_n), math.radians(profile.airframe.tilt_max_deg))
         self._realtime_clock_s = 0.0
         self._sim_params_total = None
 
@@ -229,18 +233,18 @@ class Autopilot:
         ordinary next step the flight stack can run there: the answer goes out first, then the step is kept
         as `_on_sensor` keeps it, the outer loops run, and the datagram's other frames are taken in order.
         False (nothing done) for anything else: the caller takes the datagram's Python path."""
-        inputs = self.stack.answer_inputs()
+        inputs, self._next_inputs = self._next_inputs or self.stack.answer_inputs(), None
         if inputs is None:
             return False
         kernel, estimate, law_args = inputs
-        link, af = self.sim, self.profile.airframe
+        link = self.sim
         now = time.monotonic()
         started = time.perf_counter()
         try:
             size_out, result = kernel.call(
                 (self._rx, size, self._tx, self._answer_ids, SENSOR_CODES, STATE_CODES, ACTUATOR_CODES, link.mav.seq),
-                (self.sensor_time_usec, MAX_STEP_USEC, MAX_DT_S, *estimate),
-                (float(af.f_max_n), math.radians(af.tilt_max_deg)), self._sample, *law_args)
+                (self.sensor_time_usec, MAX_STEP_USEC, MAX_DT_S, *estimate), self._answer_scale, self._sample,
+                *law_args)
         except (TypeError, OverflowError):  # an argument the kernel's types cannot take: the Python path
             return False
         if not size_out:
@@ -265,6 +269,7 @@ class Autopilot:
         if rest < size:
             for msg in link.messages(self._rx[rest:size].tobytes(), addr, self._sim_hot):
                 self._on_sim_message(msg)
+        self._next_inputs = self.stack.answer_inputs()
         return True
 
     def relay_command(self, msg, command: int, p: tuple) -> bool:
@@ -386,11 +391,13 @@ class Autopilot:
             for msg in self.sim.recv_first(self._rx, self._answer_compiled, self._sim_hot):
                 self._on_sim_message(msg)
         elif self.sim.sock in readable or not readable:
+            self._next_inputs = None
             # one datagram when the select said so (the next select sees any more): no empty read per step
             for msg in self.sim.recv(1 if readable else 64, self._sim_hot):
                 self._on_sim_message(msg)
         for i, g in enumerate(self.server.links):
             if g.link.sock in readable:
+                self._next_inputs = None
                 self.server.poll(i)
 
     def _realtime_priority(self) -> None:
@@ -415,6 +422,7 @@ class Autopilot:
                     self._hello_sim(mav.MAV_STATE_STANDBY)
                 next_hello = now + 0.5
             if now >= next_wall:  # wall-clock timers (heartbeat, retries, failsafe) need no finer grain
+                self._next_inputs = None
                 self.server.wall_tick(now)
                 self._check_failsafe(now)
                 next_wall = now + WALL_TICK_S
