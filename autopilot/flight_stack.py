@@ -38,6 +38,12 @@ from .position_estimator import PositionEstimator, PositionEstimatorParams
 STEADY_SINK_M_S2 = 0.05  # a landing's sink rate counts as steady below this vertical acceleration set-point
 POSITION_DIVIDER = 5  # position control and trajectory every 5th 2 ms step: 100 Hz
 COMMANDER_DIVIDER = 10  # commander and navigator: 50 Hz
+# Which step of its period each runs on, counting the first step as 1. In lockstep every step's work after
+# the answer must fit in the time the sim takes for its own step, or the sim waits for it: the commander and
+# the position loop stay off the steps whose datagrams bring the barometer and GPS (sim steps 0 of 10 and
+# of 50: ours 1) and the servo angle (5 of 10: ours 6), where they all used to fall together.
+POSITION_PHASE = 3
+COMMANDER_PHASE = 4
 ATTITUDE_MODES = (FlightMode.STABILIZED, FlightMode.MANUAL)
 NAN3 = (math.nan, math.nan, math.nan)
 ATTITUDE_SETTLE_S = 3.0  # the attitude filter's alignment (1 s) and gyro-bias settling before arming is allowed
@@ -251,11 +257,11 @@ class FlightStack:
             self._move_home(self.commander.home_request)
             self.commander.home_request = None
         self._estimate_position(dt_s)
-        if self._steps % COMMANDER_DIVIDER == 1:
+        if self._steps % COMMANDER_DIVIDER == COMMANDER_PHASE:
             self._command()
         if not self.armed or not self._was_armed or self.mode in ATTITUDE_MODES:
             return
-        if self._steps % POSITION_DIVIDER == 1:
+        if self._steps % POSITION_DIVIDER == POSITION_PHASE:
             self._position_step(dt_s * POSITION_DIVIDER)
         else:  # between position steps the set-point moves on at its feed-forward rate
             sp = self.attitude_setpoint

@@ -23,7 +23,7 @@ from autopilot.estimator import ESTIMATORS
 from autopilot.flight.mission import MissionItem
 from autopilot.flight_stack import BatteryReading, FlightStack, GpsFix
 from autopilot.geo import GeoPoint, geodetic_from_ned, ned_from_geodetic
-from sim.link import BATTERY_EVERY_STEPS
+from sim.link import battery_due
 from sim.scenario import Scenario
 from sim.world import World
 
@@ -56,7 +56,7 @@ def feed(world: World, stack: FlightStack) -> None:
         stack.on_gps(GpsFix(world.t_s, GeoPoint(g.lat_deg, g.lon_deg, g.alt_m), g.vel_ned_m_s, g.eph_m, g.epv_m,
                             g.fix_type, g.satellites))
     b = world.battery
-    if b is not None and world.steps % BATTERY_EVERY_STEPS == 0:
+    if b is not None and battery_due(world.steps):
         stack.on_battery(BatteryReading(b.voltage_v, b.current_a, b.remaining_pct, b.consumed_mah))
 
 

@@ -32,10 +32,12 @@ FAILURE_UNIT_MOTOR = mav.FAILURE_UNIT_SYSTEM_MOTOR  # 101
 FAILURE_UNIT_SERVO = mav.FAILURE_UNIT_SYSTEM_SERVO  # 102
 BATTERY_EVERY_STEPS = 50  # 10 Hz at 2 ms
 TILT_EVERY_STEPS = 10  # the servo angle at 50 Hz
-# The servo angle rides in the sensor datagrams of other steps than GPS and battery (step 0 of their period, so
-# that the first datagram has them): each makes the autopilot's work of its step longer, and all on one step
-# they kept the lockstep waiting for it.
+# The rarer frames ride in the sensor datagrams of different steps: GPS (and the barometer's fresh sample) at
+# step 0 of their period, so that the first datagram has them, the servo angle at 5 of 10, the battery at 21
+# of 50. Each makes the autopilot's work of its step longer; on one step (with the autopilot's commander,
+# which keeps off them too: `flight_stack.COMMANDER_PHASE`) they kept the lockstep waiting for it.
 TILT_PHASE = 5
+BATTERY_PHASE = 21
 UINT16_UNKNOWN = 65535
 _sensor_datagram = DirectCall(sensor_datagram)
 _read_frame = DirectCall(read_frame)
@@ -117,6 +119,11 @@ def _battery_values(world: World) -> tuple:
             mav.MAV_BATTERY_CHARGE_STATE_OK, [0, 0, 0, 0], 0, 0)
 
 
+def battery_due(steps: int) -> bool:
+    """Whether the datagram of this step (the World's step count) carries BATTERY_STATUS."""
+    return steps % BATTERY_EVERY_STEPS == BATTERY_PHASE
+
+
 class SimServer:
     def __init__(self, world: World, link: UdpLink, lockstep: bool = True, log=print,
                  resend_s: float = 0.1, spin_s: float = DEFAULT_SPIN_US * 1e-6):
@@ -170,7 +177,7 @@ class SimServer:
         w, link, data = self.world, self.link, b""
         if w.gps_due():
             data += link.frame(HIL_GPS, _gps_values(w, time_usec))
-        if w.battery is not None and w.steps % BATTERY_EVERY_STEPS == 0:
+        if w.battery is not None and battery_due(w.steps):
             data += link.frame(BATTERY_STATUS, _battery_values(w))
         if w.steps % TILT_EVERY_STEPS == TILT_PHASE:
             data += link.frame(NAMED_VALUE_FLOAT, (time_usec // 1000, b"sim_tilt", math.degrees(w.servo_rad)))

@@ -226,8 +226,10 @@ def test_gps_at_10_hz_battery_and_baro_over_udp(spawn, fake_autopilot):
     assert (g.fix_type, g.lat, g.lon, g.alt) == (3, -338568000, 1512153000, 20000) and g.satellites_visible > 0
     state = next(m for _, m in seen if m.get_type() == "HIL_STATE_QUATERNION")
     assert (state.lat, state.lon, state.alt) == (g.lat, g.lon, g.alt)  # the same home
-    battery = [m for _, m in seen if m.get_type() == "BATTERY_STATUS"]
-    assert len(battery) == 6 and battery[0].voltages[:3] == [4200, 4200, 4200] and battery[0].battery_remaining == 100
+    battery = [(t, m) for t, m in seen if m.get_type() == "BATTERY_STATUS"]
+    assert [t for t, _ in battery] == [42_000, 142_000, 242_000, 342_000, 442_000]  # at 10 Hz, off the GPS's steps
+    first = battery[0][1]  # 42 ms into a full pack: the load has sagged it a little
+    assert first.voltages[:3] == [pytest.approx(4200, abs=10)] * 3 and first.battery_remaining >= 99
     sensors = [m for _, m in seen if m.get_type() == "HIL_SENSOR"]
     fresh = [bool(m.fields_updated & (1 << 9)) for m in sensors[:20]]
     assert fresh == [k % 10 == 0 for k in range(20)] and all(m.fields_updated & 0x1FF == 0x1FF for m in sensors)
