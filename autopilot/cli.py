@@ -68,7 +68,7 @@ def main(argv: list[str] | None = None) -> int:
         controller = args.controller or profile.defaults.controller
         estimator = args.estimator or profile.defaults.estimator
         host, port = parse_hostport(args.sim)
-        sim_link = UdpLink(EndpointSpec("udpout", host, port), 1, 1)
+        sim_link = UdpLink(EndpointSpec("udpout", host, port), 1, 1, connected=True)  # the sim answers from it
         batched = [UdpLink(parse_endpoint(e), 1, 1) for e in args.gcs_batched]
         plain = args.gcs or ([] if batched else DEFAULT_GCS)
         gcs_links = [UdpLink(parse_endpoint(e), 1, 1) for e in plain] + batched

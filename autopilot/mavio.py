@@ -71,10 +71,14 @@ class UdpLink:
     udpin binds and replies to the last sender; udpout sends to a fixed address (and
     binds an ephemeral port). ICMP "port unreachable" from a peer that is not listening
     yet is swallowed: it must never kill the sender (DESIGN §6).
+
+    A udpout link to a peer that answers from the port it was sent to (the sim) may be `connected`: the socket
+    then takes that peer's datagrams only, and a send skips the address and the route lookup (3.8 µs against
+    sendto's 4.3-5.0 here, on the lockstep's every answer).
     """
 
     def __init__(self, spec: EndpointSpec, source_system: int, source_component: int,
-                 rcvbuf_bytes: int = 4 << 20):
+                 rcvbuf_bytes: int = 4 << 20, connected: bool = False):
         self.spec = spec
         try:  # resolved once, here: an unknown host is a start-up error, not a crash mid-flight
             host = socket.gethostbyname(spec.host)
@@ -94,6 +98,9 @@ class UdpLink:
         else:
             self.sock.bind(("127.0.0.1" if host.startswith("127.") else "0.0.0.0", 0))
             self.peer = (host, spec.port)
+        self._connected = connected and spec.mode == "udpout"
+        if self._connected:
+            self.sock.connect(self.peer)
         self.mav = mav.MAVLink(None, srcSystem=source_system, srcComponent=source_component)
         self.mav.robust_parsing = True
         self.parsers: dict[tuple[str, int], mav.MAVLink] = {}
@@ -178,7 +185,10 @@ class UdpLink:
         if self.peer is None:
             return
         try:
-            self.sock.sendto(data, self.peer)
+            if self._connected:
+                self.sock.send(data)
+            else:
+                self.sock.sendto(data, self.peer)
             self.sent += 1
         except OSError as exc:  # ECONNREFUSED from ICMP, buffer full: drop, never die
             if exc.errno not in (errno.ECONNREFUSED, errno.ENOBUFS, errno.EAGAIN, errno.EHOSTUNREACH,

@@ -31,7 +31,8 @@ def build(controller: str, estimator: str, stream_hz: dict[int, float]):
     sim_link = UdpLink(EndpointSpec("udpin", "127.0.0.1", 0), 1, SIM_COMPONENT_ID)
     sim = SimServer(world, sim_link, log=lambda _text: None)
     gcs_link = UdpLink(EndpointSpec("udpin", "127.0.0.1", 0), 1, 1)
-    ap = Autopilot(profile, UdpLink(EndpointSpec("udpout", "127.0.0.1", sim_link.local_address[1]), 1, 1),
+    ap = Autopilot(profile, UdpLink(EndpointSpec("udpout", "127.0.0.1", sim_link.local_address[1]), 1, 1,
+                                    connected=True),
                    [gcs_link], controller=controller, estimator=estimator, log=lambda _text: None)
     gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     gcs.bind(("127.0.0.1", 0))

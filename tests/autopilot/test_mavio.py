@@ -4,7 +4,7 @@ import select
 import socket
 
 from autopilot import mavio
-from autopilot.mavio import SpinWait
+from autopilot.mavio import SpinWait, mav
 
 
 def _pair():
@@ -85,3 +85,40 @@ def test_the_runnable_count_is_read_from_proc_loadavg():
         assert waiter._polling
         return
     assert waiter._runnable() >= 1  # this test itself is running
+
+
+def test_a_connected_udpout_link_talks_to_its_peer_only_and_survives_a_peer_that_is_not_listening():
+    """The autopilot's sim link is connected (a send without the address lookup): the sim's datagrams come in,
+    a stranger's do not, and "port unreachable" while the sim is down is neither raised nor fatal."""
+    from autopilot.mavio import EndpointSpec, UdpLink
+
+    peer, stranger = _pair()
+    peer.settimeout(1.0)
+    link = UdpLink(EndpointSpec("udpout", "127.0.0.1", peer.getsockname()[1]), 1, 1, connected=True)
+    hello = mav.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3)
+    try:
+        link.send(hello)
+        data, addr = peer.recvfrom(1024)
+        assert mav.MAVLink(None).parse_buffer(data)[0].get_type() == "HEARTBEAT"
+        stranger.sendto(data, link.local_address)  # not the peer: the connected socket drops it
+        peer.sendto(data, addr)
+        assert SpinWait().wait([link.sock], 1.0) == [link.sock]
+        msgs = list(link.recv())
+        assert [m.get_type() for m in msgs] == ["HEARTBEAT"] and msgs[0]._addr == peer.getsockname()
+        port = peer.getsockname()[1]
+        peer.close()  # the sim is gone: ICMP port unreachable comes back to every send
+        for _ in range(5):
+            link.send(hello)
+            SpinWait().wait([link.sock], 0.01)
+            assert list(link.recv()) == []
+        revived = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # the sim again, on its port
+        revived.bind(("127.0.0.1", port))
+        revived.settimeout(1.0)
+        link.send(hello)
+        try:
+            assert mav.MAVLink(None).parse_buffer(revived.recv(1024))[0].get_type() == "HEARTBEAT"
+        finally:
+            revived.close()
+    finally:
+        link.close()
+        stranger.close()
