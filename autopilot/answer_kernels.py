@@ -4,7 +4,7 @@ In lockstep the sim waits for the autopilot's answer to every HIL_SENSOR, so wha
 between the two is on the critical path of both processes. Done in Python (`loop.Autopilot._on_sensor`:
 frame check, unpack, `FlightStack.step`, the law's kernel, the clamps, the packer) it cost ~60 µs of glue
 around ~5 µs of math. Here one call per step does it all, with the same kernels: `read_frame` checks and
-unpacks the datagram's leading HIL_SENSOR, `estimator_kernels.mahony_update` (or the truth's attitude)
+unpacks the datagram's leading HIL_SENSOR (and the truth and the servo angle's NAMED_VALUE_FLOAT after it), `estimator_kernels.mahony_update` (or the truth's attitude)
 estimates, the selected law's own step kernel (`paper_ftc_step`, `smc_step`, `wls_ftc_step`,
 `relaxed_step`) computes the output, and `put_frame` writes the answer. No math of its own: the Python path
 and this one run the same compiled functions on the same inputs, so they agree bit for bit (tested).
@@ -28,8 +28,8 @@ from .control.ftc import paper_ftc_step, wls_ftc_step
 from .control.relaxed import relaxed_step
 from .control.smc import smc_step
 from .estimator_kernels import mahony_update, quat_to_euler
-from .fastlink import HIL_ACTUATOR_CONTROLS, HIL_SENSOR, HIL_STATE_QUATERNION
-from .frame_kernels import ACTUATOR_CODES, SENSOR_CODES, STATE_CODES, put_frame, read_frame
+from .fastlink import HIL_ACTUATOR_CONTROLS, HIL_SENSOR, HIL_STATE_QUATERNION, NAMED_VALUE_FLOAT
+from .frame_kernels import ACTUATOR_CODES, NAMED_VALUE_CODES, SENSOR_CODES, STATE_CODES, put_frame, read_frame
 from .jit import njit
 from .kernel_cache import cache_dir_of, drop_stale_cache
 from .kernel_call import DirectCall
@@ -65,23 +65,32 @@ A_HAS_Q = 22  # 1.0 when A_Q holds one
 A_CONTROLS = 23  # 4: the answer's controls (motors, servo), as sent
 A_REST = 27  # where the datagram's frames the call did not read begin
 A_HAS_TRUTH = 28  # 1.0 when the next frame was a good HIL_STATE_QUATERNION, its fields at A_TRUTH
-A_TRUTH = 29  # HIL_STATE_QUATERNION's fields in wire order (`Layout.unpack`'s, as floats)
+A_HAS_NAMED = 29  # 1.0 when the frame after it was the NAMED_VALUE_FLOAT of the wire's name, its value at A_NAMED
+A_NAMED = 30
+A_TRUTH = 31  # HIL_STATE_QUATERNION's fields in wire order (`Layout.unpack`'s, as floats)
 A_SIZE = A_TRUTH + STATE_CODES.shape[0]
 
 
 def message_ids(sysid: int, compid: int) -> np.ndarray:
-    """The answer's system and component, then HIL_SENSOR's, HIL_ACTUATOR_CONTROLS' and HIL_STATE_QUATERNION's
-    ids and CRC_EXTRAs."""
+    """The answer's system and component, then HIL_SENSOR's, HIL_ACTUATOR_CONTROLS', HIL_STATE_QUATERNION's and
+    NAMED_VALUE_FLOAT's ids and CRC_EXTRAs."""
     return np.array([sysid, compid, HIL_SENSOR.id, HIL_SENSOR.crc_extra, HIL_ACTUATOR_CONTROLS.id,
-                     HIL_ACTUATOR_CONTROLS.crc_extra, HIL_STATE_QUATERNION.id, HIL_STATE_QUATERNION.crc_extra],
-                    dtype=np.int64)
+                     HIL_ACTUATOR_CONTROLS.crc_extra, HIL_STATE_QUATERNION.id, HIL_STATE_QUATERNION.crc_extra,
+                     NAMED_VALUE_FLOAT.id, NAMED_VALUE_FLOAT.crc_extra], dtype=np.int64)
+
+
+def wire_of(rx, size: int, out, ids, seq: int, name: np.ndarray) -> tuple:
+    """The kernels' `wire`: the received datagram rx[:size], the answer's buffer, `message_ids`, the frames'
+    codes, the answer's sequence number, and the name (its bytes) of the NAMED_VALUE_FLOAT the call takes
+    when it follows the truth (the sim's servo angle)."""
+    return rx, size, out, ids, SENSOR_CODES, STATE_CODES, ACTUATOR_CODES, NAMED_VALUE_CODES, seq, name
 
 
 @njit(cache=True)
 def _estimate(wire, estimate, sample):
     """(dt, η, ω) for the datagram's leading HIL_SENSOR, its fields kept in `sample`; dt = 0 when it is not
     an ordinary next step (the Mahony state is then untouched)."""
-    rx, size, _, ids, sensor_codes, state_codes, _, _ = wire
+    rx, size, _, ids, sensor_codes, state_codes, _, named_codes, _, name = wire
     previous_usec, max_step_usec, max_dt_s, use_truth, truth_q, truth_omega, mahony, accel_ned, weight = estimate
     still = (0.0, 0.0, 0.0)
     v = np.empty(sensor_codes.shape[0])
@@ -112,8 +121,28 @@ def _estimate(wire, estimate, sample):
     # the sim's truth rides next (the truth estimator's for the next step: the Python side keeps it after the answer)
     truth_end = read_frame(rx, end, size, sample[A_TRUTH:A_TRUTH + state_codes.shape[0]], state_codes, ids[6], ids[7])
     sample[A_HAS_TRUTH] = 1.0 if truth_end > 0 else 0.0
-    sample[A_REST] = truth_end if truth_end > 0 else end
+    rest = truth_end if truth_end > 0 else end
+    # and a NAMED_VALUE_FLOAT of `name` after it (the servo angle, on one step in ten)
+    sample[A_HAS_NAMED] = 0.0
+    named = np.empty(named_codes.shape[0])  # time_boot_ms, value, the name's bytes
+    named_end = read_frame(rx, rest, size, named, named_codes, ids[8], ids[9])
+    if named_end > 0 and _named(named, 2, name):
+        sample[A_NAMED], sample[A_HAS_NAMED] = named[1], 1.0
+        rest = named_end
+    sample[A_REST] = rest
     return dt, eta, omega
+
+
+@njit(cache=True)
+def _named(values, at, name):
+    """Whether the char field at values[at:] (byte values) reads `name` up to its first NUL."""
+    width = values.shape[0] - at
+    if name.shape[0] > width:
+        return False
+    for i in range(name.shape[0]):
+        if values[at + i] != name[i]:
+            return False
+    return name.shape[0] == width or values[at + name.shape[0]] == 0.0
 
 
 @njit(cache=True)
@@ -121,7 +150,7 @@ def _answer(wire, scale, sample, dt, forces, tilt_rad, finite):
     """HIL_ACTUATOR_CONTROLS for the step (`Autopilot.controls_of`: forces over f_max, the tilt over its
     range, each within ±1; zeros for a non-finite output) at the start of the wire's out buffer; its length,
     0 when there is no step to answer."""
-    _, _, out, ids, _, _, actuator_codes, seq = wire
+    _, _, out, ids, _, _, actuator_codes, _, seq, _ = wire
     if dt == 0.0:
         return 0
     f_max_n, tilt_max_rad = scale
@@ -191,8 +220,8 @@ def warm_up() -> None:
     from .control import WARM_UP_AIRFRAMES, AttitudeSetpoint, load_profile, make_controller
     from .estimator import MahonyEstimator
 
-    wire = (np.zeros(65535, dtype=np.uint8), 0, np.zeros(ANSWER_BYTES, dtype=np.uint8), message_ids(1, 1),
-            SENSOR_CODES, STATE_CODES, ACTUATOR_CODES, 0)
+    wire = wire_of(np.zeros(65535, dtype=np.uint8), 0, np.zeros(ANSWER_BYTES, dtype=np.uint8), message_ids(1, 1), 0,
+                   np.zeros(8, dtype=np.uint8))
     estimate = (0, 20000.0, 0.02, False, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), MahonyEstimator().state_array,
                 (0.0, 0.0, 0.0), 1.0)
     for name, kernel in ANSWERS.items():

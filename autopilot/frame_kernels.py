@@ -10,6 +10,7 @@ exact for 285 years). The caller keeps integer fields within their type's range.
 """
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -36,17 +37,24 @@ _DOUBLE, _FLOAT = 2, 3
 _Q, _I, _H, _B = _CODES["q"], _CODES["i"], _CODES["h"], _CODES["b"]  # the signed integers
 
 
-def struct_codes(layout) -> np.ndarray:
-    """A layout's wire fields as `put_frame`'s codes, arrays flattened (`<Q4ff` -> Q f f f f f)."""
-    for char in layout.codes:
-        if char not in _CODES:
+def struct_codes(layout, chars_as_bytes: bool = False) -> np.ndarray:
+    """A layout's wire fields as `put_frame`'s codes, arrays flattened (`<Q4ff` -> Q f f f f f); with
+    `chars_as_bytes`, a char array as its bytes (`<If10s` -> I f B × 10: `read_frame` gives each byte's value)."""
+    codes = []
+    for count, char in re.findall(r"(\d*)([A-Za-z?])", layout.struct.format.lstrip("<")):
+        if char == "s" and chars_as_bytes:
+            codes += [_CODES["B"]] * int(count or 1)
+        elif char in _CODES:
+            codes += [_CODES[char]] * int(count or 1)
+        else:
             raise ValueError(f"{layout.cls.__name__}: field type {char!r} has no compiled writer")
-    return np.array([_CODES[char] for char in layout.codes], dtype=np.int64)
+    return np.array(codes, dtype=np.int64)
 
 
 # the 2 ms step's messages: the sim's datagram (`sim.hil_frames`), the autopilot's answer (`answer_kernels`)
 SENSOR_CODES, STATE_CODES, ACTUATOR_CODES = (struct_codes(layout) for layout in (
     fastlink.HIL_SENSOR, fastlink.HIL_STATE_QUATERNION, fastlink.HIL_ACTUATOR_CONTROLS))
+NAMED_VALUE_CODES = struct_codes(fastlink.NAMED_VALUE_FLOAT, chars_as_bytes=True)  # the sim's servo angle
 
 
 @njit(cache=True)

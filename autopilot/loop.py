@@ -14,15 +14,14 @@ import time
 
 import numpy as np
 
-from .answer_kernels import (A_CONTROLS, A_DT, A_HAS_TRUTH, A_REST, A_SIZE, A_TIME_USEC, A_TRUTH, ANSWER_BYTES,
-                             BARO_ALT_FRESH, LOCKSTEP_FLAG, message_ids)
+from .answer_kernels import (A_CONTROLS, A_DT, A_HAS_NAMED, A_HAS_TRUTH, A_NAMED, A_REST, A_SIZE, A_TIME_USEC,
+                             A_TRUTH, ANSWER_BYTES, BARO_ALT_FRESH, LOCKSTEP_FLAG, message_ids, wire_of)
 from .control import CONTROLLERS, AttitudeSetpoint
 from .control.model import quat_to_euler
 from .control.profiles import Profile
 from .daemon import DEFAULT_SPIN_US
 from .estimator import ESTIMATORS
 from .fastlink import HIL_ACTUATOR_CONTROLS, HIL_SENSOR, HIL_STATE_QUATERNION, NAMED_VALUE_FLOAT
-from .frame_kernels import ACTUATOR_CODES, SENSOR_CODES, STATE_CODES
 from .flight.modes import FlightMode
 from .flight_stack import BatteryReading, FlightStack, GpsFix
 from .geo import GeoPoint
@@ -37,6 +36,7 @@ MAX_STEP_USEC = MAX_DT_S * 1e6
 UNUSED_CONTROLS = (0.0,) * 12  # HIL_ACTUATOR_CONTROLS.controls[4:]
 REALTIME_SPIN_S = 0.0004  # real time: busy-wait this long before each 2 ms deadline
 WALL_TICK_S = 0.005  # the wall-clock timers' grain: 1 Hz heartbeat, retries after 0.5 s and more, FS_TIMEOUT_MS
+SIM_TILT = b"sim_tilt"  # NAMED_VALUE_FLOAT: the sim's true servo angle, deg
 
 
 class LoopStats:
@@ -113,6 +113,7 @@ class Autopilot:
         self._tx = np.zeros(ANSWER_BYTES, dtype=np.uint8)
         self._sample = np.zeros(A_SIZE)
         self._answer_ids = message_ids(sim_link.mav.srcSystem, sim_link.mav.srcComponent)
+        self._sim_tilt_name = np.frombuffer(SIM_TILT, dtype=np.uint8).copy()
         # the next step's `FlightStack.answer_inputs`, made after this step's work while the sim steps; dropped
         # (made again on the answer's path) when anything else ran in between: a GCS message, a timer
         self._next_inputs = None
@@ -183,7 +184,7 @@ class Autopilot:
 
     def _on_named_value(self, fields: tuple) -> None:
         """NAMED_VALUE_FLOAT's fields in wire order (time_boot_ms, value, name): the sim's servo angle."""
-        if fields[2].split(b"\x00", 1)[0] == b"sim_tilt":
+        if fields[2].split(b"\x00", 1)[0] == SIM_TILT:
             self.sim_tilt_deg = fields[1]
 
     def _on_truth(self, fields: tuple) -> None:
@@ -242,15 +243,15 @@ class Autopilot:
         started = time.perf_counter()
         try:
             size_out, result = kernel.call(
-                (self._rx, size, self._tx, self._answer_ids, SENSOR_CODES, STATE_CODES, ACTUATOR_CODES, link.mav.seq),
+                wire_of(self._rx, size, self._tx, self._answer_ids, link.mav.seq, self._sim_tilt_name),
                 (self.sensor_time_usec, MAX_STEP_USEC, MAX_DT_S, *estimate), self._answer_scale, self._sample,
                 *law_args)
         except (TypeError, OverflowError):  # an argument the kernel's types cannot take: the Python path
             return False
         if not size_out:
             return False
-        truth = self._sample[A_HAS_TRUTH]
-        link.heard(addr, 2 if truth else 1)  # as the Python path's reader: the sender is known before the answer
+        truth, named = self._sample.item(A_HAS_TRUTH) > 0.0, self._sample.item(A_HAS_NAMED) > 0.0  # Python bools:
+        link.heard(addr, 1 + truth + named)  # numpy's scalars cost µs each; the sender known first, as in Python
         link.take_seq(1)
         link.send_bytes(self._tx[:size_out])
         self.compiled_answers += 1
@@ -265,6 +266,8 @@ class Autopilot:
         # then the datagram's other frames, in order: the truth the call read, anything after it
         if truth:
             self._on_truth(sample[A_TRUTH:])
+        if named:
+            self.sim_tilt_deg = sample[A_NAMED]
         rest = int(sample[A_REST])
         if rest < size:
             for msg in link.messages(self._rx[rest:size].tobytes(), addr, self._sim_hot):

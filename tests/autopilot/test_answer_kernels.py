@@ -175,3 +175,35 @@ def test_steps_the_compiled_answer_does_not_take_go_the_python_way():
         assert ap.sensor_time_usec == int(round(sim.world.t_s * 1e6))
     finally:
         _close(sim, ap)
+
+
+def test_the_compiled_call_takes_the_sim_s_servo_angle_and_leaves_other_named_values_to_python():
+    """The servo angle's NAMED_VALUE_FLOAT after the truth is read in the call (one step in ten: its Python
+    decode had made those steps the lockstep's slowest); another name, or one that only starts with
+    "sim_tilt", stays in the datagram for the Python path, which ignores it as before."""
+    from autopilot.answer_kernels import A_HAS_NAMED
+    from autopilot.fastlink import NAMED_VALUE_FLOAT
+
+    sim, ap = _pair("ftc", "mahony", True, "paper", "ideal")
+    try:
+        for _ in range(SETTLE_STEPS):
+            _step(sim, ap)
+        assert ap.stack.commander.arm().accepted
+        _step(sim, ap)  # the first armed step is the Python path's (every loop starts from rest)
+        for name, value, taken in ((b"sim_tilt", 12.5, True), (b"touchdown", 0.8, False),
+                                   (b"sim_tiltX", -3.0, False), (b"sim_tilt", -7.25, True)):
+            while sim.world.steps % 10 in (4, 5):  # not on a step whose datagram brings the sim's own angle
+                _step(sim, ap)
+            answered, before = ap.compiled_answers, ap.sim_tilt_deg
+            t_usec = int(round(sim.world.t_s * 1e6))
+            datagram = sim._sensor_datagram()
+            sim.link.send_bytes(datagram + sim.link.frame(NAMED_VALUE_FLOAT, (t_usec // 1000, name, value)))
+            ap._service_sockets(0.1)
+            assert ap.compiled_answers == answered + 1, name
+            assert ap._sample[A_HAS_NAMED] == (1.0 if taken else 0.0), name
+            assert ap.sim_tilt_deg == (value if taken else before), name
+            while sim.reply_time_usec != t_usec:
+                sim._poll(0.1, sim._reply_wait)
+            sim._apply_controls_and_step()
+    finally:
+        _close(sim, ap)
