@@ -257,7 +257,8 @@ class FlightStack:
             self._move_home(self.commander.home_request)
             self.commander.home_request = None
         self._estimate_position(dt_s)
-        if self._steps % COMMANDER_DIVIDER == COMMANDER_PHASE:
+        # and on the first step: an arm command judges by the commander's last snapshot
+        if self._steps % COMMANDER_DIVIDER == COMMANDER_PHASE or self._steps == 1:
             self._command()
         if not self.armed or not self._was_armed or self.mode in ATTITUDE_MODES:
             return
