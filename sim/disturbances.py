@@ -10,6 +10,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import physics
+
 BLOCK = 500  # periods of ρ computed per numpy call (1 s at 500 Hz)
 NORMAL_CHUNK = 3000  # standard normals drawn per call of the seeded generator
 
@@ -79,15 +81,13 @@ class Disturbance:
                 rho[:, i] += s["amplitude"][i] * value
         self._block_z = None
         if any(self.random_std):
-            from scipy.signal import lfilter
-
             a = math.exp(-dt_s / self.random_corr_s)
             b = math.sqrt(1.0 - a * a)
             self._ou_before = list(self._ou)
             self._block_z = z = self._take_normals(3 * BLOCK).reshape(BLOCK, 3)
             self._block_ou = np.empty((BLOCK, 3))
-            for i in range(3):
-                self._block_ou[:, i] = lfilter([b * self.random_std[i]], [1.0, -a], z[:, i], zi=[a * self._ou[i]])[0]
+            physics.ou_filter(z, a, np.array([b * std for std in self.random_std], dtype=np.float64),
+                              np.array([a * x for x in self._ou], dtype=np.float64), self._block_ou)
             self._ou = self._block_ou[-1].tolist()
             rho += self._block_ou
         return [tuple(row) for row in rho.tolist()]

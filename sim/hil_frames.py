@@ -102,9 +102,9 @@ def sensor_datagram(out, plant, buf, p, rotors, wind_n, wind_e, wind_d, z, row, 
 
 @njit(cache=True)
 def answer_step(rx, size, answer, out, actuator_codes, actuator_id, actuator_crc, time_usec, f_max_n, tilt_max_rad,
-                battery, rows, period_s, rho_x, rho_y, rho_z, wind_n, wind_e, wind_d, plant, buf, p, rotors, imu_wind_n, imu_wind_e, imu_wind_d, z,
-                row, noise, ring, calls, next_time_usec, baro_hpa, baro_alt_m, baro_temp_c, fields_updated, home,
-                seq, ids, sensor_codes, state_codes, write_datagram):
+                battery, rows, period_s, rho_x, rho_y, rho_z, wind_n, wind_e, wind_d, plant, buf, p, rotors,
+                imu_wind_n, imu_wind_e, imu_wind_d, z, row, noise, ring, calls, next_time_usec, baro_hpa, baro_alt_m,
+                baro_temp_c, fields_updated, home, seq, ids, sensor_codes, state_codes, write_datagram):
     """The step of sensor time `time_usec` on the answer in rx[:size]: HIL_ACTUATOR_CONTROLS' fields into
     `answer` (wire order; non-finite controls as 0), the period on its motors (× f_max_n) and tilt (±1 of
     tilt_max_rad) with ρ, the wind and the fault rows held, then the next period's datagram into `out` as

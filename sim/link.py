@@ -362,10 +362,10 @@ class SimServer:
         link = self.link
         next_usec = int(round((w.steps + 1) * w.config.dt_s * 1e6))  # `World.end_period`'s time
         n = ANSWER_STEP.call(self._rx, size, self._answer, self._datagram, ACTUATOR_CODES, HIL_ACTUATOR_CONTROLS.id,
-                              HIL_ACTUATOR_CONTROLS.crc_extra, self._awaited_usec, self._f_max_n, self._tilt_max_rad,
-                              w.battery_state(), rows, w.config.dt_s, *rho, *wind, *w.imu_args(self._normals), next_usec,
-                              baro.pressure_hpa, baro.pressure_alt_m, baro.temperature_c, FIELDS_IMU_MAG, self._home,
-                              link.mav.seq, self._ids, SENSOR_CODES, STATE_CODES, held is not None)
+                             HIL_ACTUATOR_CONTROLS.crc_extra, self._awaited_usec, self._f_max_n, self._tilt_max_rad,
+                             w.battery_state(), rows, w.config.dt_s, *rho, *wind, *w.imu_args(self._normals),
+                             next_usec, baro.pressure_hpa, baro.pressure_alt_m, baro.temperature_c, FIELDS_IMU_MAG,
+                             self._home, link.mav.seq, self._ids, SENSOR_CODES, STATE_CODES, held is not None)
         if n == NOT_AN_ANSWER:
             return False
         link.heard(addr, 1)

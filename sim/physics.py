@@ -504,6 +504,20 @@ def imu_delivered(plant, buf, p, rotors, wind_n, wind_e, wind_d, z, row, noise, 
     return imu_latency(ring, calls, gyro, accel, mag)
 
 
+# --- the disturbance's random part ------------------------------------------------------------------------
+@njit(void(float64[:, ::1], float64, float64[::1], float64[::1], float64[:, ::1]), cache=True)
+def ou_filter(z, a, gain, zi, out):
+    """The Ornstein–Uhlenbeck process of `disturbances.Disturbance` over a block, per column i:
+    out[k, i] = gain[i] z[k, i] + a out[k−1, i], with zi[i] = a x₀ in place of the first a out[−1, i]. The
+    operations and their order of scipy.signal.lfilter([gain], [1, −a], z, zi=zi), without importing scipy
+    (a second at every sim start that has the random part)."""
+    for i in range(z.shape[1]):
+        carry = zi[i]
+        for k in range(z.shape[0]):
+            y = gain[i] * z[k, i] + carry
+            out[k, i] = y
+            carry = a * y
+
 def healthy_schedule(substeps: int) -> np.ndarray:
     """The schedule of a period without actuator faults: full thrust factors, servo free."""
     s = np.zeros((substeps, S_SIZE))

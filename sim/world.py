@@ -81,6 +81,9 @@ class World:
         self._baro_every = max(1, round(1.0 / (BARO_RATE_HZ * cfg.dt_s)))
         self._gps_every = max(1, round(1.0 / (GPS_RATE_HZ * cfg.dt_s)))
         self._plant = plant_code(cfg.plant)
+        # the period and its sub-steps, as the step reads them (`config` is not changed after the World is made)
+        self._dt, self._substeps = cfg.dt_s, cfg.substeps
+        self._last_substep_s = (cfg.substeps - 1) * (cfg.dt_s / cfg.substeps)  # when the period's last starts
         self._healthy = physics.healthy_schedule(cfg.substeps)  # no actuator fault: the kernel's fast path
         self._schedule = self._healthy.copy()  # faults resolved per sub-step (FaultSet.schedule)
         self._no_battery = np.zeros(0)
@@ -107,6 +110,7 @@ class World:
         self._baro_step = -1
         af = self.airframe
         self.battery = BatteryModel(af.battery) if af.battery is not None and af.rotors else None
+        self._battery_array = self._no_battery if self.battery is None else self.battery.state
         self.gps.record(self.position_ned(), self.velocity_ned())
 
     # --- state ---------------------------------------------------------------------------
@@ -167,12 +171,12 @@ class World:
     # --- stepping ---------------------------------------------------------------------
     def step(self, forces_cmd_n, tilt_cmd_rad: float) -> None:
         """Advance one control period with these commands (N, rad): `physics.physics_step`."""
-        rho, wind = self.begin_period()
+        rho, wind = self._begun or self.begin_period()
         rows = self.standing_rows()
         f1, f2, f3 = forces_cmd_n
-        plant, buf, battery, p, rotors = self._plant, self._buf, self.battery_state(), self.params.packed(), \
+        plant, buf, battery, p, rotors = self._plant, self._buf, self._battery_array, self.params.packed(), \
             self.params.rotors
-        dt, n = self.config.dt_s, self.config.substeps
+        dt, n = self._dt, self._substeps
         if rows is not None:
             _physics_step(plant, buf, battery, rows, p, rotors, f1, f2, f3, tilt_cmd_rad, dt, 0, n, *rho, *wind)
         else:  # resolve the faults in Python, pausing where a servo fault takes the servo's position as anchor
@@ -189,20 +193,18 @@ class World:
         """(ρ, wind) held over the coming period, drawn once per period however often asked: a lockstep sim
         draws them while it waits for the answer, the step takes them."""
         if self._begun is None:
-            dt = self.config.dt_s
-            self.rho = ZERO3 if self._rho_zero else self.disturbance.advance(self.t_s, dt)
-            self._begun = (self.rho, self.wind.advance(dt) if self._plant == physics.FREE else ZERO3)
+            self.rho = ZERO3 if self._rho_zero else self.disturbance.advance(self.t_s, self._dt)
+            self._begun = (self.rho, self.wind.advance(self._dt) if self._plant == physics.FREE else ZERO3)
         return self._begun
 
     def standing_rows(self) -> np.ndarray | None:
         """The coming period's fault rows per sub-step (`physics.S_*`) when they need no resolving inside it,
         else None (a servo fault that acts within it takes the servo's position there)."""
-        cfg, faults = self.config, self.faults
-        t_last = self.t_s + (cfg.substeps - 1) * (cfg.dt_s / cfg.substeps)
-        if t_last < self._rows_until and faults.revision == self._rows_revision:
+        t_last = self.t_s + self._last_substep_s
+        if t_last < self._rows_until and self.faults.revision == self._rows_revision:
             return self._rows  # the sub-step rows of the last period stand
-        if not faults.affects_actuators(self.t_s, t_last):
-            self._keep_rows(self._healthy, faults.quiet_until(t_last))
+        if not self.faults.affects_actuators(self.t_s, t_last):
+            self._keep_rows(self._healthy, self.faults.quiet_until(t_last))
             return self._healthy
         return None
 
@@ -210,14 +212,14 @@ class World:
         """The period's step is done (by `step`, or by the lockstep's one compiled call on `standing_rows`)."""
         self._begun = None
         self.steps += 1
-        self.t_s = self.steps * self.config.dt_s
-        if self._plant == physics.FREE:  # the stand and the ideal model stay at the origin: their GPS truth is reset()'s
+        self.t_s = self.steps * self._dt
+        if self._plant == physics.FREE:  # the stand and the ideal model stay at the origin (GPS truth: reset()'s)
             x = self._xv
             self.gps.record((x[0], x[1], x[2]), (x[3], x[4], x[5]))
 
     def battery_state(self) -> np.ndarray:
         """The battery's `physics.BAT_*` array (empty: no battery)."""
-        return self._no_battery if self.battery is None else self.battery.state
+        return self._battery_array
 
     def _keep_rows(self, rows, until_s: float) -> None:
         """Let the next periods whose sub-steps all come before until_s reuse `rows` without asking the faults

@@ -60,3 +60,21 @@ def test_a_step_switches_on_at_its_own_period():
     d = Disturbance(steps=[{"t_s": 1.36, "value": [1.0, 0.0, 0.0]}])
     on = [d.advance(k * 0.002, 0.002)[0] for k in range(1000)]
     assert on.index(1.0) == 680 and set(on[:680]) == {0.0} and set(on[680:]) == {1.0}
+
+
+def test_the_compiled_ou_filter_is_scipy_s_lfilter_bit_for_bit():
+    """`physics.ou_filter` replaced scipy.signal.lfilter (whose import took a second at every sim start with
+    a random disturbance): the same recursion in the same operations, so the same numbers to the last bit."""
+    from scipy.signal import lfilter
+
+    from sim import physics
+
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        z = rng.standard_normal((500, 3))
+        a = math.exp(-0.002 / rng.uniform(0.05, 2.0))
+        gain, x0 = math.sqrt(1.0 - a * a) * rng.uniform(0.0, 2.0, 3), rng.standard_normal(3)
+        out = np.empty((500, 3))
+        physics.ou_filter(z, a, gain, a * x0, out)
+        for i in range(3):
+            assert np.array_equal(out[:, i], lfilter([gain[i]], [1.0, -a], z[:, i], zi=[a * x0[i]])[0])
