@@ -5,9 +5,10 @@ between the two is on the critical path of both processes. Done in Python (`loop
 frame check, unpack, `FlightStack.step`, the law's kernel, the clamps, the packer) it cost ~60 µs of glue
 around ~5 µs of math. Here one call per step does it all, with the same kernels: `read_frame` checks and
 unpacks the datagram's leading HIL_SENSOR (and the truth and the servo angle's NAMED_VALUE_FLOAT after it),
-`estimator_kernels.mahony_update` (or the truth's attitude) estimates, the selected law's own step kernel (`paper_ftc_step`, `smc_step`, `wls_ftc_step`,
-`relaxed_step`) computes the output, and `put_frame` writes the answer. No math of its own: the Python path
-and this one run the same compiled functions on the same inputs, so they agree bit for bit (tested).
+`estimator_kernels.mahony_update` (or the truth's attitude) estimates, the selected law's own step kernel
+(`paper_ftc_step`, `smc_step`, `wls_ftc_step`, `relaxed_step`) computes the output, and `put_frame` writes
+the answer. No math of its own: the Python path and this one run the same compiled functions on the same
+inputs, so they agree bit for bit (tested).
 
 The call answers only an ordinary step: the next sensor time after the last, within 10 steps, armed and
 flying a law it knows. Anything else (a re-sent step, a time jump, a bad frame, disarmed, a controller

@@ -54,9 +54,11 @@ class Layout:
         self.slots = [(starts[w], cls.lengths[w]) for w in cls.orders]  # per constructor argument
         self.wire_args = [cls.orders.index(w) for w in range(len(cls.orders))]  # per wire field: its argument
         self.wire_lengths = list(cls.lengths)
-        # struct's code of each field as `unpack` gives them (arrays flattened, a char array one bytes field)
-        self.codes = "".join(char if char == "s" else char * int(count or 1)
-                             for count, char in re.findall(r"(\d*)([A-Za-z?])", self.struct.format.lstrip("<")))
+        # struct's code and count of each wire field (`<Q4ff`: Q 1, f 4, f 1; a char array `10s`: s 10) …
+        self.field_codes = [(char, int(count or 1))
+                            for count, char in re.findall(r"(\d*)([A-Za-z?])", self.struct.format.lstrip("<"))]
+        # … and of each value as `unpack` gives them (arrays flattened, a char array one bytes field)
+        self.codes = "".join(char if char == "s" else char * n for char, n in self.field_codes)
         self._integers = [i for i, code in enumerate(self.codes) if code not in "fds"]
         # Decoding fills a new instance's __dict__ directly: the attributes pymavlink's constructor sets
         # besides the fields (taken from one real instance), then the fields from the unpacked tuple, then

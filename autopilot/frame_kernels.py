@@ -10,7 +10,6 @@ exact for 285 years). The caller keeps integer fields within their type's range.
 """
 from __future__ import annotations
 
-import re
 from pathlib import Path
 
 import numpy as np
@@ -41,11 +40,11 @@ def struct_codes(layout, chars_as_bytes: bool = False) -> np.ndarray:
     """A layout's wire fields as `put_frame`'s codes, arrays flattened (`<Q4ff` -> Q f f f f f); with
     `chars_as_bytes`, a char array as its bytes (`<If10s` -> I f B × 10: `read_frame` gives each byte's value)."""
     codes = []
-    for count, char in re.findall(r"(\d*)([A-Za-z?])", layout.struct.format.lstrip("<")):
+    for char, n in layout.field_codes:
         if char == "s" and chars_as_bytes:
-            codes += [_CODES["B"]] * int(count or 1)
+            codes += [_CODES["B"]] * n
         elif char in _CODES:
-            codes += [_CODES[char]] * int(count or 1)
+            codes += [_CODES[char]] * n
         else:
             raise ValueError(f"{layout.cls.__name__}: field type {char!r} has no compiled writer")
     return np.array(codes, dtype=np.int64)

@@ -25,7 +25,7 @@ from .fastlink import HIL_ACTUATOR_CONTROLS, HIL_SENSOR, HIL_STATE_QUATERNION, N
 from .flight.modes import FlightMode
 from .flight_stack import BatteryReading, FlightStack, GpsFix
 from .geo import GeoPoint
-from .mavio import SIM_COMPONENT_ID, SpinWait, UdpLink, mav
+from .mavio import SIM_COMPONENT_ID, SIM_TILT, SpinWait, UdpLink, mav
 from .mavlink import GcsServer
 from .params import Settings
 from .storage import Storage, apply_params, changed_params, param_values, preflight_storage, restore_missions
@@ -36,7 +36,6 @@ MAX_STEP_USEC = MAX_DT_S * 1e6
 UNUSED_CONTROLS = (0.0,) * 12  # HIL_ACTUATOR_CONTROLS.controls[4:]
 REALTIME_SPIN_S = 0.0004  # real time: busy-wait this long before each 2 ms deadline
 WALL_TICK_S = 0.005  # the wall-clock timers' grain: 1 Hz heartbeat, retries after 0.5 s and more, FS_TIMEOUT_MS
-SIM_TILT = b"sim_tilt"  # NAMED_VALUE_FLOAT: the sim's true servo angle, deg
 
 
 class LoopStats:

@@ -22,6 +22,7 @@ from . import fastlink
 mav = mavlink2  # the `common` dialect, MAVLink 2
 
 SIM_COMPONENT_ID = 160  # tri-sim speaks as a peripheral of vehicle 1 on the sim link
+SIM_TILT = b"sim_tilt"  # NAMED_VALUE_FLOAT on the sim link: the sim's true servo angle, deg
 DATAGRAM_BYTES = 1400  # a batch of messages per datagram stays under a 1500-byte Ethernet MTU
 
 

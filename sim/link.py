@@ -20,7 +20,7 @@ from autopilot.daemon import DEFAULT_SPIN_US
 from autopilot.fastlink import BATTERY_STATUS, HIL_ACTUATOR_CONTROLS, HIL_GPS, NAMED_VALUE_FLOAT
 from autopilot.frame_kernels import ACTUATOR_CODES, SENSOR_CODES, STATE_CODES, read_frame
 from autopilot.kernel_call import DirectCall
-from autopilot.mavio import SpinWait, UdpLink, clamp_int16, mav, safe_int, statustext_messages
+from autopilot.mavio import SIM_TILT, SpinWait, UdpLink, clamp_int16, mav, safe_int, statustext_messages
 
 from .faults import Fault
 from .hil_frames import (ANSWER_STEP, DATAGRAM_BYTES, NOT_AN_ANSWER, OTHER_STEP, load_answer_step, message_ids,
@@ -180,7 +180,7 @@ class SimServer:
         if w.battery is not None and battery_due(w.steps):
             data += link.frame(BATTERY_STATUS, _battery_values(w))
         if w.steps % TILT_EVERY_STEPS == TILT_PHASE:
-            data += link.frame(NAMED_VALUE_FLOAT, (time_usec // 1000, b"sim_tilt", math.degrees(w.servo_rad)))
+            data += link.frame(NAMED_VALUE_FLOAT, (time_usec // 1000, SIM_TILT, math.degrees(w.servo_rad)))
         speed = w.take_touchdown()
         if speed is not None:
             data += link.frame(NAMED_VALUE_FLOAT, (time_usec // 1000, b"touchdown", speed))

@@ -262,16 +262,18 @@ class World:
 
     def read_baro(self) -> tuple[BaroReading, bool]:
         """The barometer sample and whether it is new this period: sampled at BARO_RATE_HZ, held between."""
-        due = self.steps % self._baro_every == 0 and self._baro_step != self.steps
-        if due or self._baro_last is None:
+        if self._baro_fresh_at(self.steps):
             self._baro_last, self._baro_step = self.baro.read(self.altitude_amsl_m()), self.steps
             return self._baro_last, True
         return self._baro_last, False
 
     def baro_held_next(self) -> BaroReading | None:
         """The sample the next period's `read_baro` holds (None: it takes a new one), asked before its step."""
-        due = (self.steps + 1) % self._baro_every == 0 and self._baro_step != self.steps + 1
-        return None if due or self._baro_last is None else self._baro_last
+        return None if self._baro_fresh_at(self.steps + 1) else self._baro_last
+
+    def _baro_fresh_at(self, steps: int) -> bool:
+        """Whether `read_baro` takes a new sample at this step count (BARO_RATE_HZ; none taken yet: now)."""
+        return self._baro_last is None or (steps % self._baro_every == 0 and self._baro_step != steps)
 
     def gps_due(self) -> bool:
         """Whether this period carries a GPS fix (GPS_RATE_HZ: every 50th 2 ms period)."""

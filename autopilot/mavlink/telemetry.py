@@ -12,7 +12,7 @@ from ..control.model import euler_to_quat
 from ..control.position import target_attitude
 from ..fastlink import HIL_STATE_QUATERNION, NAMED_VALUE_FLOAT, Outgoing, layout_for
 from ..geo import geodetic_from_ned
-from ..mavio import clamp_int16, mav
+from ..mavio import SIM_TILT, clamp_int16, mav
 from .standard_modes import CURRENT_MODE, CURRENT_MODE_HZ
 
 M = mav
@@ -166,7 +166,7 @@ def _named_values(ap):
         msgs = [_named_value(t, b"lambda1", out.lambda_hat[0]), _named_value(t, b"lambda2", out.lambda_hat[1]),
                 _named_value(t, b"s_norm", s_norm), _named_value(t, b"tilt_cmd", math.degrees(out.tilt_cmd_rad))]
     if ap.sim_tilt_deg is not None:
-        msgs.append(_named_value(t, b"sim_tilt", ap.sim_tilt_deg))
+        msgs.append(_named_value(t, SIM_TILT, ap.sim_tilt_deg))  # relayed under the sim's own name
     return msgs
 
 
