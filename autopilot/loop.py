@@ -358,21 +358,28 @@ class Autopilot:
     def fetch_sim_parameters(self, timeout_s: float = 2.0) -> None:
         """Ask the sim for its SIM_ parameters before serving GCSs, so param_count stays fixed. The sim starts
         beside us and may not listen yet: ask every 50 ms until it answers at all (a start waits on it), then
-        give its list 0.3 s before asking again."""
+        give its list 0.3 s before asking again. After `timeout_s` the loop goes on asking every 0.5 s while the list
+        is incomplete: on a busy machine the sim may start seconds after us."""
         deadline = time.monotonic() + timeout_s
         next_ask = 0.0
         while time.monotonic() < deadline:
             if time.monotonic() >= next_ask:
                 self._hello_sim(mav.MAV_STATE_BOOT)
-                self.sim.send(mav.MAVLink_param_request_list_message(1, SIM_COMPONENT_ID))
+                self._ask_sim_parameters()
                 next_ask = time.monotonic() + (0.05 if self._sim_params_total is None else 0.3)
             select.select([self.sim.sock], [], [], 0.05)
             for msg in self.sim.recv():
                 if msg.get_type() == "PARAM_VALUE":
                     self._on_sim_message(msg)
-            if self._sim_params_total is not None and len(self.params.remote) >= self._sim_params_total:
+            if self._sim_parameters_complete():
                 return
-        self.log("simulator did not list its parameters; SIM_* parameters unavailable")
+        self.log("simulator did not list its parameters yet; SIM_* parameters come when it does")
+
+    def _ask_sim_parameters(self) -> None:
+        self.sim.send(mav.MAVLink_param_request_list_message(1, SIM_COMPONENT_ID))
+
+    def _sim_parameters_complete(self) -> bool:
+        return self._sim_params_total is not None and len(self.params.remote) >= self._sim_params_total
 
     def _check_failsafe(self, now_s: float) -> None:
         if self.failsafe or self.last_sensor_wall_s is None:
@@ -422,6 +429,8 @@ class Autopilot:
             if now >= next_hello:  # let the sim learn our address (and re-learn it after a restart)
                 if self.sensor_time_usec is None or self.failsafe:
                     self._hello_sim(mav.MAV_STATE_STANDBY)
+                if not self._sim_parameters_complete():  # a sim that started after fetch_sim_parameters gave up
+                    self._ask_sim_parameters()
                 next_hello = now + 0.5
             if now >= next_wall:  # wall-clock timers (heartbeat, retries, failsafe) need no finer grain
                 self._next_inputs = None

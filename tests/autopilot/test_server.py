@@ -12,7 +12,7 @@ from pymavlink import mavutil  # noqa: E402
 
 from pymavlink.generator.mavcrc import x25crc  # noqa: E402
 
-from gcs_tools.connection import GcsClient  # noqa: E402
+from gcs_tools.connection import GcsClient, GcsError  # noqa: E402
 from tests.conftest import free_udp_port  # noqa: E402
 
 mav = mavutil.mavlink
@@ -344,6 +344,29 @@ def test_sim_link_loss_triggers_and_clears_the_failsafe(vehicle, spawn):
                     and m.onboard_control_sensors_health & mav.MAV_SYS_STATUS_SENSOR_3D_GYRO, 3)
     assert status is not None
     assert c.wait_type("ATTITUDE", 2) is not None
+
+
+def test_a_sim_that_starts_after_the_autopilot_gave_up_waiting_still_lists_its_parameters(spawn):
+    """fetch_sim_parameters waits 2 s; a sim that starts later (a busy machine) is asked again."""
+    sim_port, gcs_port = free_udp_port(), free_udp_port()
+    spawn("tri-autopilot", "--sim", f"127.0.0.1:{sim_port}", "--gcs", f"udpout:127.0.0.1:{gcs_port}", "--quiet")
+    c = GcsClient(f"udpin:127.0.0.1:{gcs_port}")
+    try:
+        assert c.wait_heartbeat(15) is not None  # it serves GCSs: its own wait for the sim is over
+        with pytest.raises(GcsError, match="SIM_SPEEDUP"):
+            c.param_get("SIM_SPEEDUP", timeout_s=1.0)
+        spawn("tri-sim", "--bind", f"127.0.0.1:{sim_port}", "--quiet")
+        deadline = time.monotonic() + 10.0
+        value = None
+        while value is None and time.monotonic() < deadline:
+            try:
+                value = c.param_get("SIM_SPEEDUP", timeout_s=1.0)
+            except GcsError:
+                pass
+        assert value is not None and value >= 0.0
+        assert c.param_set("SIM_SRV_STK_DEG", -2.5)[1] is None
+    finally:
+        c.close()
 
 
 def test_autopilot_exits_cleanly_on_sigint(vehicle):
