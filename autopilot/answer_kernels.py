@@ -5,7 +5,8 @@ between the two is on the critical path of both processes. Done in Python (`loop
 frame check, unpack, `FlightStack.step`, the law's kernel, the clamps, the packer) it cost ~60 µs of glue
 around ~5 µs of math. Here one call per step does it all, with the same kernels: `read_frame` checks and
 unpacks the datagram's leading HIL_SENSOR (and the truth and the servo angle's NAMED_VALUE_FLOAT after it),
-`estimator_kernels.mahony_update` (or the truth's attitude) estimates, the selected law's own step kernel
+`estimator_kernels.mahony_update` (or the truth's attitude) estimates, `estimator_kernels.predict_attitude`
+runs the position estimator's 500 Hz prediction on that attitude, the selected law's own step kernel
 (`paper_ftc_step`, `smc_step`, `wls_ftc_step`, `relaxed_step`) computes the output, and `put_frame` writes
 the answer. No math of its own: the Python path and this one run the same compiled functions on the same
 inputs, so they agree bit for bit (tested).
@@ -28,7 +29,7 @@ from .control import compiled as control_compiled
 from .control.ftc import paper_ftc_step, wls_ftc_step
 from .control.relaxed import relaxed_step
 from .control.smc import smc_step
-from .estimator_kernels import mahony_update, quat_to_euler
+from .estimator_kernels import mahony_update, predict_attitude, quat_to_euler
 from .fastlink import HIL_ACTUATOR_CONTROLS, HIL_SENSOR, HIL_STATE_QUATERNION, NAMED_VALUE_FLOAT
 from .frame_kernels import ACTUATOR_CODES, NAMED_VALUE_CODES, SENSOR_CODES, STATE_CODES, put_frame, read_frame
 from .jit import njit
@@ -68,7 +69,10 @@ A_REST = 27  # where the datagram's frames the call did not read begin
 A_HAS_TRUTH = 28  # 1.0 when the next frame was a good HIL_STATE_QUATERNION, its fields at A_TRUTH
 A_HAS_NAMED = 29  # 1.0 when the frame after it was the NAMED_VALUE_FLOAT of the wire's name, its value at A_NAMED
 A_NAMED = 30
-A_TRUTH = 31  # HIL_STATE_QUATERNION's fields in wire order (`Layout.unpack`'s, as floats)
+A_PREDICTED = 31  # 1.0 when the call ran the position estimator's prediction, its result at A_POSITION, A_VELOCITY
+A_POSITION = 32  # 3, m NED
+A_VELOCITY = 35  # 3, m/s NED
+A_TRUTH = 38  # HIL_STATE_QUATERNION's fields in wire order (`Layout.unpack`'s, as floats)
 A_SIZE = A_TRUTH + STATE_CODES.shape[0]
 
 
@@ -90,9 +94,11 @@ def wire_of(rx, size: int, out, ids, seq: int, name: np.ndarray) -> tuple:
 @njit(cache=True)
 def _estimate(wire, estimate, sample):
     """(dt, η, ω) for the datagram's leading HIL_SENSOR, its fields kept in `sample`; dt = 0 when it is not
-    an ordinary next step (the Mahony state is then untouched)."""
+    an ordinary next step (the Mahony state and the position estimate are then untouched). `position`: whether
+    to predict the position estimate on the new attitude (`PositionEstimator.predict_attitude`'s arguments)."""
     rx, size, _, ids, sensor_codes, state_codes, _, named_codes, _, name = wire
-    previous_usec, max_step_usec, max_dt_s, use_truth, truth_q, truth_omega, mahony, accel_ned, weight = estimate
+    previous_usec, max_step_usec, max_dt_s, use_truth, truth_q, truth_omega, mahony, accel_ned, weight, position = \
+        estimate
     still = (0.0, 0.0, 0.0)
     v = np.empty(sensor_codes.shape[0])
     end = read_frame(rx, 0, size, v, sensor_codes, ids[2], ids[3])
@@ -108,7 +114,7 @@ def _estimate(wire, estimate, sample):
     for i in range(3):
         sample[A_GYRO + i], sample[A_ACCEL + i], sample[A_MAG + i] = gyro[i], accel[i], mag[i]
     sample[A_BARO_ALT] = v[12] if np.int64(v[14]) & BARO_ALT_FRESH else math.nan
-    sample[A_HAS_Q] = 0.0
+    sample[A_HAS_Q] = sample[A_PREDICTED] = 0.0
     if use_truth:
         eta, omega = quat_to_euler(truth_q), truth_omega
     else:
@@ -117,6 +123,12 @@ def _estimate(wire, estimate, sample):
             for i in range(4):
                 sample[A_Q + i] = q[i]
             sample[A_HAS_Q] = 1.0
+            predict, buf, gravity, accel_noise, bias_noise, offset_noise = position
+            if predict:  # as FlightStack.step_outer would next, on the filter's quaternion and this accelerometer
+                p, v = predict_attitude(buf, q, accel, gravity, dt, accel_noise, bias_noise, offset_noise)
+                for i in range(3):
+                    sample[A_POSITION + i], sample[A_VELOCITY + i] = p[i], v[i]
+                sample[A_PREDICTED] = 1.0
     for i in range(3):
         sample[A_ETA + i], sample[A_OMEGA + i] = eta[i], omega[i]
     # the sim's truth rides next (the truth estimator's for the next step: the Python side keeps it after the answer)
@@ -220,11 +232,12 @@ def warm_up() -> None:
     step needs one (`./run` does it at install; the flight stack at start-up)."""
     from .control import WARM_UP_AIRFRAMES, AttitudeSetpoint, load_profile, make_controller
     from .estimator import MahonyEstimator
+    from .position_estimator import PositionEstimator
 
     wire = wire_of(np.zeros(65535, dtype=np.uint8), 0, np.zeros(ANSWER_BYTES, dtype=np.uint8), message_ids(1, 1), 0,
                    np.zeros(8, dtype=np.uint8))
     estimate = (0, 20000.0, 0.02, False, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), MahonyEstimator().state_array,
-                (0.0, 0.0, 0.0), 1.0)
+                (0.0, 0.0, 0.0), 1.0, PositionEstimator().prediction_args(False))
     for name, kernel in ANSWERS.items():
         controller = make_controller(name, load_profile(WARM_UP_AIRFRAMES[name]))
         kernel.call(wire, estimate, (1.0, 1.0), np.zeros(A_SIZE), *controller.answer_args(AttitudeSetpoint()))

@@ -20,7 +20,8 @@ import math
 from dataclasses import dataclass, field
 
 from .control import AttitudeSetpoint, CONTROLLERS, make_controller, warm_up
-from .answer_kernels import A_ACCEL, A_BARO_ALT, A_ETA, A_GYRO, A_HAS_Q, A_MAG, A_OMEGA, A_Q, A_TIME_USEC, ANSWERS
+from .answer_kernels import (A_ACCEL, A_BARO_ALT, A_ETA, A_GYRO, A_HAS_Q, A_MAG, A_OMEGA, A_POSITION, A_PREDICTED, A_Q,
+                             A_TIME_USEC, A_VELOCITY, ANSWERS)
 from .answer_kernels import warm_up as warm_up_answers
 from .control.output import ControlOutput
 from .control.position import PositionController, PositionGains, PositionSetpoint
@@ -143,6 +144,7 @@ class FlightStack:
         self.sensors_ok = True
         self.time_s = 0.0
         self._steps = 0
+        self._predicted_step = -1  # the step whose position prediction the compiled answer ran (`take_answer`)
         self._reading = None
         self._baro_alt_m = math.nan
         self._target: NavTarget | None = None
@@ -230,21 +232,27 @@ class FlightStack:
         if self.settings.estimator == 0:
             if self.truth.q is None:
                 return None
-            estimate = (True, self.truth.q, self.truth.omega, self.mahony.state_array, NO_ACCEL, 1.0)
-        else:
+            estimate = (True, self.truth.q, self.truth.omega, self.mahony.state_array, NO_ACCEL, 1.0,
+                        self.position_estimator.prediction_args(False))
+        else:  # the prediction in the call too, unless a home move must come first (`step_outer`)
+            prediction = self.position_estimator.prediction_args(self.commander.home_request is None)
             estimate = (False, NO_QUATERNION, NO_ACCEL, self.mahony.state_array, self.gps_accel_ned,
-                        self._accel_weight())
+                        self._accel_weight(), prediction)
         return kernel, estimate, self.controller.answer_args(self._attitude_setpoint())
 
     def take_answer(self, sample: list, result: tuple) -> ControlOutput:
-        """The compiled answer's step (`answer_inputs`): its sample and estimate (`answer_kernels.A_*`) and the
-        law's result, kept as `on_sensors` and `step` keep theirs."""
+        """The compiled answer's step (`answer_inputs`): its sample, estimate and position prediction
+        (`answer_kernels.A_*`) and the law's result, kept as `on_sensors`, `step` and `step_outer` keep theirs."""
         self.on_sensors(sample[A_TIME_USEC] * 1e-6, tuple(sample[A_GYRO:A_GYRO + 3]),
                         tuple(sample[A_ACCEL:A_ACCEL + 3]), tuple(sample[A_MAG:A_MAG + 3]), sample[A_BARO_ALT])
         self._steps += 1
         self.eta, self.omega = tuple(sample[A_ETA:A_ETA + 3]), tuple(sample[A_OMEGA:A_OMEGA + 3])
         if self.settings.estimator != 0:
             self.mahony.updated(tuple(sample[A_Q:A_Q + 4]) if sample[A_HAS_Q] else None)
+        if sample[A_PREDICTED]:
+            self.position_estimator.predicted(tuple(sample[A_POSITION:A_POSITION + 3]),
+                                              tuple(sample[A_VELOCITY:A_VELOCITY + 3]))
+            self._predicted_step = self._steps
         self.output = self.controller.take(result)
         return self.output
 
@@ -293,7 +301,7 @@ class FlightStack:
                 self.position_ned, self.velocity_ned = self.truth_position_ned, self.truth_velocity_ned
             return
         pe = self.position_estimator
-        if self.mahony.q is not None:
+        if self.mahony.q is not None and self._predicted_step != self._steps:  # else the compiled answer did it
             pe.predict_attitude(self.mahony.q, self._reading[1], dt_s)
         if math.isfinite(self._baro_alt_m):
             pe.update_baro(self.time_s, self._baro_alt_m)

@@ -160,6 +160,17 @@ class PositionEstimator:
                 self._buf, tuple(map(float, q)), float3(specific_force_body_m_s2), GRAVITY_M_S2, dt_s,
                 p.accel_noise_m_s2_rt_hz, p.accel_bias_noise_m_s3_rt_hz, p.baro_offset_noise_m_rt_s)
 
+    def prediction_args(self, predict: bool) -> tuple:
+        """`predict_attitude`'s arguments but q, f and dt, for the lockstep's compiled answer, which runs the
+        prediction in its own call when `predict` (`answer_kernels`); its result comes back through `predicted`."""
+        p = self.params
+        return (predict, self._buf, GRAVITY_M_S2, p.accel_noise_m_s2_rt_hz, p.accel_bias_noise_m_s3_rt_hz,
+                p.baro_offset_noise_m_rt_s)
+
+    def predicted(self, position_ned, velocity_ned) -> None:
+        """What a `predict_attitude` run elsewhere on this estimate's buffer returned."""
+        self._position, self._velocity = position_ned, velocity_ned
+
     # ---- measurements ----------------------------------------------------------------------------------
 
     def update_gps(self, time_s: float, position_ned_m, velocity_ned_m_s, eph_m: float, epv_m: float,

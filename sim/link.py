@@ -155,6 +155,7 @@ class SimServer:
         self._awaited_usec = -1
         self._sent_ahead: bytes | None = None
         self._normals: tuple | None = None
+        self._step_args: tuple | None = None  # `_made_step_args` of the awaited step
         self._datagram_sent = b""
         self._f_max_n, self._tilt_max_rad = float(world.airframe.f_max_n), math.radians(world.airframe.tilt_max_deg)
         self._take_answer(0, None)  # the compiled readers loaded now, not at the first step
@@ -175,17 +176,23 @@ class SimServer:
     def _extras(self, time_usec: int) -> bytes:
         """The sensor datagram's rarer frames after its two: GPS, battery, the servo angle, a touchdown."""
         w, link, data = self.world, self.link, b""
-        if w.gps_due():
+        gps, battery, tilt = self._rare_frames_at(w.steps)
+        if gps:
             data += link.frame(HIL_GPS, _gps_values(w, time_usec))
-        if w.battery is not None and battery_due(w.steps):
+        if battery:
             data += link.frame(BATTERY_STATUS, _battery_values(w))
-        if w.steps % TILT_EVERY_STEPS == TILT_PHASE:
+        if tilt:
             data += link.frame(NAMED_VALUE_FLOAT, (time_usec // 1000, SIM_TILT, math.degrees(w.servo_rad)))
         speed = w.take_touchdown()
         if speed is not None:
             data += link.frame(NAMED_VALUE_FLOAT, (time_usec // 1000, b"touchdown", speed))
             self._report_touchdown(speed)
         return data
+
+    def _rare_frames_at(self, steps: int) -> tuple[bool, bool, bool]:
+        """Whether the datagram made at this step count carries HIL_GPS, BATTERY_STATUS, the servo angle."""
+        w = self.world
+        return w.gps_due(steps), w.battery is not None and battery_due(steps), steps % TILT_EVERY_STEPS == TILT_PHASE
 
     def _report_touchdown(self, speed_m_s: float) -> None:
         if speed_m_s > self.world.config.hard_landing_m_s:
@@ -329,6 +336,7 @@ class SimServer:
         else:
             msgs = self.link.recv(1 if readable else 256, self._hot)
         for msg in msgs:
+            self._step_args = None  # a command or a parameter may change what the awaited step's call takes
             self.handle(msg)
 
     def _take_answer(self, size: int, addr) -> bool:
@@ -350,7 +358,51 @@ class SimServer:
         """`_take_answer` in one compiled call (`hil_frames.answer_step`): the answer read, the world stepped on
         it, the next sensor datagram written (its extras in Python) and sent. None when the period's faults
         need resolving in Python (the caller's path takes it)."""
-        w = self.world
+        w, link = self.world, self.link
+        made, self._step_args = self._step_args, None
+        if made is None or made[0] != w.faults.revision or made[1] != link.mav.seq:
+            made = self._made_step_args()
+            if made is None:
+                return None
+        _, _, plain, next_usec, args = made
+        n = ANSWER_STEP.call(self._rx, size, *args)
+        if n == NOT_AN_ANSWER:
+            return False
+        link.heard(addr, 1)
+        if n == OTHER_STEP:
+            self._on_actuators(self._answer.tolist())
+            return True
+        sent = n > 0 and plain and not w.touchdown_unreported()
+        if sent:  # the next datagram is the call's two frames: out at once, the autopilot waits for it
+            link.take_seq(2)
+            link.send_bytes(self._datagram[:n])
+        self.controls = self._answer[2:6].tolist()
+        self.reply_time_usec = self._awaited_usec
+        self._ahead = False
+        self.compiled_steps += 1
+        w.end_period()
+        if self._scheduled:
+            self._announce_due()
+        if sent:
+            data = self._datagram[:n].tobytes()
+        elif n:
+            link.take_seq(2)
+            data = self._datagram[:n].tobytes() + self._extras(next_usec)
+        else:
+            data = self._sensor_datagram()
+        if n:
+            self._normals = None
+        if not sent:
+            link.send_bytes(data)  # at once, the autopilot waits for it; the loop's bookkeeping comes after
+        self._sent_ahead = data
+        return True
+
+    def _made_step_args(self) -> tuple | None:
+        """What `answer_step` takes besides the answer, for the awaited step, made while the autopilot computes
+        (`_send_step`): (the faults' revision and the link's sequence number it was made at, whether the next
+        datagram is the call's two frames alone, its time, the call's arguments after the answer's size). None
+        when the period's faults need resolving in Python."""
+        w, link = self.world, self.link
         rows = w.standing_rows()
         if rows is None:
             return None
@@ -359,35 +411,13 @@ class SimServer:
         baro = held or NO_BARO
         if self._normals is None:
             self._normals = w.imu.next_normals()
-        link = self.link
         next_usec = int(round((w.steps + 1) * w.config.dt_s * 1e6))  # `World.end_period`'s time
-        n = ANSWER_STEP.call(self._rx, size, self._answer, self._datagram, ACTUATOR_CODES, HIL_ACTUATOR_CONTROLS.id,
-                             HIL_ACTUATOR_CONTROLS.crc_extra, self._awaited_usec, self._f_max_n, self._tilt_max_rad,
-                             w.battery_state(), rows, w.config.dt_s, *rho, *wind, *w.imu_args(self._normals),
-                             next_usec, baro.pressure_hpa, baro.pressure_alt_m, baro.temperature_c, FIELDS_IMU_MAG,
-                             self._home, link.mav.seq, self._ids, SENSOR_CODES, STATE_CODES, held is not None)
-        if n == NOT_AN_ANSWER:
-            return False
-        link.heard(addr, 1)
-        if n == OTHER_STEP:
-            self._on_actuators(self._answer.tolist())
-            return True
-        self.controls = self._answer[2:6].tolist()
-        self.reply_time_usec = self._awaited_usec
-        self._ahead = False
-        self.compiled_steps += 1
-        w.end_period()
-        if self._scheduled:
-            self._announce_due()
-        if n:
-            link.take_seq(2)
-            self._normals = None
-            data = self._datagram[:n].tobytes() + self._extras(next_usec)
-        else:
-            data = self._sensor_datagram()
-        link.send_bytes(data)  # at once, the autopilot waits for it; the loop's bookkeeping comes after
-        self._sent_ahead = data
-        return True
+        args = (self._answer, self._datagram, ACTUATOR_CODES, HIL_ACTUATOR_CONTROLS.id, HIL_ACTUATOR_CONTROLS.crc_extra,
+                self._awaited_usec, self._f_max_n, self._tilt_max_rad, w.battery_state(), rows, w.config.dt_s, *rho,
+                *wind, *w.imu_args(self._normals), next_usec, baro.pressure_hpa, baro.pressure_alt_m,
+                baro.temperature_c, FIELDS_IMU_MAG, self._home, link.mav.seq, self._ids, SENSOR_CODES, STATE_CODES,
+                held is not None)
+        return w.faults.revision, link.mav.seq, not any(self._rare_frames_at(w.steps + 1)), next_usec, args
 
     def run_lockstep(self, max_steps: int | None = None) -> None:
         """Never advances without the autopilot's reply to the current sensor time."""
@@ -415,10 +445,7 @@ class SimServer:
             self.link.send_bytes(datagram)
         self._datagram_sent = datagram
         self._awaited_usec, self._ahead = t_usec, ahead
-        if ahead:
-            self.world.begin_period()
-            if self._normals is None:
-                self._normals = self.world.imu.next_normals()
+        self._step_args = self._made_step_args() if ahead else None
         return t_usec
 
     def _await_step(self, t_usec: int) -> bool:

@@ -227,6 +227,10 @@ class World:
         self._rows, self._rows_until = rows, until_s
         self._rows_revision = self.faults.revision
 
+    def touchdown_unreported(self) -> bool:
+        """Whether `take_touchdown` has one to report (it is not taken)."""
+        return self._buf.item(physics.B_UNREPORTED) != 0.0
+
     def take_touchdown(self) -> float | None:
         """The vertical speed of a touchdown not yet reported (once per touchdown), else None."""
         if self._buf[physics.B_UNREPORTED] == 0.0:
@@ -275,9 +279,10 @@ class World:
         """Whether `read_baro` takes a new sample at this step count (BARO_RATE_HZ; none taken yet: now)."""
         return self._baro_last is None or (steps % self._baro_every == 0 and self._baro_step != steps)
 
-    def gps_due(self) -> bool:
-        """Whether this period carries a GPS fix (GPS_RATE_HZ: every 50th 2 ms period)."""
-        return self.steps % self._gps_every == 0
+    def gps_due(self, steps: int | None = None) -> bool:
+        """Whether this period (or the one at that step count) carries a GPS fix (GPS_RATE_HZ: every 50th 2 ms
+        period)."""
+        return (self.steps if steps is None else steps) % self._gps_every == 0
 
     def read_gps(self) -> GpsReading:
         """The fix of this period: delayed, noisy, and none while a gps_loss fault is active."""

@@ -64,7 +64,8 @@ def _fly(controller, estimator, compiled, airframe, plant, steps, before_arming=
         return dict(answers=answers, eta=ap.stack.eta, omega=ap.stack.omega, output=ap.stack.output,
                     mahony=ap.stack.mahony.state_array.copy(), q=ap.stack.mahony.q, controller=controller_state,
                     plant=sim.world.state.copy(), compiled=ap.compiled_answers, steps=ap.stack._steps,
-                    truth=truth, sim_tilt_deg=ap.sim_tilt_deg)
+                    truth=truth, sim_tilt_deg=ap.sim_tilt_deg, position=ap.stack.position_estimator._buf.copy(),
+                    position_ned=ap.stack.position_ned, velocity_ned=ap.stack.velocity_ned)
     finally:
         _close(sim, ap)
 
@@ -74,9 +75,11 @@ def _assert_same(python, compiled, steps):
     assert compiled["compiled"] == steps - 1  # the first armed step restarts the loops: the Python path's
     assert compiled["answers"] == python["answers"]
     assert compiled["sim_tilt_deg"] is not None
-    for key in ("eta", "omega", "output", "q", "controller", "steps", "truth", "sim_tilt_deg"):
+    for key in ("eta", "omega", "output", "q", "controller", "steps", "truth", "sim_tilt_deg", "position_ned",
+                "velocity_ned"):
         assert compiled[key] == python[key], key
     assert np.array_equal(compiled["mahony"], python["mahony"])
+    assert np.array_equal(compiled["position"], python["position"], equal_nan=True)  # the prediction in the call
     assert np.array_equal(compiled["plant"], python["plant"])
 
 
