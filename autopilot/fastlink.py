@@ -76,6 +76,10 @@ class Layout:
         if all(n == 1 for n in cls.lengths):  # no arrays: the unpacked tuple is the fields in wire order
             self._wire_names = [cls.fieldnames[a] for a in self.wire_args]
 
+    def at(self, name: str) -> int:
+        """Where field `name` starts among `unpack`'s values (wire order, arrays flattened)."""
+        return self.slots[self.cls.fieldnames.index(name)][0]
+
     def unpack(self, payload: bytes) -> tuple:
         """A payload's fields in wire order, arrays flattened, MAVLink 2's truncated trailing zeros restored:
         what the 2 ms step's handlers take, with no message object in between."""

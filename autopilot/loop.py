@@ -21,7 +21,8 @@ from .control.model import quat_to_euler
 from .control.profiles import Profile
 from .daemon import DEFAULT_SPIN_US
 from .estimator import ESTIMATORS
-from .fastlink import HIL_ACTUATOR_CONTROLS, HIL_SENSOR, HIL_STATE_QUATERNION, NAMED_VALUE_FLOAT
+from .fastlink import (BATTERY_STATUS, HIL_ACTUATOR_CONTROLS, HIL_GPS, HIL_SENSOR, HIL_STATE_QUATERNION,
+                       NAMED_VALUE_FLOAT)
 from .flight.modes import FlightMode
 from .flight_stack import BatteryReading, FlightStack, GpsFix
 from .geo import GeoPoint
@@ -36,6 +37,11 @@ MAX_STEP_USEC = MAX_DT_S * 1e6
 UNUSED_CONTROLS = (0.0,) * 12  # HIL_ACTUATOR_CONTROLS.controls[4:]
 REALTIME_SPIN_S = 0.0004  # real time: busy-wait this long before each 2 ms deadline
 WALL_TICK_S = 0.005  # the wall-clock timers' grain: 1 Hz heartbeat, retries after 0.5 s and more, FS_TIMEOUT_MS
+# where the sim's 10 Hz messages' fields are among their wire-order values (`Layout.unpack`)
+_GPS_AT = tuple(HIL_GPS.at(name) for name in ("time_usec", "lat", "lon", "alt", "eph", "epv", "vn", "ve", "vd",
+                                               "fix_type", "satellites_visible"))
+_CELLS_AT, _CURRENT_AT, _REMAINING_AT, _CONSUMED_AT = (BATTERY_STATUS.at(name) for name in (
+    "voltages", "current_battery", "battery_remaining", "current_consumed"))
 
 
 class LoopStats:
@@ -103,7 +109,8 @@ class Autopilot:
         # the 2 ms step's messages go to their handlers as plain fields (`UdpLink.recv`)
         self._sim_hot = {HIL_SENSOR.id: (HIL_SENSOR, self._on_sensor),
                          HIL_STATE_QUATERNION.id: (HIL_STATE_QUATERNION, self._on_truth),
-                         NAMED_VALUE_FLOAT.id: (NAMED_VALUE_FLOAT, self._on_named_value)}
+                         NAMED_VALUE_FLOAT.id: (NAMED_VALUE_FLOAT, self._on_named_value),
+                         HIL_GPS.id: (HIL_GPS, self._on_gps), BATTERY_STATUS.id: (BATTERY_STATUS, self._on_battery)}
         self.sim_tilt_deg = None
         # the lockstep's compiled answer (`_answer_compiled`): its buffers, made once
         self._compiled_answer = compiled_answer
@@ -159,13 +166,9 @@ class Autopilot:
         elif kind == "HIL_STATE_QUATERNION":
             self._on_truth(HIL_STATE_QUATERNION.wire_values(msg))
         elif kind == "HIL_GPS":
-            self.stack.on_gps(GpsFix(msg.time_usec * 1e-6, GeoPoint(msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3),
-                                     (msg.vn * 0.01, msg.ve * 0.01, msg.vd * 0.01), msg.eph * 0.01, msg.epv * 0.01,
-                                     msg.fix_type, msg.satellites_visible))
+            self._on_gps(HIL_GPS.wire_values(msg))
         elif kind == "BATTERY_STATUS":
-            self.stack.on_battery(BatteryReading(sum(v for v in msg.voltages[:10] if v != 65535) * 1e-3,
-                                                 msg.current_battery * 0.01, msg.battery_remaining,
-                                                 msg.current_consumed))
+            self._on_battery(BATTERY_STATUS.wire_values(msg))
         elif kind == "NAMED_VALUE_FLOAT":
             self._on_named_value(NAMED_VALUE_FLOAT.wire_values(msg))
         elif kind == "COMMAND_ACK":
@@ -180,6 +183,18 @@ class Autopilot:
                 self.server.broadcast_param(name)
         elif kind == "STATUSTEXT":
             self.server.send_all(msg)
+
+    def _on_gps(self, f: tuple) -> None:
+        """HIL_GPS's fields in wire order (`_GPS_AT`)."""
+        time_usec, lat, lon, alt, eph, epv, vn, ve, vd, fix_type, satellites = (f[i] for i in _GPS_AT)
+        self.stack.on_gps(GpsFix(time_usec * 1e-6, GeoPoint(lat * 1e-7, lon * 1e-7, alt * 1e-3),
+                                 (vn * 0.01, ve * 0.01, vd * 0.01), eph * 0.01, epv * 0.01, fix_type, satellites))
+
+    def _on_battery(self, f: tuple) -> None:
+        """BATTERY_STATUS's fields in wire order: the pack's voltage from its cells, the current, the charge."""
+        volts = f[_CELLS_AT:_CELLS_AT + 10]
+        self.stack.on_battery(BatteryReading(sum(v for v in volts if v != 65535) * 1e-3, f[_CURRENT_AT] * 0.01,
+                                             f[_REMAINING_AT], f[_CONSUMED_AT]))
 
     def _on_named_value(self, fields: tuple) -> None:
         """NAMED_VALUE_FLOAT's fields in wire order (time_boot_ms, value, name): the sim's servo angle."""

@@ -12,6 +12,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from functools import partial
 from pathlib import Path
 
 from _common import INTERPRETED, emit, interpreted_medians, percentile_us
@@ -30,6 +31,7 @@ PLANTS = (("ideal", "paper"), ("stand", "tri1"), ("free", "tri1"))
 INPROCESS = (("ftc", "paper", "ideal"), ("smc", "paper", "ideal"), ("ftc_wls", "tri1", "stand"),
              ("ftc_relaxed", "tri1", "stand"))
 INPROCESS_SIM_S = 20.0
+REPEATS = 3  # in-process runs per row: on a shared machine one run varies by 10-30 % (benchmarks/README.md)
 ROOT = Path(__file__).resolve().parent.parent
 START_SNIPPET = ("from autopilot.control import load_profile; from sim.world import World, WorldConfig; "
                  "World(load_profile('tri1').airframe, WorldConfig(plant='free')).step((1.0, 1.0, 1.0), 0.0)")
@@ -84,14 +86,21 @@ def main() -> None:
          note="a fresh interpreter: import, build a free-plant World, one step; kernels from sim/__pycache__")
     warm_up()  # the controllers' kernels load from the cache once per process, as FlightStack does: not timed
     for controller, airframe, plant in INPROCESS:
-        emit(f"inprocess_speed_x_{controller}_{plant}", inprocess_speed_x(controller, airframe, plant), "x real time",
-             sim_s=INPROCESS_SIM_S, measure="truth", note="goal (issue 12): 200x for the physical FTCs")
-    emit("inprocess_speed_x_ftc_relaxed_stand_mahony", inprocess_speed_x("ftc_relaxed", "tri1", "stand", True),
-         "x real time", sim_s=INPROCESS_SIM_S, measure="IMU + Mahony")
-    speed = free_flight_speed_x()
-    emit("inprocess_speed_x_free_flight", speed, "x real time", scenario="hover_stuck",
-         note="goal (issue 12): 150x; the whole flight stack (Mahony, position estimator, commander, position "
-              "loop, ftc_relaxed) on the free plant")
+        emit_best(f"inprocess_speed_x_{controller}_{plant}", partial(inprocess_speed_x, controller, airframe, plant),
+                  sim_s=INPROCESS_SIM_S, measure="truth", note="goal (issue 12): 200x for the physical FTCs")
+    emit_best("inprocess_speed_x_ftc_relaxed_stand_mahony",
+              partial(inprocess_speed_x, "ftc_relaxed", "tri1", "stand", True), sim_s=INPROCESS_SIM_S,
+              measure="IMU + Mahony")
+    emit_best("inprocess_speed_x_free_flight", free_flight_speed_x, scenario="hover_stuck",
+              note="goal (issue 12): 150x; the whole flight stack (Mahony, position estimator, commander, position "
+                   "loop, ftc_relaxed) on the free plant")
+
+
+def emit_best(metric: str, speed_x, **extra) -> None:
+    """The fastest of REPEATS runs (as timeit takes the best: a run only gets slower from what else the machine
+    does), every run beside it."""
+    runs = [speed_x() for _ in range(REPEATS)]
+    emit(metric, max(runs), "x real time", runs=[round(r, 1) for r in runs], **extra)
 
 
 def inprocess_speed_x(controller: str, airframe: str, plant: str, mahony: bool = False) -> float:

@@ -86,6 +86,7 @@ def fly_mission_inprocess(sc: Scenario, controller: str) -> tuple[RunData, float
     dt = world.config.dt_s
     rows, reached, touchdowns, texts = [], [], [], []
     started, next_arm, airborne = False, ARM_NOT_BEFORE_S, False
+    outbox, commander = stack.outbox, stack.commander
     wall = time.perf_counter()
     while world.t_s < sc.duration_s:
         feed(world, stack)
@@ -93,9 +94,9 @@ def fly_mission_inprocess(sc: Scenario, controller: str) -> tuple[RunData, float
         stack.step_outer(dt)
         if not started and world.t_s >= next_arm:
             next_arm = world.t_s + ARM_RETRY_S
-            armed = stack.commander.arm()
+            armed = commander.arm()
             if armed.accepted:
-                began = stack.commander.mission_start()
+                began = commander.mission_start()
                 if not began.accepted:
                     raise GcsError(f"{sc.name}: MISSION_START refused: {_texts(began)}")
                 started = True
@@ -103,16 +104,18 @@ def fly_mission_inprocess(sc: Scenario, controller: str) -> tuple[RunData, float
                 raise GcsError(f"{sc.name}: arming refused for {ARM_TIMEOUT_S:g} s: {_texts(armed)}")
         if out is None or not out.finite:  # as the MAVLink loop: motors idle, never a NaN to the plant
             out = None
-        world.step(out.forces_n if out else (0.0, 0.0, 0.0), out.tilt_cmd_rad if out else 0.0)
-        outbox = stack.outbox
-        reached += [(world.t_s, seq) for seq in outbox.items_reached]
-        outbox.items_reached.clear()
-        texts += [(world.t_s, t.text) for t in outbox.texts]
-        outbox.texts.clear()
-        speed = world.take_touchdown()
-        if speed is not None:
-            touchdowns.append(speed)
-        airborne |= not stack.commander.landed
+            world.step((0.0, 0.0, 0.0), 0.0)
+        else:
+            world.step(out.forces_n, out.tilt_cmd_rad)
+        if outbox.items_reached:  # the outbox fills at the commander's rate: most steps have nothing
+            reached += [(world.t_s, seq) for seq in outbox.items_reached]
+            outbox.items_reached.clear()
+        if outbox.texts:
+            texts += [(world.t_s, t.text) for t in outbox.texts]
+            outbox.texts.clear()
+        if world.touchdown_unreported():
+            touchdowns.append(world.take_touchdown())
+        airborne = airborne or not commander.landed
         if world.steps % RECORD_EVERY == 0:
             sp = stack.attitude_setpoint
             rows.append((world.t_s, *world.position_ned(), *world.quaternion(), *world.eta(), *target_attitude(sp),

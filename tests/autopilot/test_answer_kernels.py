@@ -210,3 +210,24 @@ def test_the_compiled_call_takes_the_sim_s_servo_angle_and_leaves_other_named_va
             sim._apply_controls_and_step()
     finally:
         _close(sim, ap)
+
+
+def test_the_sims_gps_and_battery_taken_as_plain_fields_are_what_pymavlinks_messages_give():
+    """HIL_GPS and BATTERY_STATUS go to their handlers as wire-order fields (`Autopilot._sim_hot`), not as
+    message objects: the flight stack gets the same fix and reading either way."""
+    sim, ap = _pair("ftc", "mahony", True, "paper", "ideal")
+    try:
+        gps = mav.MAVLink_hil_gps_message(123456789, 3, 473977123, 85455321, 488250, 80, 120, 150, 123, -45, 7, 9000,
+                                          11)
+        battery = mav.MAVLink_battery_status_message(0, 1, 1, 2500, [4100, 4090, 4080] + [65535] * 7, 1234, 321, -1,
+                                                     87)
+        data = gps.pack(mav.MAVLink(None, 1, SIM_COMPONENT_ID)) + battery.pack(mav.MAVLink(None, 1, SIM_COMPONENT_ID))
+        assert list(ap.sim.messages(data, ("127.0.0.1", 9), ap._sim_hot)) == []  # both taken by their handlers
+        hot = (ap.stack.gps, ap.stack.battery)
+        assert hot[0].point.lat_deg == pytest.approx(47.3977123) and hot[0].velocity_ned_m_s == (1.23, -0.45, 0.07)
+        assert hot[1].voltage_v == pytest.approx(12.27) and hot[1].remaining_pct == 87
+        for msg in mav.MAVLink(None).parse_buffer(data):  # the same through pymavlink's message objects
+            ap._on_sim_message(msg)
+        assert (ap.stack.gps, ap.stack.battery) == hot
+    finally:
+        _close(sim, ap)
