@@ -36,6 +36,7 @@ MAX_DT_S = 10 * DT_S  # a longer gap between sensor samples is a jump: estimator
 MAX_STEP_USEC = MAX_DT_S * 1e6
 UNUSED_CONTROLS = (0.0,) * 12  # HIL_ACTUATOR_CONTROLS.controls[4:]
 REALTIME_SPIN_S = 0.0004  # real time: busy-wait this long before each 2 ms deadline
+READS_WITHOUT_SELECT = 8  # lockstep: sim datagrams read straight, before a select looks at every socket again
 WALL_TICK_S = 0.005  # the wall-clock timers' grain: 1 Hz heartbeat, retries after 0.5 s and more, FS_TIMEOUT_MS
 # where the sim's 10 Hz messages' fields are among their wire-order values (`Layout.unpack`)
 _GPS_AT = tuple(HIL_GPS.at(name) for name in ("time_usec", "lat", "lon", "alt", "eph", "epv", "vn", "ve", "vd",
@@ -114,6 +115,7 @@ class Autopilot:
         self.sim_tilt_deg = None
         # the lockstep's compiled answer (`_answer_compiled`): its buffers, made once
         self._compiled_answer = compiled_answer
+        self._reads_unselected = 0  # lockstep datagrams read without a select since the last one (`_service_sockets`)
         self.compiled_answers = 0  # steps the compiled call answered (the others took the Python path)
         self._rx = np.zeros(65535, dtype=np.uint8)
         self._tx = np.zeros(ANSWER_BYTES, dtype=np.uint8)
@@ -409,10 +411,21 @@ class Autopilot:
                 self.sim.send(mav.MAVLink_hil_actuator_controls_message(self.time_usec(), [0.0] * 16, 0, 0))
 
     def _service_sockets(self, timeout_s: float, waiter: SpinWait | None = None) -> None:
+        compiled = self._compiled_answer and self.lockstep and not self.failsafe and self.sensor_time_usec is not None \
+            and self.sim.signing_key is None and self.sim.peer is not None
+        if compiled and waiter is self._lockstep_wait and self._reads_unselected < READS_WITHOUT_SELECT:
+            # the next datagram is often there when a step's work ends: read it at once, without a select first
+            # (the ground stations' sockets are looked at by the next select, at most that many steps on)
+            msgs = self.sim.recv_first(self._rx, self._answer_compiled, self._sim_hot)
+            if msgs is not None:
+                self._reads_unselected += 1
+                for msg in msgs:
+                    self._on_sim_message(msg)
+                return
+        self._reads_unselected = 0
         readable = (waiter or self._plain_wait).wait(self._socks, max(0.0, timeout_s))
-        if readable and self.sim.sock in readable and self._compiled_answer and self.lockstep and not self.failsafe \
-                and self.sensor_time_usec is not None and self.sim.signing_key is None and self.sim.peer is not None:
-            for msg in self.sim.recv_first(self._rx, self._answer_compiled, self._sim_hot):
+        if readable and self.sim.sock in readable and compiled:
+            for msg in self.sim.recv_first(self._rx, self._answer_compiled, self._sim_hot) or ():
                 self._on_sim_message(msg)
         elif self.sim.sock in readable or not readable:
             self._next_inputs = None

@@ -216,13 +216,14 @@ class UdpLink:
     def recv_first(self, buffer, take, hot: dict | None = None):
         """One waiting datagram (non-blocking), read into `buffer` (a uint8 array) and offered to
         `take(size, sender)`, a compiled reader of the 2 ms step's datagram: when it took the datagram (True),
-        nothing more; else its messages, as `recv` yields them. An unsigned link only."""
+        nothing more (); else its messages, as `recv` yields them. None when no datagram was waiting. An unsigned
+        link only."""
         while True:
             try:
                 size, addr = self.sock.recvfrom_into(buffer)
                 break
             except (BlockingIOError, InterruptedError):
-                return ()
+                return None
             except ConnectionRefusedError:
                 continue
         if take(size, addr):

@@ -332,7 +332,7 @@ class SimServer:
         readable = timeout_s > 0 and (waiter or self._plain_wait).wait([self.link.sock], timeout_s)
         # after a select that saw a datagram, that one only (the next select sees any more): no empty read
         if readable and self.link.signing_key is None:
-            msgs = self.link.recv_first(self._rx, self._take_answer, self._hot)
+            msgs = self.link.recv_first(self._rx, self._take_answer, self._hot) or ()
         else:
             msgs = self.link.recv(1 if readable else 256, self._hot)
         for msg in msgs:
