@@ -329,14 +329,7 @@ class SpinWait:
                 pass
 
     def wait(self, socks: list, timeout_s: float) -> list:
-        if self._loadavg is not None:
-            self._waits += 1
-            if self._waits >= self.CHECK_EVERY:
-                self._waits = 0
-                taken = self._runnable() > self._cores
-                self._taken = (self._taken << 1 | taken) & ((1 << self.LOOKS) - 1)
-                self._polling = self._taken.bit_count() <= 1
-        if self._polling:
+        if self._polls():
             end = time.perf_counter() + min(self.spin_s, timeout_s)
             while True:
                 readable = select.select(socks, [], [], 0)[0]
@@ -346,6 +339,29 @@ class SpinWait:
                 return readable
             timeout_s -= self.spin_s
         return select.select(socks, [], [], max(0.0, timeout_s))[0]
+
+    def read(self, read, timeout_s: float):
+        """`read()`, a non-blocking read of one socket (None when nothing was waiting), tried in the spin `wait`
+        would poll select in, for up to spin_s: a datagram that arrives is read at once, with no select between.
+        Its result, or None when the spin ended without one (or did not spin): then wait in select."""
+        if not self._polls():
+            return None
+        end = time.perf_counter() + min(self.spin_s, timeout_s)
+        while True:
+            got = read()
+            if got is not None or time.perf_counter() >= end:
+                return got
+
+    def _polls(self) -> bool:
+        """Whether to poll before blocking, judged every CHECK_EVERY waits (the class docstring)."""
+        if self._loadavg is not None:
+            self._waits += 1
+            if self._waits >= self.CHECK_EVERY:
+                self._waits = 0
+                taken = self._runnable() > self._cores
+                self._taken = (self._taken << 1 | taken) & ((1 << self.LOOKS) - 1)
+                self._polling = self._taken.bit_count() <= 1
+        return self._polling
 
     def _runnable(self) -> int:
         """The tasks runnable now (the fourth field of /proc/loadavg: 'running/total')."""

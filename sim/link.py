@@ -329,15 +329,25 @@ class SimServer:
             self._announce_due()
 
     def _poll(self, timeout_s: float, waiter: SpinWait | None = None) -> None:
-        readable = timeout_s > 0 and (waiter or self._plain_wait).wait([self.link.sock], timeout_s)
-        # after a select that saw a datagram, that one only (the next select sees any more): no empty read
-        if readable and self.link.signing_key is None:
-            msgs = self.link.recv_first(self._rx, self._take_answer, self._hot) or ()
-        else:
-            msgs = self.link.recv(1 if readable else 256, self._hot)
+        msgs = None
+        if waiter is not None and timeout_s > 0 and self.link.signing_key is None:  # the awaited answer, read as
+            started = time.monotonic()  # it comes
+            msgs = waiter.read(self._read_first, timeout_s)
+            timeout_s -= time.monotonic() - started
+        if msgs is None:
+            readable = timeout_s > 0 and self._plain_wait.wait([self.link.sock], timeout_s)
+            # after a select that saw a datagram, that one only (the next select sees any more): no empty read
+            if readable and self.link.signing_key is None:
+                msgs = self._read_first() or ()
+            else:
+                msgs = self.link.recv(1 if readable else 256, self._hot)
         for msg in msgs:
             self._step_args = None  # a command or a parameter may change what the awaited step's call takes
             self.handle(msg)
+
+    def _read_first(self):
+        """`UdpLink.recv_first` with `_take_answer`: None when nothing was waiting."""
+        return self.link.recv_first(self._rx, self._take_answer, self._hot)
 
     def _take_answer(self, size: int, addr) -> bool:
         """A datagram that is one well-formed HIL_ACTUATOR_CONTROLS (the autopilot's lockstep answer), read by
