@@ -414,9 +414,15 @@ class Autopilot:
         compiled = self._compiled_answer and self.lockstep and not self.failsafe and self.sensor_time_usec is not None \
             and self.sim.signing_key is None and self.sim.peer is not None
         if compiled and waiter is self._lockstep_wait and self._reads_unselected < READS_WITHOUT_SELECT:
-            # the next datagram is often there when a step's work ends: read it at once, without a select first
-            # (the ground stations' sockets are looked at by the next select, at most that many steps on)
-            msgs = self.sim.recv_first(self._rx, self._answer_compiled, self._sim_hot)
+            # the next datagram is often there when a step's work ends: read it at once, else as it comes (the
+            # spin), with no select between (the ground stations' sockets wait for the next select, at most
+            # that many steps on)
+            msgs = self._read_sim_first()
+            if msgs is None:
+                started = time.monotonic()
+                msgs = waiter.read(self._read_sim_first, timeout_s)
+                timeout_s -= time.monotonic() - started
+                waiter = self._plain_wait  # it spun (or would not): block in the select
             if msgs is not None:
                 self._reads_unselected += 1
                 for msg in msgs:
@@ -425,7 +431,7 @@ class Autopilot:
         self._reads_unselected = 0
         readable = (waiter or self._plain_wait).wait(self._socks, max(0.0, timeout_s))
         if readable and self.sim.sock in readable and compiled:
-            for msg in self.sim.recv_first(self._rx, self._answer_compiled, self._sim_hot) or ():
+            for msg in self._read_sim_first() or ():
                 self._on_sim_message(msg)
         elif self.sim.sock in readable or not readable:
             self._next_inputs = None
@@ -436,6 +442,10 @@ class Autopilot:
             if g.link.sock in readable:
                 self._next_inputs = None
                 self.server.poll(i)
+
+    def _read_sim_first(self):
+        """`UdpLink.recv_first` of the sim link with the compiled answer: None when nothing was waiting."""
+        return self.sim.recv_first(self._rx, self._answer_compiled, self._sim_hot)
 
     def _realtime_priority(self) -> None:
         """Real-time scheduling where the OS allows it (as PX4 on Linux); a 2 ms loop must not wait
