@@ -132,10 +132,8 @@ def udp_ceiling_x(wall_s: float = 3.0, sensor_bytes: int = 220, actuator_bytes: 
 def main() -> None:
     import tempfile
 
-    ceiling = udp_ceiling_x()
-    emit("udp_pingpong_ceiling_x", ceiling, "x real time",
-         note="bare Python UDP ping-pong between two processes, step-sized datagrams, 2 ms per round trip")
-    start_s, sixty_s = tri_sitl_60s()
+    ceilings = [udp_ceiling_x()]  # taken three times across the run, the best is the ceiling: the machine's
+    start_s, sixty_s = tri_sitl_60s()  # load varies by a fifth from minute to minute (benchmarks/README.md)
     emit("tri_sitl_start_s", start_s, "s", note="fresh tri-sim + tri-autopilot (kernels cached) to the first "
          "heartbeat and the fixture's log streams set")
     emit("tri_sitl_60s_wall_s", sixty_s, "s", note="goal (issue 12): 3 s; start, arm and 60 s of sim time with "
@@ -147,9 +145,8 @@ def main() -> None:
         attitude_only = measure("ftc", "mahony", 0.0, tmp)
     emit("sitl_free_flight_fraction_of_attitude_only", flight / attitude_only, "ratio",
          note="goal (issue 10): ≥ 0.75, i.e. flight within 25 % of the attitude-only lockstep speed")
-    emit("lockstep_fraction_of_udp_ceiling", attitude_only / ceiling, "ratio",
-         note="goal (issue 12): ≥ 0.5; attitude-only ftc + mahony, --spin-us 0, against the ping-pong of this run")
-    emit("lockstep_fraction_of_udp_ceiling_free_flight", flight / ceiling, "ratio")
+    ceilings.append(udp_ceiling_x())
+    default_spin = None
     with tempfile.TemporaryDirectory() as tmp:
         for spin_us in (DEFAULT_SPIN_US, 0.0, 1000.0):
             tag = "" if spin_us == DEFAULT_SPIN_US else f"_spin{spin_us:.0f}us"
@@ -157,11 +154,20 @@ def main() -> None:
                 speed = measure(controller, estimator, 0.0, tmp, spin_us)
                 emit(f"sitl_lockstep_speed_x_{controller}_{estimator}{tag}", speed, "x real time", wall_s=WALL_S)
                 if (controller, estimator, spin_us) == ("ftc", "mahony", DEFAULT_SPIN_US):
-                    emit("lockstep_fraction_of_udp_ceiling_default_spin", speed / ceiling, "ratio",
-                         note=f"the same at the daemons' default --spin-us {DEFAULT_SPIN_US:g}")
+                    default_spin = speed
             for log_hz in (100.0, 500.0):
                 emit(f"sitl_lockstep_speed_x_ftc_logging_{log_hz:.0f}hz{tag}",
                      measure("ftc", "truth", log_hz, tmp, spin_us), "x real time", wall_s=WALL_S)
+    ceilings.append(udp_ceiling_x())
+    ceiling = max(ceilings)
+    emit("udp_pingpong_ceiling_x", ceiling, "x real time", runs=[round(c, 1) for c in ceilings],
+         note="bare Python UDP ping-pong between two processes, step-sized datagrams, 2 ms per round trip; the "
+              "best of three runs (start, middle, end)")
+    emit("lockstep_fraction_of_udp_ceiling", attitude_only / ceiling, "ratio",
+         note="goal (issue 12): ≥ 0.5; attitude-only ftc + mahony, --spin-us 0, against the ping-pong of this run")
+    emit("lockstep_fraction_of_udp_ceiling_free_flight", flight / ceiling, "ratio")
+    emit("lockstep_fraction_of_udp_ceiling_default_spin", default_spin / ceiling, "ratio",
+         note=f"the same at the daemons' default --spin-us {DEFAULT_SPIN_US:g}")
 
 
 if __name__ == "__main__":
