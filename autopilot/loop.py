@@ -106,6 +106,7 @@ class Autopilot:
         self.last_sensor_wall_s = None
         self.last_actuators = None
         self.truth_fields = None  # the last HIL_STATE_QUATERNION's fields (wire order), relayed to GCSs for logging
+        self._truth_unread = False  # truth_fields not yet given to the flight stack (`_keep_truth`)
         self._truth_point = None  # its (lat, lon, alt) and the GeoPoint made of them
         # the 2 ms step's messages go to their handlers as plain fields (`UdpLink.recv`)
         self._sim_hot = {HIL_SENSOR.id: (HIL_SENSOR, self._on_sensor),
@@ -209,13 +210,29 @@ class Autopilot:
         if self._truth_point is None or self._truth_point[0] != (lat, lon, alt):  # the stand never moves
             self._truth_point = (lat, lon, alt), GeoPoint(lat * 1e-7, lon * 1e-7, alt * 1e-3)
         self.stack.on_truth((q0, q1, q2, q3), (p, q, r), self._truth_point[1], (vx * 0.01, vy * 0.01, vz * 0.01))
-        self.truth_fields = fields
+        self.truth_fields, self._truth_unread = fields, False
+
+    def _keep_truth(self, fields) -> None:
+        """The truth after a compiled answer: given to the flight stack at once when the truth estimator flies,
+        else only kept, for the GCS relay and for `_catch_up_truth` (the attitude filter never reads it, and
+        taking it in cost a few µs a step)."""
+        if self.settings.estimator == 0:
+            self._on_truth(fields)
+        else:
+            self.truth_fields, self._truth_unread = fields, True
+
+    def _catch_up_truth(self) -> None:
+        """The truth `_keep_truth` kept, given to the flight stack before a step once the truth estimator flies
+        (EST_MODE changed since)."""
+        if self._truth_unread and self.settings.estimator == 0:
+            self._on_truth(self.truth_fields)
 
     def _on_sensor(self, fields: tuple) -> None:
         """HIL_SENSOR's fields in wire order: in lockstep, the control step and its answer."""
         (t, xacc, yacc, zacc, xgyro, ygyro, zgyro, xmag, ymag, zmag, _abs_pressure, _diff_pressure, pressure_alt,
          _temperature, fields_updated, _id) = fields
         now = time.monotonic()
+        self._catch_up_truth()
         if self.failsafe:
             self.failsafe = False
             self.stack.set_sensors_ok(True)
@@ -250,6 +267,7 @@ class Autopilot:
         ordinary next step the flight stack can run there: the answer goes out first, then the step is kept
         as `_on_sensor` keeps it, the outer loops run, and the datagram's other frames are taken in order.
         False (nothing done) for anything else: the caller takes the datagram's Python path."""
+        self._catch_up_truth()
         inputs, self._next_inputs = self._next_inputs or self.stack.answer_inputs(), None
         if inputs is None:
             return False
@@ -281,7 +299,7 @@ class Autopilot:
         self.load_permille = 0.99 * self.load_permille + 0.01 * (time.perf_counter() - started) / DT_S * 1000
         # then the datagram's other frames, in order: the truth the call read, anything after it
         if truth:
-            self._on_truth(sample[A_TRUTH:])
+            self._keep_truth(sample[A_TRUTH:])
         if named:
             self.sim_tilt_deg = sample[A_NAMED]
         rest = int(sample[A_REST])

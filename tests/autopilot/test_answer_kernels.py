@@ -231,3 +231,28 @@ def test_the_sims_gps_and_battery_taken_as_plain_fields_are_what_pymavlinks_mess
         assert (ap.stack.gps, ap.stack.battery) == hot
     finally:
         _close(sim, ap)
+
+
+def test_a_switch_to_the_truth_estimator_in_flight_takes_the_truth_the_compiled_steps_kept():
+    """Flying Mahony, the compiled answer keeps the sim's truth without giving it to the flight stack; when EST_MODE
+    switches to the truth, its next step must see the latest truth, as the Python path (which takes it every step)."""
+    runs = {}
+    for compiled in (False, True):
+        sim, ap = _pair("ftc", "mahony", compiled, "paper", "ideal")
+        try:
+            for _ in range(SETTLE_STEPS):
+                _step(sim, ap)
+            assert ap.stack.commander.arm().accepted
+            answers = []
+            for i in range(300):
+                if i == 150:
+                    ap.params.params["EST_MODE"].put(0.0)  # as a PARAM_SET does (its GCS poll drops the inputs)
+                    ap._next_inputs = None
+                _step(sim, ap)
+                answers.append(ap.last_actuators)
+            runs[compiled] = dict(answers=answers, eta=ap.stack.eta, q=ap.stack.truth.q, compiled=ap.compiled_answers)
+        finally:
+            _close(sim, ap)
+    assert runs[True]["compiled"] >= 290 and runs[False]["compiled"] == 0
+    assert runs[True]["answers"] == runs[False]["answers"]
+    assert runs[True]["eta"] == runs[False]["eta"] and runs[True]["q"] == runs[False]["q"]
