@@ -44,13 +44,14 @@ IN_AIR_STATES = (mav.MAV_LANDED_STATE_IN_AIR, mav.MAV_LANDED_STATE_TAKEOFF, mav.
 
 def feed(world: World, stack: FlightStack) -> None:
     """One control period of what the sim link sends the autopilot: HIL_SENSOR (the baro when fresh),
-    HIL_STATE_QUATERNION, HIL_GPS when due, BATTERY_STATUS at its rate."""
+    HIL_STATE_QUATERNION (to the truth estimator only), HIL_GPS when due, BATTERY_STATUS at its rate."""
     r = world.read_sensors()
     baro, fresh = world.read_baro()
     stack.on_sensors(world.t_s, r.gyro, r.accel, r.mag, baro.pressure_alt_m if fresh else math.nan)
-    truth_point = (geodetic_from_ned(world.position_ned(), world.config.home) if stack.settings.estimator == 0
-                   else None)  # only the truth estimator reads the position (SITL sends it anyway)
-    stack.on_truth(world.quaternion(), world.omega(), truth_point, world.velocity_ned())
+    if stack.settings.estimator == 0:  # only the truth estimator reads it (SITL sends it anyway; an in-process run
+        # has no GCS to switch EST_MODE, so the Mahony runs never need it)
+        stack.on_truth(world.quaternion(), world.omega(), geodetic_from_ned(world.position_ned(), world.config.home),
+                       world.velocity_ned())
     if world.gps_due():
         g = world.read_gps()
         stack.on_gps(GpsFix(world.t_s, GeoPoint(g.lat_deg, g.lon_deg, g.alt_m), g.vel_ned_m_s, g.eph_m, g.epv_m,
