@@ -429,17 +429,14 @@ class Autopilot:
                 self.sim.send(mav.MAVLink_hil_actuator_controls_message(self.time_usec(), [0.0] * 16, 0, 0))
 
     def _service_sockets(self, timeout_s: float, waiter: SpinWait | None = None) -> None:
-        compiled = self._compiled_answer and self.lockstep and not self.failsafe and self.sensor_time_usec is not None \
-            and self.sim.signing_key is None and self.sim.peer is not None
-        if compiled and waiter is self._lockstep_wait and self._reads_unselected < READS_WITHOUT_SELECT:
+        if waiter is self._lockstep_wait and self._reads_unselected < READS_WITHOUT_SELECT \
+                and self._compiled_answer_ready():
             # the next datagram is often there when a step's work ends: read it at once, else as it comes (the
             # spin), with no select between (the ground stations' sockets wait for the next select, at most
             # that many steps on)
             msgs = self._read_sim_first()
             if msgs is None:
-                started = time.monotonic()
-                msgs = waiter.read(self._read_sim_first, timeout_s)
-                timeout_s -= time.monotonic() - started
+                msgs, timeout_s = waiter.read(self._read_sim_first, timeout_s)
                 waiter = self._plain_wait  # it spun (or would not): block in the select
             if msgs is not None:
                 self._reads_unselected += 1
@@ -448,7 +445,7 @@ class Autopilot:
                 return
         self._reads_unselected = 0
         readable = (waiter or self._plain_wait).wait(self._socks, max(0.0, timeout_s))
-        if readable and self.sim.sock in readable and compiled:
+        if readable and self.sim.sock in readable and self._compiled_answer_ready():
             for msg in self._read_sim_first() or ():
                 self._on_sim_message(msg)
         elif self.sim.sock in readable or not readable:
@@ -460,6 +457,11 @@ class Autopilot:
             if g.link.sock in readable:
                 self._next_inputs = None
                 self.server.poll(i)
+
+    def _compiled_answer_ready(self) -> bool:
+        """Whether the sim's next datagram may go to the compiled answer (`_answer_compiled` decides the rest)."""
+        return self._compiled_answer and self.lockstep and not self.failsafe and self.sensor_time_usec is not None \
+            and self.sim.signing_key is None and self.sim.peer is not None
 
     def _read_sim_first(self):
         """`UdpLink.recv_first` of the sim link with the compiled answer: None when nothing was waiting."""

@@ -340,17 +340,20 @@ class SpinWait:
             timeout_s -= self.spin_s
         return select.select(socks, [], [], max(0.0, timeout_s))[0]
 
-    def read(self, read, timeout_s: float):
+    def read(self, read, timeout_s: float) -> tuple:
         """`read()`, a non-blocking read of one socket (None when nothing was waiting), tried in the spin `wait`
         would poll select in, for up to spin_s: a datagram that arrives is read at once, with no select between.
-        Its result, or None when the spin ended without one (or did not spin): then wait in select."""
+        (Its result, or None when the spin ended without one or did not spin; what is left of timeout_s, to wait
+        in select for.)"""
         if not self._polls():
-            return None
-        end = time.perf_counter() + min(self.spin_s, timeout_s)
+            return None, timeout_s
+        start = time.perf_counter()
+        end = start + min(self.spin_s, timeout_s)
         while True:
             got = read()
-            if got is not None or time.perf_counter() >= end:
-                return got
+            now = time.perf_counter()
+            if got is not None or now >= end:
+                return got, timeout_s - (now - start)
 
     def _polls(self) -> bool:
         """Whether to poll before blocking, judged every CHECK_EVERY waits (the class docstring)."""

@@ -331,9 +331,7 @@ class SimServer:
     def _poll(self, timeout_s: float, waiter: SpinWait | None = None) -> None:
         msgs = None
         if waiter is not None and timeout_s > 0 and self.link.signing_key is None:  # the awaited answer, read as
-            started = time.monotonic()  # it comes
-            msgs = waiter.read(self._read_first, timeout_s)
-            timeout_s -= time.monotonic() - started
+            msgs, timeout_s = waiter.read(self._read_first, timeout_s)  # it comes
         if msgs is None:
             readable = timeout_s > 0 and self._plain_wait.wait([self.link.sock], timeout_s)
             # after a select that saw a datagram, that one only (the next select sees any more): no empty read

@@ -233,7 +233,7 @@ class World:
 
     def take_touchdown(self) -> float | None:
         """The vertical speed of a touchdown not yet reported (once per touchdown), else None."""
-        if self._buf[physics.B_UNREPORTED] == 0.0:
+        if not self.touchdown_unreported():
             return None
         self._buf[physics.B_UNREPORTED] = 0.0
         return self.last_touchdown_speed_m_s
