@@ -72,6 +72,9 @@ class Layout:
         self._fields = [(name, s, n) for name, (s, n) in zip(cls.fieldnames, self.slots)]
         self._chars = [(name, raw, s) for name, raw, ftype, (s, _) in zip(cls.fieldnames, self.pack_attrs,
                                                                          cls.fieldtypes, self.slots) if ftype == "char"]
+        # the fields a `Frame` reads from its wire-order values with no message made: numbers, not arrays or text
+        self.number_at = {name: s for name, ftype, (s, n) in zip(cls.fieldnames, cls.fieldtypes, self.slots)
+                          if n == 1 and ftype != "char"}
         self._wire_names = None
         if all(n == 1 for n in cls.lengths):  # no arrays: the unpacked tuple is the fields in wire order
             self._wire_names = [cls.fieldnames[a] for a in self.wire_args]
@@ -255,6 +258,63 @@ def decode_datagram(data: bytes) -> list | None:
         return [decode_frame(frame, header) for frame, header in frames]
     except Exception:
         return None
+
+
+class Frame:
+    """A checked frame (`split_datagram`'s) that stands for its pymavlink message and makes it only when asked for
+    more than its type, header, bytes or numbers: a ground station that logs a thousand messages a sim second
+    reads most of them only to write them down (issue 12). Anything else (an array, a text, `to_dict`) comes
+    from the message `decode_frame` makes, once."""
+
+    __slots__ = ("frame", "header", "layout", "_wire", "_msg")
+
+    def __init__(self, frame: bytes, header: tuple):
+        self.frame, self.header = frame, header
+        self.layout = layout_for(header[7] | header[8] << 16)
+        self._wire = self._msg = None
+
+    def get_type(self) -> str:
+        return self.layout.cls.msgname
+
+    def get_msgId(self) -> int:
+        return self.layout.id
+
+    def get_srcSystem(self) -> int:
+        return self.header[5]
+
+    def get_srcComponent(self) -> int:
+        return self.header[6]
+
+    def get_seq(self) -> int:
+        return self.header[4]
+
+    def get_msgbuf(self) -> bytearray:
+        return bytearray(self.frame)
+
+    @property
+    def wire(self) -> tuple:
+        """The fields in wire order, arrays flattened (`Layout.unpack`'s)."""
+        if self._wire is None:
+            self._wire = self.layout.unpack(self.frame[HEADER_LEN:-CRC_LEN])
+        return self._wire
+
+    def message(self) -> mav.MAVLink_message:
+        if self._msg is None:
+            self._msg = decode_frame(self.frame, self.header)
+        return self._msg
+
+    def __getattr__(self, name: str):
+        at = self.layout.number_at.get(name)
+        return self.wire[at] if at is not None else getattr(self.message(), name)
+
+    def __repr__(self) -> str:
+        return repr(self.message())
+
+
+def frames_of_datagram(data: bytes) -> list | None:
+    """A datagram's messages as `Frame`s, checked and not yet decoded; None where `split_datagram` says None."""
+    frames = split_datagram(data)
+    return None if frames is None else [Frame(frame, header) for frame, header in frames]
 
 
 def decode_frame(frame: bytes, header: tuple) -> mav.MAVLink_message:

@@ -93,11 +93,12 @@ class GcsClient:
         return out
 
     def _messages(self, data: bytes) -> list:
-        """A datagram's messages: well-formed unsigned frames decoded by `fastlink` (pymavlink's byte-wise parser
-        was most of what logging cost), anything else by pymavlink's robust parser as before."""
+        """A datagram's messages: well-formed unsigned frames as `fastlink.Frame`s, decoded only where something
+        reads more than their numbers (pymavlink's byte-wise parser, then the decoding, was most of what logging
+        cost), anything else by pymavlink's robust parser as before."""
         if self.conn.first_byte:
             self.conn.auto_mavlink_version(data)
-        msgs = fastlink.decode_datagram(data) if self._datagrams else None
+        msgs = fastlink.frames_of_datagram(data) if self._datagrams else None
         return msgs if msgs is not None else self.conn.mav.parse_buffer(data) or []
 
     def _take(self, msg, out: list) -> None:

@@ -12,23 +12,28 @@ import struct
 import time
 from pathlib import Path
 
+import foxglove
+from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 from mcap.exceptions import McapError
 from mcap.reader import NonSeekingReader
-from mcap.writer import CompressionType, Writer
 
+from autopilot import fastlink
+
+_json_text = json.encoder.encode_basestring_ascii  # what json.dumps makes of a str, without its dispatch
 _JSON_TYPES = {"float": "number", "double": "number", "char": "string"}
 
 
-def _json_schema(msg) -> dict:
+def _json_schema(cls, kind: str) -> dict:
+    """The JSON schema of a message class (or of a message: its class's attributes)."""
     props = {}
-    for name, ftype, length in zip(msg.fieldnames, msg.fieldtypes, msg.array_lengths):
+    for name, ftype, length in zip(cls.fieldnames, cls.fieldtypes, cls.array_lengths):
         base = _JSON_TYPES.get(ftype, "integer")
         if length and ftype != "char":
             props[name] = {"type": "array", "items": {"type": base}}
         else:
             props[name] = {"type": base}
     props["mavpackettype"] = {"type": "string"}
-    return {"type": "object", "title": msg.get_type(), "properties": props}
+    return {"type": "object", "title": kind, "properties": props}
 
 
 def json_safe(value):
@@ -46,48 +51,68 @@ def json_safe(value):
 
 
 class _JsonFormat:
-    """One message class's JSON, the text `json.dumps(msg.to_dict())` writes, by one %-format of its fields read
-    in one call: about half what building the dict and encoding it cost per logged message. None where the
-    message is not all finite numbers and text (a NaN, bytes): the caller's general path says what JSON can."""
+    """One message class's JSON, the text `json.dumps(msg.to_dict())` writes, by one %-format of its fields in wire
+    order (`fastlink.Layout.unpack`'s, which a received `Frame` has without a message made): a third of what
+    building the dict and encoding it cost. None where the message is not all finite numbers and text (a NaN,
+    a value of the wrong type): the caller's general path says what JSON can."""
 
-    def __init__(self, cls):
-        names = cls.fieldnames
-        self._get = operator.attrgetter(*names) if len(names) > 1 else (lambda m, _n=names[0]: (getattr(m, _n),))
-        self._text = [i for i, ftype in enumerate(cls.fieldtypes) if ftype == "char"]
-        self._arrays = [i for i, ftype in enumerate(cls.fieldtypes)  # array lengths are in wire order
-                        if cls.array_lengths[cls.orders[i]] and ftype != "char"]
-        self._numbers = [i for i in range(len(names)) if i not in self._text and i not in self._arrays]
-        fields = "".join(f", {json.dumps(name)}: %s" if i in self._text else f", {json.dumps(name)}: %r"
-                         for i, name in enumerate(names))
+    def __init__(self, layout: fastlink.Layout):
+        cls = layout.cls
+        self.layout = layout
+        self._numbers = _picker([s + i for (s, n), ftype in zip(layout.slots, cls.fieldtypes) if ftype != "char"
+                                 for i in range(n)])
+        self._in_order = _picker([s for s, _ in layout.slots])  # each field's first value, constructor order
+        self._arrays = [(i, s, s + n) for i, ((s, n), ftype) in enumerate(zip(layout.slots, cls.fieldtypes))
+                        if n > 1 and ftype != "char"]
+        self._texts = [(i, s) for i, ((s, _), ftype) in enumerate(zip(layout.slots, cls.fieldtypes)) if ftype == "char"]
+        fields = "".join(f", {json.dumps(name)}: %s" if ftype == "char" else f", {json.dumps(name)}: %r"
+                         for name, ftype in zip(cls.fieldnames, cls.fieldtypes))
         self._format = "{" + f'"mavpackettype": {json.dumps(cls.msgname)}' + fields + "}"
 
-    def __call__(self, msg) -> str | None:
-        values = list(self._get(msg))
+    def __call__(self, wire) -> str | None:
         try:
-            total = math.fsum([values[i] for i in self._numbers])
-            for i in self._arrays:
-                total += math.fsum(values[i])
+            total = sum(self._numbers(wire))
         except (TypeError, OverflowError):  # not numbers where the dialect has them
             return None
         if not math.isfinite(total):  # a NaN or an infinity somewhere (or a sum too large: the general path)
             return None
-        for i in self._text:
-            if not isinstance(values[i], str):
+        values = self._in_order(wire)
+        if not self._arrays and not self._texts:
+            return self._format % values
+        values = list(values)
+        for i, start, end in self._arrays:
+            values[i] = list(wire[start:end])
+        for i, s in self._texts:  # as pymavlink decodes a char field: trailing NULs cut, the text up to the first NUL
+            raw = wire[s]
+            if not isinstance(raw, bytes):
                 return None
-            values[i] = json.dumps(values[i])
+            values[i] = _json_text(raw.rstrip(b"\x00").split(b"\x00", 1)[0].decode("ascii", errors="replace"))
         return self._format % tuple(values)
 
 
+def _picker(indices: list[int]):
+    """A function giving the values at `indices` of a tuple, as a tuple (operator.itemgetter's, for any count)."""
+    if len(indices) > 1:
+        return operator.itemgetter(*indices)
+    return (lambda values, _i=indices[0]: (values[_i],)) if indices else (lambda values: ())
+
+
 class TelemetryLogger:
-    """A GcsClient listener: every message to MCAP (and raw to .tlog)."""
+    """A GcsClient listener: every message to MCAP (and raw to .tlog).
+
+    The MCAP is written by foxglove-sdk's native writer (zstd chunks, one JSON topic per message type), the
+    same file `mcap`'s pure-Python writer made at a quarter of the cost a message (issue 12); `read_mcap` and
+    the reports read it with the `mcap` package."""
 
     def __init__(self, mcap_path: str | Path, tlog_path: str | Path | None = None, flush_s: float = 1.0):
         self.mcap_path = Path(mcap_path)
         self.mcap_path.parent.mkdir(parents=True, exist_ok=True)
-        self._fh = open(self.mcap_path, "wb")
-        self._writer = Writer(self._fh, compression=CompressionType.ZSTD, chunk_size=4 << 20)
-        self._writer.start(profile="", library="tri-ftc")
-        self._channels: dict[str, int] = {}
+        self._context = foxglove.Context()  # this log's channels only, whatever else the process logs
+        self._writer = foxglove.open_mcap(self.mcap_path, allow_overwrite=True, context=self._context,
+                                          writer_options=MCAPWriteOptions(compression=MCAPCompression.Zstd,
+                                                                          chunk_size=4 << 20, compression_threads=0,
+                                                                          profile=""))
+        self._channels: dict[str, object] = {}  # per message type: its channel's `log`
         self._formats: dict[type, _JsonFormat | None] = {}  # per message class
         self._tlog = open(tlog_path, "wb") if tlog_path else None
         self.flush_s = flush_s
@@ -95,33 +120,38 @@ class TelemetryLogger:
         self.count = 0
         self._closed = False
 
-    def _channel(self, msg) -> int:
-        kind = msg.get_type()
-        channel = self._channels.get(kind)
-        if channel is None:
-            schema = self._writer.register_schema(kind, "jsonschema", json.dumps(_json_schema(msg)).encode())
-            channel = self._writer.register_channel(f"/mavlink/{kind}", "json", schema)
-            self._channels[kind] = channel
-        return channel
+    def _channel(self, kind: str, msg):
+        log = self._channels.get(kind)
+        if log is None:
+            cls = msg.layout.cls if isinstance(msg, fastlink.Frame) else msg
+            schema = foxglove.Schema(name=kind, encoding="jsonschema", data=json.dumps(_json_schema(cls, kind)).encode())
+            channel = foxglove.Channel(f"/mavlink/{kind}", message_encoding="json", schema=schema,
+                                       context=self._context)
+            log = self._channels[kind] = channel.base.log
+        return log
 
     def __call__(self, msg) -> None:
         if self._closed:
             return
         now_ns = time.time_ns()
-        data = self._json(msg)
-        self._writer.add_message(self._channel(msg), log_time=now_ns, data=data.encode(), publish_time=now_ns)
+        self._channel(msg.get_type(), msg)(self._json(msg).encode(), now_ns)
         if self._tlog is not None:
-            self._tlog.write(struct.pack(">Q", now_ns // 1000) + bytes(msg.get_msgbuf()))
+            frame = msg.frame if isinstance(msg, fastlink.Frame) else bytes(msg.get_msgbuf())
+            self._tlog.write(struct.pack(">Q", now_ns // 1000) + frame)
         self.count += 1
         if time.monotonic() - self._last_flush >= self.flush_s:
             self.flush()
 
     def _json(self, msg) -> str:
-        cls = type(msg)
-        fast = self._formats.get(cls, False)
-        if fast is False:  # a message of the dialect (UNKNOWN_n and BAD_DATA have no fields of their own)
-            fast = self._formats[cls] = _JsonFormat(cls) if getattr(cls, "fieldnames", None) else None
-        data = fast(msg) if fast is not None else None
+        if isinstance(msg, fastlink.Frame):
+            fast, wire = self._format(msg.layout.cls, msg.layout), msg.wire
+        else:
+            fast = self._format(type(msg))
+            try:
+                wire = fast.layout.wire_values(msg) if fast is not None else None
+            except (AttributeError, TypeError):  # a field missing or of the wrong shape: the general path
+                wire = None
+        data = fast(wire) if wire is not None else None
         if data is not None:
             return data
         fields = msg.to_dict()
@@ -129,6 +159,13 @@ class TelemetryLogger:
             return json.dumps(fields, allow_nan=False)
         except (ValueError, TypeError):  # a NaN, bytes: made JSON-safe first
             return json.dumps({k: json_safe(v) for k, v in fields.items()})
+
+    def _format(self, cls, layout: fastlink.Layout | None = None) -> _JsonFormat | None:
+        fast = self._formats.get(cls, False)
+        if fast is False:  # a message of the dialect (UNKNOWN_n and BAD_DATA have no fields of their own)
+            known = getattr(cls, "fieldnames", None) and getattr(cls, "unpacker", None)
+            fast = self._formats[cls] = _JsonFormat(layout or fastlink.Layout(cls)) if known else None
+        return fast
 
     def flush(self) -> None:
         self._writer.flush()
@@ -139,8 +176,7 @@ class TelemetryLogger:
     def close(self) -> None:
         if self._closed:
             return
-        self._writer.finish()
-        self._fh.close()
+        self._writer.close()
         if self._tlog is not None:
             self._tlog.close()
         self._closed = True

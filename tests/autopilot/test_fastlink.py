@@ -71,6 +71,28 @@ def test_a_datagram_of_several_messages_decodes_as_pymavlink_decodes_it():
     assert ours[2].name == "sim_tilt" and ours[3].name == "count"
 
 
+@pytest.mark.parametrize("msg_id", [*fastlink.LAYOUTS, mav.MAVLINK_MSG_ID_ATTITUDE, mav.MAVLINK_MSG_ID_ATTITUDE_TARGET,
+                                    mav.MAVLINK_MSG_ID_DEBUG_VECT, mav.MAVLINK_MSG_ID_STATUSTEXT])
+def test_a_frame_gives_its_numbers_without_decoding_and_is_its_message_for_the_rest(msg_id):
+    """What a logging GCS reads of most messages (type, header, bytes, a time stamp) costs no decoding; anything
+    else is the message pymavlink would have made."""
+    layout = fastlink.layout_for(msg_id)
+    rng = random.Random(msg_id)
+    data = layout.pack(_link(), _values(layout, rng)) + fastlink.HIL_GPS.pack(_link(), _values(fastlink.HIL_GPS, rng))
+    frames = fastlink.frames_of_datagram(data)
+    reference = mav.MAVLink(None).parse_buffer(data)
+    assert [f.get_type() for f in frames] == [m.get_type() for m in reference]
+    frame, expected = frames[0], reference[0]
+    assert (frame.get_srcSystem(), frame.get_srcComponent(), frame.get_seq(), frame.get_msgId()) == \
+        (expected.get_srcSystem(), expected.get_srcComponent(), expected.get_seq(), expected.get_msgId())
+    assert frame.get_msgbuf() == expected.get_msgbuf()
+    numbers = [name for name, ftype, (_, n) in zip(layout.cls.fieldnames, layout.cls.fieldtypes, layout.slots)
+               if ftype != "char" and n == 1]
+    assert numbers and all(getattr(frame, name) == getattr(expected, name) for name in numbers)
+    assert frame._msg is None  # nothing decoded yet
+    assert frame.to_dict() == expected.to_dict() and frame._msg is not None
+
+
 def test_anything_unusual_is_left_to_pymavlinks_robust_parser():
     m = _link()
     good = fastlink.HIL_SENSOR.pack(m, _values(fastlink.HIL_SENSOR, random.Random(1)))
@@ -78,7 +100,7 @@ def test_anything_unusual_is_left_to_pymavlinks_robust_parser():
     signed = good[:2] + bytes([mav.MAVLINK_IFLAG_SIGNED]) + good[3:]
     unknown = good[:7] + bytes([0xAB, 0xCD, 0x0E]) + good[10:]  # an id no dialect has
     for data in (b"", b"\x00garbage", good[:-3], good + good[:5], bad_crc, signed, unknown, b"\xfe" + good[1:]):
-        assert fastlink.decode_datagram(data) is None
+        assert fastlink.decode_datagram(data) is None and fastlink.frames_of_datagram(data) is None
 
 
 def test_a_signing_link_gets_pymavlinks_signed_frame():

@@ -167,7 +167,8 @@ def test_a_flight_is_judged_in_the_air_and_without_a_hold_verdict():
 
 def test_the_logger_s_json_is_what_json_dumps_makes_of_every_message_of_the_dialect(tmp_path):
     """The logger formats each message class's JSON itself (issue 12); the text must be json.dumps(to_dict())
-    for every message of the dialect, and a NaN or infinity anywhere, in an array too, still becomes null."""
+    for every message of the dialect, read by pymavlink or as a `fastlink.Frame`, and a NaN or infinity anywhere,
+    in an array too, still becomes null."""
     import json
     import random
 
@@ -177,13 +178,18 @@ def test_the_logger_s_json_is_what_json_dumps_makes_of_every_message_of_the_dial
     from tests.autopilot.test_fastlink import _values
 
     logger = TelemetryLogger(tmp_path / "x.mcap")
-    rng, checked, with_floats = random.Random(5), 0, 0
+    rng, checked, with_floats, as_frames = random.Random(5), 0, 0, 0
     for msg_id, cls in sorted(mav.mavlink_map.items()):
         layout = fastlink.Layout(cls)  # the client's dialect: every message pymavlink's "all" knows
         parser = mav.MAVLink(None, srcSystem=1, srcComponent=1)
-        msg = parser.parse_buffer(cls(*_values(layout, rng)).pack(parser))[0]  # as the client reads it
+        data = cls(*_values(layout, rng)).pack(parser)
+        msg = parser.parse_buffer(data)[0]  # as the client's pymavlink parser reads it
         assert logger._json(msg) == json.dumps(msg.to_dict()), cls.msgname
         checked += 1
+        frames = fastlink.frames_of_datagram(data)  # as the client reads a datagram of the common dialect
+        if frames is not None:
+            assert logger._json(frames[0]) == json.dumps(msg.to_dict()), cls.msgname
+            as_frames += 1
         floats = [name for name, ftype in zip(cls.fieldnames, cls.fieldtypes) if ftype in ("float", "double")]
         if floats:
             name = rng.choice(floats)
@@ -193,4 +199,4 @@ def test_the_logger_s_json_is_what_json_dumps_makes_of_every_message_of_the_dial
             assert decoded[name] in (None, [None] * len(value) if isinstance(value, list) else None), cls.msgname
             with_floats += 1
     logger.close()
-    assert checked > 300 and with_floats > 150
+    assert checked > 300 and with_floats > 150 and as_frames > 200
