@@ -124,7 +124,8 @@ class TelemetryLogger:
         log = self._channels.get(kind)
         if log is None:
             cls = msg.layout.cls if isinstance(msg, fastlink.Frame) else msg
-            schema = foxglove.Schema(name=kind, encoding="jsonschema", data=json.dumps(_json_schema(cls, kind)).encode())
+            schema = foxglove.Schema(name=kind, encoding="jsonschema",
+                                     data=json.dumps(_json_schema(cls, kind)).encode())
             channel = foxglove.Channel(f"/mavlink/{kind}", message_encoding="json", schema=schema,
                                        context=self._context)
             log = self._channels[kind] = channel.base.log
