@@ -114,6 +114,7 @@ class TelemetryLogger:
                                                                           profile=""))
         self._channels: dict[str, object] = {}  # per message type: its channel's `log`
         self._formats: dict[type, _JsonFormat | None] = {}  # per message class
+        self._routes: dict[fastlink.Layout, tuple] = {}  # per received frame's layout: (its channel's log, format)
         self._tlog = open(tlog_path, "wb") if tlog_path else None
         self.flush_s = flush_s
         self._last_flush = time.monotonic()
@@ -135,9 +136,19 @@ class TelemetryLogger:
         if self._closed:
             return
         now_ns = time.time_ns()
-        self._channel(msg.get_type(), msg)(self._json(msg).encode(), now_ns)
+        if type(msg) is fastlink.Frame:  # nearly every message: its channel and format in one look-up
+            route = self._routes.get(msg.layout)
+            if route is None:
+                route = self._routes[msg.layout] = (self._channel(msg.get_type(), msg),
+                                                    self._format(msg.layout.cls, msg.layout))
+            log, fast = route
+            data = fast(msg.wire) if fast is not None else None
+            log((data if data is not None else self._json(msg)).encode(), now_ns)
+            frame = msg.frame
+        else:
+            self._channel(msg.get_type(), msg)(self._json(msg).encode(), now_ns)
+            frame = bytes(msg.get_msgbuf())
         if self._tlog is not None:
-            frame = msg.frame if isinstance(msg, fastlink.Frame) else bytes(msg.get_msgbuf())
             self._tlog.write(struct.pack(">Q", now_ns // 1000) + frame)
         self.count += 1
         if time.monotonic() - self._last_flush >= self.flush_s:
