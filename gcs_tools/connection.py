@@ -8,6 +8,7 @@ from __future__ import annotations
 import math
 import os
 import select
+import socket
 import time
 from typing import Callable
 
@@ -18,6 +19,7 @@ from autopilot import fastlink  # noqa: E402
 
 mav = mavutil.mavlink
 PUMP_BUDGET_S = 0.05  # wall time one pump() spends reading at most
+RCVBUF_BYTES = 4 << 20  # as the autopilot's links (mavio.UdpLink); pymavlink leaves the system's default
 RESULT_NAMES = {k: v.name for k, v in mav.enums["MAV_RESULT"].items()}
 
 
@@ -58,6 +60,8 @@ class GcsClient:
                                                source_component=source_component, dialect="common")
         self.conn.mav.robust_parsing = True
         self._datagrams = isinstance(self.conn, mavutil.mavudp)  # frames never split across reads: fastlink
+        if self._datagrams:  # room for what a fast lockstep streams while the logger writes (the kernel caps it)
+            self.conn.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF_BYTES)
         self.target_system = target_system
         self.target_component = target_component
         self.listeners: list[Callable] = []

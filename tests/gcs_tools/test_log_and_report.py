@@ -200,3 +200,26 @@ def test_the_logger_s_json_is_what_json_dumps_makes_of_every_message_of_the_dial
             with_floats += 1
     logger.close()
     assert checked > 300 and with_floats > 150 and as_frames > 200
+
+
+def test_a_lockstep_logged_at_500_hz_loses_no_message(tmp_path):
+    """A fast lockstep streams thousands of datagrams a second; the client's socket holds what arrives while the
+    logger writes (pymavlink leaves the system's default of about 200 kB, which overflowed at 500 Hz: a tenth
+    of the messages and some 40 gaps in 30 s were lost)."""
+    import socket
+
+    from gcs_tools.connection import RCVBUF_BYTES
+    from gcs_tools.testing import Sitl
+
+    sitl = Sitl(tmp_path, telemetry_hz=500.0).start()
+    try:
+        rmem_max = int(open("/proc/sys/net/core/rmem_max").read())
+        assert sitl.client.conn.port.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF) >= min(RCVBUF_BYTES, rmem_max)
+        sitl.arm()
+        sitl.run_for(10.0)
+    finally:
+        sitl.stop()
+    stamps = [m["time_boot_ms"] for m in read_mcap(sitl.mcap_path)["ATTITUDE"]]
+    assert stamps[-1] - stamps[0] >= 9000
+    steps = [b - a for a, b in zip(stamps, stamps[1:])]
+    assert max(steps) <= 2, f"{sum(s > 2 for s in steps)} gaps, the longest {max(steps)} ms"
