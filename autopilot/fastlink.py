@@ -304,6 +304,8 @@ class Frame:
         return self._msg
 
     def __getattr__(self, name: str):
+        if name in Frame.__slots__:  # not set yet (a copy being made): no message to ask
+            raise AttributeError(name)
         at = self.layout.number_at.get(name)
         return self.wire[at] if at is not None else getattr(self.message(), name)
 

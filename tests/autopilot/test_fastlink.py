@@ -1,4 +1,5 @@
 """The lean HIL codec against pymavlink: the same bytes out, the same messages in, pymavlink for the rest."""
+import copy
 import random
 import select
 import socket
@@ -91,6 +92,7 @@ def test_a_frame_gives_its_numbers_without_decoding_and_is_its_message_for_the_r
     assert numbers and all(getattr(frame, name) == getattr(expected, name) for name in numbers)
     assert frame._msg is None  # nothing decoded yet
     assert frame.to_dict() == expected.to_dict() and frame._msg is not None
+    assert copy.copy(frames[1]).to_dict() == reference[1].to_dict()  # a copy (made with no slot set) decodes too
 
 
 def test_anything_unusual_is_left_to_pymavlinks_robust_parser():
