@@ -101,7 +101,7 @@ class TelemetryLogger:
     """A GcsClient listener: every message to MCAP (and raw to .tlog).
 
     The MCAP is written by foxglove-sdk's native writer (zstd chunks, one JSON topic per message type), the
-    same file `mcap`'s pure-Python writer made at a quarter of the cost a message (issue 12); `read_mcap` and
+    same file `mcap`'s pure-Python writer made at under a third of the cost a message (issue 12); `read_mcap` and
     the reports read it with the `mcap` package."""
 
     def __init__(self, mcap_path: str | Path, tlog_path: str | Path | None = None, flush_s: float = 1.0):
@@ -143,7 +143,7 @@ class TelemetryLogger:
                                                     self._format(msg.layout.cls, msg.layout))
             log, fast = route
             data = fast(msg.wire) if fast is not None else None
-            log((data if data is not None else self._json(msg)).encode(), now_ns)
+            log((data if data is not None else self._dict_json(msg)).encode(), now_ns)
             frame = msg.frame
         else:
             self._channel(msg.get_type(), msg)(self._json(msg).encode(), now_ns)
@@ -164,8 +164,11 @@ class TelemetryLogger:
             except (AttributeError, TypeError):  # a field missing or of the wrong shape: the general path
                 wire = None
         data = fast(wire) if wire is not None else None
-        if data is not None:
-            return data
+        return data if data is not None else self._dict_json(msg)
+
+    @staticmethod
+    def _dict_json(msg) -> str:
+        """The general path: what JSON can say of `to_dict()`."""
         fields = msg.to_dict()
         try:  # plain numbers: JSON as they are
             return json.dumps(fields, allow_nan=False)
