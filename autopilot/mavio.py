@@ -159,14 +159,15 @@ class UdpLink:
         """`frame` with the fields in wire order (`Layout.unpack`'s): the 2 ms step's messages."""
         return self._counted(layout.pack_wire(self.mav, fields))
 
-    def send_batch(self, msgs) -> None:
+    def send_batch(self, msgs, framed: bytes = b"") -> None:
         """Several messages in as few datagrams as fit in DATAGRAM_BYTES each, as PX4's mavlink module fills its
         network buffer: one system call per batch instead of one per message. Only for a reader that parses
         every frame of a datagram (tri-gcs, QGroundControl, MAVSDK): mavutil returns one message per datagram
-        it reads, so at lockstep speed batches pile up in it."""
+        it reads, so at lockstep speed batches pile up in it. `framed`: frames packed elsewhere at this link's
+        sequence numbers (the compiled streams', a few hundred bytes), which lead the first datagram."""
         if self.peer is None:
             return
-        batch = b""
+        batch = framed
         for msg in msgs:
             data = self._counted(fastlink.pack_message(self.mav, msg))
             if batch and len(batch) + len(data) > DATAGRAM_BYTES:

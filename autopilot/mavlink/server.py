@@ -9,6 +9,9 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
+from .. import stream_kernels
 from ..control.position import PositionSetpoint
 from ..geo import GeoPoint, ned_from_geodetic
 from ..mavio import UdpLink, mav, statustext_messages
@@ -17,6 +20,7 @@ from .commands import CommandProtocol
 from .missions import MissionProtocol
 from .parameters import ParameterProtocol
 from .standard_modes import StandardModesProtocol
+from ..stream_kernels import KIND_OF
 from .telemetry import DEFAULT_STREAMS_HZ
 
 WALL_STREAMS_S = {mav.MAVLINK_MSG_ID_HEARTBEAT: 1.0, mav.MAVLINK_MSG_ID_SYS_STATUS: 1.0}
@@ -58,6 +62,12 @@ class GcsServer(ParameterProtocol, CommandProtocol, MissionProtocol, StandardMod
     def __init__(self, autopilot, links: list[UdpLink], signing_key: bytes | None = None, batched=()):
         self.ap = autopilot
         self.links = [GcsLink(link, any(link is b for b in batched)) for link in links]
+        # the compiled framing of the logged streams (`_framed_streams`): its buffers, made once
+        self._kinds = np.zeros(len(stream_kernels.LAYOUTS), dtype=np.int64)
+        self._stream_state = np.zeros(stream_kernels.S_SIZE)
+        self._frames = np.zeros(stream_kernels.FRAMES_BYTES, dtype=np.uint8)
+        self._ends = np.zeros(stream_kernels.MAX_ROWS * len(stream_kernels.LAYOUTS), dtype=np.int64)
+        self._framed_count = 0  # frames in the last `_framed_streams`, each ending at _ends[i]
         self.signing_key = signing_key
         self.recent_commands: dict[tuple, tuple[float, int]] = {}
         self.pending_relay: dict[int, tuple[GcsLink, object, float]] = {}
@@ -126,6 +136,8 @@ class GcsServer(ParameterProtocol, CommandProtocol, MissionProtocol, StandardMod
                 continue
             wake = math.inf
             due_msgs = []
+            framed = 0  # the due streams `stream_kernels` frames in one call, in _kinds[:framed]
+            compiled = not g.link.mav.signing.sign_outgoing  # (a signing link signs each frame in Python)
             for mid, interval in g.interval_s.items():
                 if interval is None:
                     continue
@@ -134,14 +146,37 @@ class GcsServer(ParameterProtocol, CommandProtocol, MissionProtocol, StandardMod
                     # keep the phase (due + interval) so the mean rate is exact on a 2 ms clock
                     late = due is None or clock_s - due > interval or clock_s < due - 2 * interval
                     due = g.next_due_s[mid] = clock_s + interval if late else due + interval
-                    due_msgs += telemetry.stream_messages(self.ap, mid)
+                    kind = KIND_OF.get(mid) if compiled else None
+                    if kind is None:
+                        due_msgs += telemetry.stream_messages(self.ap, mid)
+                    else:
+                        self._kinds[framed] = kind
+                        framed += 1
                 wake = min(wake, due)
+            framed_bytes = self._framed_streams(g.link, framed) if framed else b""
             if g.batched:
-                g.link.send_batch(due_msgs)
+                g.link.send_batch(due_msgs, framed_bytes)
             else:
+                start = 0
+                for end in self._ends[:self._framed_count].tolist() if framed_bytes else ():
+                    g.link.send_bytes(framed_bytes[start:end])
+                    start = end
                 for msg in due_msgs:
                     g.link.send(msg)  # a datagram each: mavutil's reader takes one message per datagram read
             g.stream_clock_s, g.stream_wake_s = clock_s, wake
+
+    def _framed_streams(self, link: UdpLink, count: int) -> bytes:
+        """The frames of the streams in _kinds[:count] (`stream_kernels.stream_frames`), at the link's sequence
+        numbers, each ending at _ends[i]; nothing when the link has no peer yet (as `send`, which would not pack
+        them)."""
+        if link.peer is None:
+            return b""
+        telemetry.fill_state(self.ap, self._stream_state)
+        frames = self._framed_count = stream_kernels.frames_of(self._stream_state, self._kinds, count, self._frames,
+                                                               self._ends, link.mav.seq, link.mav.srcSystem,
+                                                               link.mav.srcComponent)
+        link.take_seq(frames)
+        return self._frames[:self._ends[frames - 1]].tobytes() if frames else b""
 
     # --- receiving ----------------------------------------------------------------------------
     def poll(self, link_index: int, budget: int = 32) -> None:

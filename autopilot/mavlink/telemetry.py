@@ -8,19 +8,24 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
+from .. import stream_kernels
 from ..control.model import euler_to_quat
 from ..control.position import target_attitude
-from ..fastlink import HIL_STATE_QUATERNION, NAMED_VALUE_FLOAT, Outgoing, layout_for
+from ..fastlink import Outgoing, layout_for
 from ..geo import geodetic_from_ned
-from ..mavio import SIM_TILT, clamp_int16, mav
+from ..mavio import clamp_int16, mav
+from ..stream_kernels import (S_ETA, S_F_MAX, S_FORCES, S_HAS_OUTPUT, S_HAS_SIM_TILT, S_HAS_TRUTH, S_LAMBDA, S_OMEGA,
+                              S_OUTPUTS_ON, S_Q_TARGET, S_SIM_TILT, S_SLIDING, S_THRUST, S_TILT, S_TILT_MAX,
+                              S_TIME_USEC, S_TRUTH)
 from .standard_modes import CURRENT_MODE, CURRENT_MODE_HZ
 
 M = mav
-# the streams a log records at up to 500 Hz: packed from their values, with no pymavlink message made
-ATTITUDE, ATTITUDE_QUATERNION, ATTITUDE_TARGET, SERVO_OUTPUT_RAW, DEBUG_VECT = (layout_for(mid) for mid in (
-    M.MAVLINK_MSG_ID_ATTITUDE, M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, M.MAVLINK_MSG_ID_ATTITUDE_TARGET,
-    M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW, M.MAVLINK_MSG_ID_DEBUG_VECT))
-NO_OFFSET_Q, NO_SERVOS_9_16 = (0, 0, 0, 0), (0,) * 8  # the extension fields' defaults
+# the streams a log records at up to 500 Hz: ATTITUDE_QUATERNION packed from its values with no pymavlink message
+# made, the others' fields worked out and framed by `stream_kernels` (`fill_state`, `_rows_builder`)
+ATTITUDE_QUATERNION = layout_for(M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION)
+NO_OFFSET_Q = (0, 0, 0, 0)  # the extension field's default
 DEFAULT_STREAMS_HZ = {
     M.MAVLINK_MSG_ID_ATTITUDE: 50.0,
     M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 50.0,
@@ -129,60 +134,50 @@ def _t_ms(ap) -> int:
     return (ap.sensor_time_usec or 0) // 1000 & 0xFFFFFFFF
 
 
-def _attitude(ap):
+def fill_state(ap, state: np.ndarray) -> None:
+    """What the logged streams say, into `stream_kernels`' state array: the fields of each are worked out from it
+    by `stream_kernels.stream_rows`, for the compiled framer and for `stream_messages` alike."""
     s = ap.stack
-    return Outgoing(ATTITUDE, (_t_ms(ap), *s.eta, *s.omega), wire=True)  # wire order: the fields' own
+    state[S_TIME_USEC] = ap.sensor_time_usec or 0
+    state[S_ETA:S_ETA + 3] = s.eta
+    state[S_OMEGA:S_OMEGA + 3] = s.omega
+    out = ap.output
+    state[S_HAS_OUTPUT] = out is not None
+    if out is not None:
+        state[S_FORCES:S_FORCES + 3] = out.forces_n
+        state[S_TILT] = out.tilt_cmd_rad
+        state[S_LAMBDA:S_LAMBDA + 2] = out.lambda_hat
+        state[S_SLIDING:S_SLIDING + 3] = out.sliding
+    state[S_OUTPUTS_ON] = ap.armed and not ap.failsafe
+    af = ap.profile.airframe
+    state[S_F_MAX], state[S_TILT_MAX] = af.f_max_n, math.radians(af.tilt_max_deg)
+    sp = s.attitude_setpoint
+    state[S_Q_TARGET:S_Q_TARGET + 4] = euler_to_quat(target_attitude(sp))
+    state[S_THRUST] = sp.thrust_n / (3 * af.f_max_n)
+    state[S_HAS_SIM_TILT] = ap.sim_tilt_deg is not None
+    if ap.sim_tilt_deg is not None:
+        state[S_SIM_TILT] = ap.sim_tilt_deg
+    state[S_HAS_TRUTH] = ap.truth_fields is not None
+    if ap.truth_fields is not None:
+        state[S_TRUTH:] = ap.truth_fields
+
+
+def _rows_builder(kind: int):
+    """The builder of a stream `stream_kernels` frames: its messages from the rows the kernel works out."""
+    layout = stream_kernels.LAYOUTS[kind]
+
+    def build(ap) -> list:
+        state, rows = np.zeros(stream_kernels.S_SIZE), np.zeros((stream_kernels.MAX_ROWS, stream_kernels.ROW_WIDTH))
+        fill_state(ap, state)
+        count = stream_kernels.rows_of(state, kind, rows)
+        return [Outgoing(layout, stream_kernels.wire_values(kind, rows[r]), wire=True) for r in range(count)]
+
+    return build
 
 
 def _attitude_quaternion(ap):
     s = ap.stack
     return Outgoing(ATTITUDE_QUATERNION, (_t_ms(ap), *euler_to_quat(s.eta), *s.omega, NO_OFFSET_Q))
-
-
-def _attitude_target(ap):
-    sp = ap.stack.attitude_setpoint
-    thrust = sp.thrust_n / (3 * ap.profile.airframe.f_max_n)
-    return Outgoing(ATTITUDE_TARGET, (_t_ms(ap), 0, list(euler_to_quat(target_attitude(sp))), 0.0, 0.0, 0.0, thrust))
-
-
-def _servo_output_raw(ap):
-    af = ap.profile.airframe
-    out = ap.output
-    pwm = [1000, 1000, 1000, 1500]
-    if out is not None and ap.armed and not ap.failsafe:
-        for i in range(3):
-            pwm[i] = int(1000 + 1000 * max(0.0, min(1.0, out.forces_n[i] / af.f_max_n)))
-        pwm[3] = int(1500 + 500 * max(-1.0, min(1.0, out.tilt_cmd_rad / math.radians(af.tilt_max_deg))))
-    return Outgoing(SERVO_OUTPUT_RAW, ((ap.sensor_time_usec or 0) & 0xFFFFFFFF, 0, *pwm, 0, 0, 0, 0, *NO_SERVOS_9_16))
-
-
-def _named_values(ap):
-    """The law's λ̂, ‖s‖ and tilt command while it flies; the servo's true angle (from the sim) always."""
-    out = ap.output
-    t = _t_ms(ap)
-    msgs = []
-    if out is not None:
-        s_norm = math.sqrt(sum(x * x for x in out.sliding))
-        msgs = [_named_value(t, b"lambda1", out.lambda_hat[0]), _named_value(t, b"lambda2", out.lambda_hat[1]),
-                _named_value(t, b"s_norm", s_norm), _named_value(t, b"tilt_cmd", math.degrees(out.tilt_cmd_rad))]
-    if ap.sim_tilt_deg is not None:
-        msgs.append(_named_value(t, SIM_TILT, ap.sim_tilt_deg))  # relayed under the sim's own name
-    return msgs
-
-
-def _named_value(t_ms: int, name: bytes, value: float) -> Outgoing:
-    return Outgoing(NAMED_VALUE_FLOAT, (t_ms, value, name), wire=True)  # wire order: time, value, name
-
-
-def _debug_vect(ap):
-    out = ap.output
-    return None if out is None else Outgoing(DEBUG_VECT, (ap.sensor_time_usec or 0, *out.forces_n, b"forces_n"),
-                                             wire=True)  # wire order: time, x, y, z, name
-
-
-def _truth(ap):
-    return None if ap.truth_fields is None else Outgoing(HIL_STATE_QUATERNION, HIL_STATE_QUATERNION.typed(ap.truth_fields),
-                                                           wire=True)
 
 
 def _global_position(ap):
@@ -271,13 +266,13 @@ def _estimator_status(ap):
 
 
 _BUILDERS = {
-    M.MAVLINK_MSG_ID_ATTITUDE: _attitude,
+    M.MAVLINK_MSG_ID_ATTITUDE: _rows_builder(stream_kernels.K_ATTITUDE),
     M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: _attitude_quaternion,
-    M.MAVLINK_MSG_ID_ATTITUDE_TARGET: _attitude_target,
-    M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: _servo_output_raw,
-    M.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT: _named_values,
-    M.MAVLINK_MSG_ID_DEBUG_VECT: _debug_vect,
-    M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION: _truth,
+    M.MAVLINK_MSG_ID_ATTITUDE_TARGET: _rows_builder(stream_kernels.K_TARGET),
+    M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: _rows_builder(stream_kernels.K_SERVO),
+    M.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT: _rows_builder(stream_kernels.K_NAMED),
+    M.MAVLINK_MSG_ID_DEBUG_VECT: _rows_builder(stream_kernels.K_DEBUG),
+    M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION: _rows_builder(stream_kernels.K_TRUTH),
     M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: _global_position,
     M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: _local_position,
     M.MAVLINK_MSG_ID_GPS_RAW_INT: _gps_raw,

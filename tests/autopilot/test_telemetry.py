@@ -1,7 +1,11 @@
 """The streams a log records go out packed from their values (`fastlink.Outgoing`): the very bytes pymavlink's
 message of the same values packs, for every such stream, while the law flies."""
-from autopilot import fastlink
-from autopilot.mavio import mav
+import math
+import struct
+from dataclasses import replace
+
+from autopilot import fastlink, stream_kernels
+from autopilot.mavio import EndpointSpec, UdpLink, mav
 from autopilot.mavlink import telemetry
 from gcs_tools.scenario import LOG_STREAMS
 from tests.autopilot.test_answer_kernels import SETTLE_STEPS, _close, _pair, _step
@@ -28,4 +32,82 @@ def test_the_logged_streams_pack_the_bytes_of_pymavlink_s_messages():
         assert seen == {"ATTITUDE", "ATTITUDE_QUATERNION", "ATTITUDE_TARGET", "SERVO_OUTPUT_RAW", "NAMED_VALUE_FLOAT",
                         "DEBUG_VECT", "HIL_STATE_QUATERNION"}
     finally:
+        _close(sim, ap)
+
+
+def _python_frames(ap, msg_ids, link_mav) -> bytes:
+    """The frames the streams' builders (`stream_messages`) pack one by one, from the link's sequence number on."""
+    frames = b""
+    for msg_id in msg_ids:
+        for out in telemetry.stream_messages(ap, msg_id):
+            frames += fastlink.pack_message(link_mav, out)
+            link_mav.seq = (link_mav.seq + 1) % 256
+    return frames
+
+
+def test_the_compiled_framer_sends_the_bytes_the_builders_pack():
+    """A batched link's logged streams are framed in one compiled call (`stream_kernels.stream_frames`); they must be
+    the very frames the builders make, in order, at the link's sequence numbers (which wrap), disarmed and armed,
+    before and after the sim's servo angle and truth arrive, with the outputs saturated (a 40° roll set-point)."""
+    sim, ap = _pair("ftc", "mahony", True, "paper", "ideal")
+    gcs = UdpLink(EndpointSpec("udpout", "127.0.0.1", 9), 1, 1)  # a peer, never read: only its sequence counts
+    try:
+        server, ids = ap.server, list(stream_kernels.KIND_OF)
+        kinds_seen, states = set(), set()
+        for step in range(SETTLE_STEPS + 120):
+            if step == SETTLE_STEPS:
+                assert ap.stack.commander.arm().accepted
+            if step == SETTLE_STEPS + 60:
+                ap.params.params["SP_ROLL_DEG"].put(40.0)
+            if step < 3 or step % 7 == 0:
+                subset = ids if step % 2 else ids[::-1][:4]  # every stream, or some in another order
+                for k, msg_id in enumerate(subset):
+                    server._kinds[k] = stream_kernels.KIND_OF[msg_id]
+                start = gcs.mav.seq = (step * 37) % 256
+                reference = mav.MAVLink(None, 1, 1)
+                reference.seq = start
+                expected = _python_frames(ap, subset, reference)
+                assert server._framed_streams(gcs, len(subset)) == expected, step
+                assert gcs.mav.seq == reference.seq
+                kinds_seen |= {m.get_type() for m in fastlink.decode_datagram(expected) or []}
+                states.add((ap.output is not None, ap.sim_tilt_deg is not None, ap.truth_fields is not None))
+            _step(sim, ap)
+        assert kinds_seen == {"ATTITUDE", "ATTITUDE_TARGET", "SERVO_OUTPUT_RAW", "NAMED_VALUE_FLOAT", "DEBUG_VECT",
+                              "HIL_STATE_QUATERNION"}
+        assert (False, False, False) in states and (True, True, True) in states
+        # DESIGN §6's servo mapping, saturated: motors 1000-2000 µs over 0..f_max, the tilt 1500 ± 500 µs over ±α_max
+        f_max, tilt_max = ap.profile.airframe.f_max_n, math.radians(ap.profile.airframe.tilt_max_deg)
+        ap.stack.output = replace(ap.output, forces_n=(2 * f_max, -1.0, 0.25 * f_max), tilt_cmd_rad=-2 * tilt_max)
+        pwm = telemetry.stream_messages(ap, mav.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW)[0].message()
+        assert (pwm.servo1_raw, pwm.servo2_raw, pwm.servo3_raw, pwm.servo4_raw) == (2000, 1000, 1250, 1000)
+        ap.stack.output = replace(ap.output, tilt_cmd_rad=0.5 * tilt_max)
+        for k, msg_id in enumerate(ids):
+            server._kinds[k] = stream_kernels.KIND_OF[msg_id]
+        reference = mav.MAVLink(None, 1, 1)
+        reference.seq = gcs.mav.seq
+        assert server._framed_streams(gcs, len(ids)) == _python_frames(ap, ids, reference)
+        assert telemetry.stream_messages(ap, mav.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW)[0].message().servo4_raw == 1750
+        # and what the fields say: the estimate, the law's output, the set-point's thrust, the sim's values
+        msgs = fastlink.decode_datagram(_python_frames(ap, ids, mav.MAVLink(None, 1, 1)))
+        f32 = lambda x: struct.unpack("<f", struct.pack("<f", x))[0]  # noqa: E731
+        out, by_type = ap.output, {}
+        for m in msgs:
+            by_type.setdefault(m.get_type(), []).append(m)
+        att = by_type["ATTITUDE"][0]
+        assert (att.time_boot_ms, att.roll, att.yawspeed) == (ap.sensor_time_usec // 1000, f32(ap.stack.eta[0]),
+                                                              f32(ap.stack.omega[2]))
+        named = {m.name: m.value for m in by_type["NAMED_VALUE_FLOAT"]}
+        assert named == {"lambda1": f32(out.lambda_hat[0]), "lambda2": f32(out.lambda_hat[1]),
+                         "s_norm": f32(math.sqrt(sum(x * x for x in out.sliding))),
+                         "tilt_cmd": f32(math.degrees(out.tilt_cmd_rad)), "sim_tilt": f32(ap.sim_tilt_deg)}
+        debug = by_type["DEBUG_VECT"][0]
+        assert (debug.name, debug.time_usec, debug.z) == ("forces_n", ap.sensor_time_usec, f32(out.forces_n[2]))
+        target = by_type["ATTITUDE_TARGET"][0]
+        thrust = ap.stack.attitude_setpoint.thrust_n / (3 * f_max)
+        assert target.thrust == f32(thrust) and abs(target.q[0] ** 2 + sum(q * q for q in target.q[1:]) - 1) < 1e-6
+        truth = by_type["HIL_STATE_QUATERNION"][0]
+        assert fastlink.HIL_STATE_QUATERNION.unpack(truth.get_payload()) == tuple(
+            fastlink.HIL_STATE_QUATERNION.typed(ap.truth_fields))
+    finally:
+        gcs.close()
         _close(sim, ap)
