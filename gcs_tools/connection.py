@@ -21,6 +21,10 @@ mav = mavutil.mavlink
 PUMP_BUDGET_S = 0.05  # wall time one pump() spends reading at most
 RCVBUF_BYTES = 4 << 20  # as the autopilot's links (mavio.UdpLink); pymavlink leaves the system's default
 RESULT_NAMES = {k: v.name for k, v in mav.enums["MAV_RESULT"].items()}
+# the timestamped telemetry the sim clock is read from: its time field and that field's units a second
+SIM_CLOCKS = {"ATTITUDE": ("time_boot_ms", 1000.0), "NAMED_VALUE_FLOAT": ("time_boot_ms", 1000.0),
+              "ATTITUDE_TARGET": ("time_boot_ms", 1000.0), "SERVO_OUTPUT_RAW": ("time_usec", 1e6),
+              "HIL_STATE_QUATERNION": ("time_usec", 1e6), "DEBUG_VECT": ("time_usec", 1e6)}
 
 
 class GcsError(RuntimeError):
@@ -116,10 +120,11 @@ class GcsClient:
             return
         out.append(msg)
         self.latest[kind] = msg
-        if kind in ("ATTITUDE", "NAMED_VALUE_FLOAT", "ATTITUDE_TARGET"):
-            self.sim_time_s = max(self.sim_time_s, msg.time_boot_ms / 1000.0)
-        elif kind in ("SERVO_OUTPUT_RAW", "HIL_STATE_QUATERNION", "DEBUG_VECT"):
-            self.sim_time_s = max(self.sim_time_s, msg.time_usec / 1e6)
+        clock = SIM_CLOCKS.get(kind)
+        if clock is not None:
+            field, per_s = clock
+            t = msg.wire[msg.layout.number_at[field]] if type(msg) is fastlink.Frame else getattr(msg, field)
+            self.sim_time_s = max(self.sim_time_s, t / per_s)
         elif kind == "STATUSTEXT":
             if msg.id and msg.chunk_seq > 0 and self._text_id == msg.id:
                 self.statustexts[-1] += msg.text  # a long text arrives in chunks sharing an id

@@ -13,13 +13,13 @@ import time
 from pathlib import Path
 
 import foxglove
+import orjson
 from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 from mcap.exceptions import McapError
 from mcap.reader import NonSeekingReader
 
 from autopilot import fastlink
 
-_json_text = json.encoder.encode_basestring_ascii  # what json.dumps makes of a str, without its dispatch
 _JSON_TYPES = {"float": "number", "double": "number", "char": "string"}
 
 
@@ -51,43 +51,47 @@ def json_safe(value):
 
 
 class _JsonFormat:
-    """One message class's JSON, the text `json.dumps(msg.to_dict())` writes, by one %-format of its fields in wire
-    order (`fastlink.Layout.unpack`'s, which a received `Frame` has without a message made): a third of what
-    building the dict and encoding it cost. None where the message is not all finite numbers and text (a NaN,
-    a value of the wrong type): the caller's general path says what JSON can."""
+    """One message class's JSON from its fields in wire order (`fastlink.Layout.unpack`'s, which a received `Frame`
+    has without a message made): the dict `msg.to_dict()` makes, written by orjson (a third of the time json.dumps
+    takes; the same values, a NaN or infinity as null). None where a value is of the wrong type (a text that is
+    not bytes): the caller's general path says what JSON can."""
 
     def __init__(self, layout: fastlink.Layout):
         cls = layout.cls
         self.layout = layout
-        self._numbers = _picker([s + i for (s, n), ftype in zip(layout.slots, cls.fieldtypes) if ftype != "char"
-                                 for i in range(n)])
+        self._keys = ("mavpackettype", *cls.fieldnames)
+        self._name = cls.msgname
         self._in_order = _picker([s for s, _ in layout.slots])  # each field's first value, constructor order
         self._arrays = [(i, s, s + n) for i, ((s, n), ftype) in enumerate(zip(layout.slots, cls.fieldtypes))
                         if n > 1 and ftype != "char"]
         self._texts = [(i, s) for i, ((s, _), ftype) in enumerate(zip(layout.slots, cls.fieldtypes)) if ftype == "char"]
-        fields = "".join(f", {json.dumps(name)}: %s" if ftype == "char" else f", {json.dumps(name)}: %r"
-                         for name, ftype in zip(cls.fieldnames, cls.fieldtypes))
-        self._format = "{" + f'"mavpackettype": {json.dumps(cls.msgname)}' + fields + "}"
+        self._decoded: dict[bytes, str] = {}  # raw char field -> its text
 
-    def __call__(self, wire) -> str | None:
-        try:
-            total = sum(self._numbers(wire))
-        except (TypeError, OverflowError):  # not numbers where the dialect has them
-            return None
-        if not math.isfinite(total):  # a NaN or an infinity somewhere (or a sum too large: the general path)
-            return None
+    def __call__(self, wire) -> bytes | None:
         values = self._in_order(wire)
-        if not self._arrays and not self._texts:
-            return self._format % values
-        values = list(values)
-        for i, start, end in self._arrays:
-            values[i] = list(wire[start:end])
-        for i, s in self._texts:  # as pymavlink decodes a char field: trailing NULs cut, the text up to the first NUL
-            raw = wire[s]
-            if not isinstance(raw, bytes):
-                return None
-            values[i] = _json_text(raw.rstrip(b"\x00").split(b"\x00", 1)[0].decode("ascii", errors="replace"))
-        return self._format % tuple(values)
+        if self._arrays or self._texts:
+            values = list(values)
+            for i, start, end in self._arrays:
+                values[i] = wire[start:end]
+            for i, s in self._texts:
+                text = self._decoded.get(wire[s])
+                if text is None:
+                    raw = wire[s]
+                    if not isinstance(raw, bytes):
+                        return None
+                    text = _text(raw)
+                    if len(raw) <= 16 and len(self._decoded) < 256:  # the short ones that recur: the named values' names
+                        self._decoded[raw] = text
+                values[i] = text
+        try:
+            return orjson.dumps(dict(zip(self._keys, (self._name, *values))))
+        except TypeError:  # not numbers where the dialect has them
+            return None
+
+
+def _text(raw: bytes) -> str:
+    """A char field as pymavlink decodes it: trailing NULs cut, the text up to the first NUL."""
+    return raw.rstrip(b"\x00").split(b"\x00", 1)[0].decode("ascii", errors="replace")
 
 
 def _picker(indices: list[int]):
@@ -143,10 +147,10 @@ class TelemetryLogger:
                                                     self._format(msg.layout.cls, msg.layout))
             log, fast = route
             data = fast(msg.wire) if fast is not None else None
-            log((data if data is not None else self._dict_json(msg)).encode(), now_ns)
+            log(data if data is not None else self._dict_json(msg), now_ns)
             frame = msg.frame
         else:
-            self._channel(msg.get_type(), msg)(self._json(msg).encode(), now_ns)
+            self._channel(msg.get_type(), msg)(self._json(msg), now_ns)
             frame = bytes(msg.get_msgbuf())
         if self._tlog is not None:
             self._tlog.write(struct.pack(">Q", now_ns // 1000) + frame)
@@ -154,7 +158,7 @@ class TelemetryLogger:
         if time.monotonic() - self._last_flush >= self.flush_s:
             self.flush()
 
-    def _json(self, msg) -> str:
+    def _json(self, msg) -> bytes:
         if isinstance(msg, fastlink.Frame):
             fast, wire = self._format(msg.layout.cls, msg.layout), msg.wire
         else:
@@ -167,13 +171,13 @@ class TelemetryLogger:
         return data if data is not None else self._dict_json(msg)
 
     @staticmethod
-    def _dict_json(msg) -> str:
+    def _dict_json(msg) -> bytes:
         """The general path: what JSON can say of `to_dict()`."""
         fields = msg.to_dict()
-        try:  # plain numbers: JSON as they are
-            return json.dumps(fields, allow_nan=False)
-        except (ValueError, TypeError):  # a NaN, bytes: made JSON-safe first
-            return json.dumps({k: json_safe(v) for k, v in fields.items()})
+        try:  # plain numbers: JSON as they are (a NaN as null)
+            return orjson.dumps(fields)
+        except TypeError:  # bytes, a payload pymavlink could not decode: made JSON-safe first
+            return orjson.dumps({k: json_safe(v) for k, v in fields.items()})
 
     def _format(self, cls, layout: fastlink.Layout | None = None) -> _JsonFormat | None:
         fast = self._formats.get(cls, False)

@@ -166,9 +166,9 @@ def test_a_flight_is_judged_in_the_air_and_without_a_hold_verdict():
 
 
 def test_the_logger_s_json_is_what_json_dumps_makes_of_every_message_of_the_dialect(tmp_path):
-    """The logger formats each message class's JSON itself (issue 12); the text must be json.dumps(to_dict())
-    for every message of the dialect, read by pymavlink or as a `fastlink.Frame`, and a NaN or infinity anywhere,
-    in an array too, still becomes null."""
+    """The logger makes each message class's JSON from its wire-order values (issue 12); it must say what
+    json.dumps(to_dict()) says, in the same key order, for every message of the dialect, read by pymavlink or as a
+    `fastlink.Frame`, and a NaN or infinity anywhere, in an array too, becomes null."""
     import json
     import random
 
@@ -184,11 +184,15 @@ def test_the_logger_s_json_is_what_json_dumps_makes_of_every_message_of_the_dial
         parser = mav.MAVLink(None, srcSystem=1, srcComponent=1)
         data = cls(*_values(layout, rng)).pack(parser)
         msg = parser.parse_buffer(data)[0]  # as the client's pymavlink parser reads it
-        assert logger._json(msg) == json.dumps(msg.to_dict()), cls.msgname
+        expected = json.loads(json.dumps(msg.to_dict()))
+        said = json.loads(logger._json(msg))
+        assert said == expected and list(said) == list(expected), cls.msgname
         checked += 1
         frames = fastlink.frames_of_datagram(data)  # as the client reads a datagram of the common dialect
         if frames is not None:
-            assert logger._json(frames[0]) == json.dumps(msg.to_dict()), cls.msgname
+            for _ in range(2):  # the second time with its texts' decoding kept
+                said = json.loads(logger._json(frames[0]))
+                assert said == expected and list(said) == list(expected), cls.msgname
             as_frames += 1
         floats = [name for name, ftype in zip(cls.fieldnames, cls.fieldtypes) if ftype in ("float", "double")]
         if floats:
