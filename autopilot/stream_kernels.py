@@ -43,7 +43,7 @@ K_ATTITUDE, K_SERVO, K_NAMED, K_DEBUG, K_TARGET, K_TRUTH = range(len(LAYOUTS))
 KIND_OF = {layout.id: kind for kind, layout in enumerate(LAYOUTS)}  # message id -> kind
 MAX_ROWS = 5  # messages one stream says at once: the named values
 
-# the state the call reads (`telemetry.fill_state`)
+# the state the call reads (`telemetry.fill_state` writes it in this order)
 S_TIME_USEC = 0  # the sensor time the step ran on (0 before the first)
 S_ETA = 1  # 3: the attitude estimate (φ, θ, ψ)
 S_OMEGA = 4  # 3: the body rates

@@ -16,9 +16,7 @@ from ..control.position import target_attitude
 from ..fastlink import Outgoing, layout_for
 from ..geo import geodetic_from_ned
 from ..mavio import clamp_int16, mav
-from ..stream_kernels import (S_ETA, S_F_MAX, S_FORCES, S_HAS_OUTPUT, S_HAS_SIM_TILT, S_HAS_TRUTH, S_LAMBDA, S_OMEGA,
-                              S_OUTPUTS_ON, S_Q_TARGET, S_SIM_TILT, S_SLIDING, S_THRUST, S_TILT, S_TILT_MAX,
-                              S_TIME_USEC, S_TRUTH)
+from ..stream_kernels import S_HAS_OUTPUT, S_OUTPUTS_ON, S_TRUTH
 from .standard_modes import CURRENT_MODE, CURRENT_MODE_HZ
 
 M = mav
@@ -136,30 +134,20 @@ def _t_ms(ap) -> int:
 
 def fill_state(ap, state: np.ndarray) -> None:
     """What the logged streams say, into `stream_kernels`' state array: the fields of each are worked out from it
-    by `stream_kernels.stream_rows`, for the compiled framer and for `stream_messages` alike."""
-    s = ap.stack
-    state[S_TIME_USEC] = ap.sensor_time_usec or 0
-    state[S_ETA:S_ETA + 3] = s.eta
-    state[S_OMEGA:S_OMEGA + 3] = s.omega
-    out = ap.output
-    state[S_HAS_OUTPUT] = out is not None
-    if out is not None:
-        state[S_FORCES:S_FORCES + 3] = out.forces_n
-        state[S_TILT] = out.tilt_cmd_rad
-        state[S_LAMBDA:S_LAMBDA + 2] = out.lambda_hat
-        state[S_SLIDING:S_SLIDING + 3] = out.sliding
-    state[S_OUTPUTS_ON] = ap.armed and not ap.failsafe
-    af = ap.profile.airframe
-    state[S_F_MAX], state[S_TILT_MAX] = af.f_max_n, math.radians(af.tilt_max_deg)
+    by `stream_kernels.stream_rows`, for the compiled framer and for `stream_messages` alike. (One slice assigned
+    from one tuple: a dozen small assignments cost more than the framing.)"""
+    s, out, af = ap.stack, ap.output, ap.profile.airframe
     sp = s.attitude_setpoint
-    state[S_Q_TARGET:S_Q_TARGET + 4] = euler_to_quat(target_attitude(sp))
-    state[S_THRUST] = sp.thrust_n / (3 * af.f_max_n)
-    state[S_HAS_SIM_TILT] = ap.sim_tilt_deg is not None
-    if ap.sim_tilt_deg is not None:
-        state[S_SIM_TILT] = ap.sim_tilt_deg
-    state[S_HAS_TRUTH] = ap.truth_fields is not None
+    law = (1.0, *out.forces_n, out.tilt_cmd_rad, *out.lambda_hat, *out.sliding) if out is not None else _NO_OUTPUT
+    state[:S_TRUTH] = (ap.sensor_time_usec or 0, *s.eta, *s.omega, *law, ap.armed and not ap.failsafe, af.f_max_n,
+                       math.radians(af.tilt_max_deg), *euler_to_quat(target_attitude(sp)),
+                       sp.thrust_n / (3 * af.f_max_n), ap.sim_tilt_deg is not None, ap.sim_tilt_deg or 0.0,
+                       ap.truth_fields is not None)
     if ap.truth_fields is not None:
         state[S_TRUTH:] = ap.truth_fields
+
+
+_NO_OUTPUT = (0.0,) * (S_OUTPUTS_ON - S_HAS_OUTPUT)  # S_HAS_OUTPUT 0, the law's slots zero
 
 
 def _rows_builder(kind: int):
