@@ -45,6 +45,7 @@ class Layout:
     def __init__(self, cls):
         self.cls = cls
         self.id = cls.id
+        self.name = cls.msgname
         self.struct = cls.unpacker
         self.crc_extra = cls.crc_extra
         starts, at = [], 0
@@ -270,11 +271,12 @@ class Frame:
 
     def __init__(self, frame: bytes, header: tuple):
         self.frame, self.header = frame, header
-        self.layout = layout_for(header[7] | header[8] << 16)
+        msg_id = header[7] | header[8] << 16
+        self.layout = _BY_ID.get(msg_id) or layout_for(msg_id)
         self._wire = self._msg = None
 
     def get_type(self) -> str:
-        return self.layout.cls.msgname
+        return self.layout.name
 
     def get_msgId(self) -> int:
         return self.layout.id

@@ -28,7 +28,7 @@ def measure(controller: str, estimator: str, log_hz: float, tmp: str, spin_us: f
             if log_hz:
                 prepare(client, log_hz)
                 logger = TelemetryLogger(f"{tmp}/bench.mcap")
-                client.listeners.append(logger)
+                client.batch_listeners.append(logger.log_batch)
             else:
                 client.set_message_rate(mav.MAVLINK_MSG_ID_ATTITUDE, 10)
             client.wait_type("ATTITUDE", 5)

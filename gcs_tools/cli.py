@@ -124,7 +124,7 @@ def cmd_log(args) -> int:
     client = _client(args)
     prepare(client, args.rate_hz)
     logger = TelemetryLogger(args.out, args.tlog)
-    client.listeners.append(logger)
+    client.batch_listeners.append(logger.log_batch)
     stop = []
     signal.signal(signal.SIGINT, lambda *_: stop.append(1))
     signal.signal(signal.SIGTERM, lambda *_: stop.append(1))

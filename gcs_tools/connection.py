@@ -1,7 +1,7 @@
 """A small pymavlink client: what `tri-gcs`, the scenario runner and the pytest plugin share.
 
-Every message read passes through `pump`, which hands it to listeners (the logger) before
-anything waits on it, so waiting for an ACK never loses telemetry.
+Every message read passes through `pump`, which hands it to listeners (per message, or a datagram's at once:
+the logger) before anything waits on it, so waiting for an ACK never loses telemetry.
 """
 from __future__ import annotations
 
@@ -68,7 +68,9 @@ class GcsClient:
             self.conn.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF_BYTES)
         self.target_system = target_system
         self.target_component = target_component
-        self.listeners: list[Callable] = []
+        self.listeners: list[Callable] = []  # each message the vehicle sends, as it is read
+        self.batch_listeners: list[Callable] = []  # a datagram's messages at once (the logger), after `listeners`
+        self._clocks: dict = {}  # per frame layout: where it carries the sim clock (`_clock_of`)
         self.latest: dict[str, object] = {}
         self.statustexts: list[str] = []
         self.sim_time_s = 0.0
@@ -96,8 +98,13 @@ class GcsClient:
             data = self.conn.recv()  # a datagram (mavutil keeps the peer's address for replies), or a stream's bytes
             if not data:
                 break
+            first = len(out)
             for msg in self._messages(data):
                 self._take(msg, out)
+            if self.batch_listeners and len(out) > first:
+                batch = out[first:]
+                for listener in self.batch_listeners:
+                    listener(batch)
         return out
 
     def _messages(self, data: bytes) -> list:
@@ -111,6 +118,25 @@ class GcsClient:
 
     def _take(self, msg, out: list) -> None:
         """One message read: the vehicle's ones to `out`, `latest`, the sim clock and the listeners."""
+        if type(msg) is fastlink.Frame:  # nearly every message: the same steps with less looking up
+            if msg.header[5] != self.target_system:
+                return
+            layout = msg.layout
+            kind = layout.name
+            out.append(msg)
+            self.latest[kind] = msg
+            clock = self._clocks.get(layout, False)
+            if clock is False:
+                clock = self._clocks[layout] = self._clock_of(kind, layout)
+            if clock is not None:
+                t = msg.wire[clock[0]] / clock[1]
+                if t > self.sim_time_s:
+                    self.sim_time_s = t
+            elif kind == "STATUSTEXT":
+                self._statustext(msg)
+            for listener in self.listeners:
+                listener(msg)
+            return
         kind = msg.get_type()
         if kind == "BAD_DATA":
             return
@@ -126,13 +152,22 @@ class GcsClient:
             t = msg.wire[msg.layout.number_at[field]] if type(msg) is fastlink.Frame else getattr(msg, field)
             self.sim_time_s = max(self.sim_time_s, t / per_s)
         elif kind == "STATUSTEXT":
-            if msg.id and msg.chunk_seq > 0 and self._text_id == msg.id:
-                self.statustexts[-1] += msg.text  # a long text arrives in chunks sharing an id
-            else:
-                self.statustexts.append(msg.text)
-            self._text_id = msg.id
+            self._statustext(msg)
         for listener in self.listeners:
             listener(msg)
+
+    @staticmethod
+    def _clock_of(kind: str, layout) -> tuple | None:
+        """Where a frame of `layout` carries the sim clock among its wire values, and its units a second."""
+        clock = SIM_CLOCKS.get(kind)
+        return None if clock is None else (layout.number_at[clock[0]], clock[1])
+
+    def _statustext(self, msg) -> None:
+        if msg.id and msg.chunk_seq > 0 and self._text_id == msg.id:
+            self.statustexts[-1] += msg.text  # a long text arrives in chunks sharing an id
+        else:
+            self.statustexts.append(msg.text)
+        self._text_id = msg.id
 
     def wait(self, predicate: Callable, timeout_s: float):
         """The first message from now on that matches; the rest of its batch is kept for the next wait."""

@@ -80,7 +80,7 @@ class _JsonFormat:
                     if not isinstance(raw, bytes):
                         return None
                     text = _text(raw)
-                    if len(raw) <= 16 and len(self._decoded) < 256:  # the short ones that recur: the named values' names
+                    if len(raw) <= 16 and len(self._decoded) < 256:  # the short ones that recur (the names)
                         self._decoded[raw] = text
                 values[i] = text
         try:
@@ -102,7 +102,7 @@ def _picker(indices: list[int]):
 
 
 class TelemetryLogger:
-    """A GcsClient listener: every message to MCAP (and raw to .tlog).
+    """A GcsClient listener (`log_batch` as a batch listener, the cheaper): every message to MCAP (and raw to .tlog).
 
     The MCAP is written by foxglove-sdk's native writer (zstd chunks, one JSON topic per message type), the
     same file `mcap`'s pure-Python writer made at under a third of the cost a message (issue 12); `read_mcap` and
@@ -137,24 +137,31 @@ class TelemetryLogger:
         return log
 
     def __call__(self, msg) -> None:
+        """A `GcsClient` listener: one message."""
+        self.log_batch((msg,))
+
+    def log_batch(self, msgs) -> None:
+        """A `GcsClient` batch listener: the messages of one datagram, stamped with one receive time."""
         if self._closed:
             return
         now_ns = time.time_ns()
-        if type(msg) is fastlink.Frame:  # nearly every message: its channel and format in one look-up
-            route = self._routes.get(msg.layout)
-            if route is None:
-                route = self._routes[msg.layout] = (self._channel(msg.get_type(), msg),
-                                                    self._format(msg.layout.cls, msg.layout))
-            log, fast = route
-            data = fast(msg.wire) if fast is not None else None
-            log(data if data is not None else self._dict_json(msg), now_ns)
-            frame = msg.frame
-        else:
-            self._channel(msg.get_type(), msg)(self._json(msg), now_ns)
-            frame = bytes(msg.get_msgbuf())
+        routes = self._routes
+        for msg in msgs:
+            if type(msg) is fastlink.Frame:  # nearly every message: its channel and format in one look-up
+                route = routes.get(msg.layout)
+                if route is None:
+                    route = routes[msg.layout] = (self._channel(msg.get_type(), msg),
+                                                  self._format(msg.layout.cls, msg.layout))
+                log, fast = route
+                data = fast(msg.wire) if fast is not None else None
+                log(data if data is not None else self._dict_json(msg), now_ns)
+            else:
+                self._channel(msg.get_type(), msg)(self._json(msg), now_ns)
         if self._tlog is not None:
-            self._tlog.write(struct.pack(">Q", now_ns // 1000) + frame)
-        self.count += 1
+            stamp = struct.pack(">Q", now_ns // 1000)
+            self._tlog.write(b"".join(stamp + (msg.frame if type(msg) is fastlink.Frame else bytes(msg.get_msgbuf()))
+                                      for msg in msgs))
+        self.count += len(msgs)
         if time.monotonic() - self._last_flush >= self.flush_s:
             self.flush()
 

@@ -230,7 +230,7 @@ def _run_controllers(sc: Scenario, out_dir: Path, controllers: list[str], log,
             try:
                 sitl.wait_ready(client)
                 prepare(client)
-                client.listeners.append(logger)
+                client.batch_listeners.append(logger.log_batch)
 
                 def progress(t):
                     log(f"[{sc.name}{tag}] {controller}: t={t:5.1f}s / {sc.duration_s:g}s")

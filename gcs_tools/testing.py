@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from autopilot import fastlink
 from autopilot.control.model import quat_to_euler
 from autopilot.control.profiles import load_profile
 from sim.scenario import load_scenario
@@ -29,6 +30,7 @@ from .log import TelemetryLogger
 from .scenario import SitlProcesses, prepare
 
 
+_QUATERNION_AT = fastlink.HIL_STATE_QUATERNION.at("attitude_quaternion")
 DEFAULT_SCENARIO = "paper_table1"  # the paper's world: ρ(t), J × 1.1, sensor noise — a fault shows on it
 
 
@@ -66,7 +68,8 @@ class Sitl:
         self.processes.wait_ready(self.client)
         prepare(self.client, self.telemetry_hz)
         self.logger = TelemetryLogger(self.mcap_path)
-        self.client.listeners += [self.logger, self._record]
+        self.client.listeners.append(self._record)
+        self.client.batch_listeners.append(self.logger.log_batch)
         return self
 
     def stop(self) -> None:
@@ -82,8 +85,9 @@ class Sitl:
 
     def _record(self, msg) -> None:
         kind = msg.get_type()
-        if kind == "HIL_STATE_QUATERNION":
-            eta = quat_to_euler(msg.attitude_quaternion)
+        if kind == "HIL_STATE_QUATERNION":  # a received frame's quaternion from its wire values: no message made
+            q = msg.wire[_QUATERNION_AT:_QUATERNION_AT + 4] if type(msg) is fastlink.Frame else msg.attitude_quaternion
+            eta = quat_to_euler(q)
             self._samples["truth"].append((msg.time_usec / 1e6, *map(math.degrees, eta)))
         elif kind == "ATTITUDE":
             self._samples["estimate"].append((msg.time_boot_ms / 1e3, math.degrees(msg.roll),
