@@ -54,7 +54,8 @@ def test_batch_listeners_get_each_datagram_s_messages_once_in_order_after_the_pe
         logged = read_mcap(tmp_path / "x.mcap")
         assert {k: len(v) for k, v in logged.items()} == {"ATTITUDE": 1, "NAMED_VALUE_FLOAT": 1, "SERVO_OUTPUT_RAW": 1,
                                                           "DEBUG_VECT": 1, "STATUSTEXT": 1, "HIL_STATE_QUATERNION": 1}
-        assert logged["NAMED_VALUE_FLOAT"][0]["name"] == "lambda1" and logged["SERVO_OUTPUT_RAW"][0]["servo3_raw"] == 1300
+        assert logged["NAMED_VALUE_FLOAT"][0]["name"] == "lambda1"
+        assert logged["SERVO_OUTPUT_RAW"][0]["servo3_raw"] == 1300
         tlog = (tmp_path / "x.tlog").read_bytes()
         assert len(tlog) == 6 * 8 + sum(len(m.get_msgbuf()) for m in out)  # a stamp and the frame, each message
     finally:
