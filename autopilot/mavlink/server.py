@@ -67,7 +67,6 @@ class GcsServer(ParameterProtocol, CommandProtocol, MissionProtocol, StandardMod
         self._stream_state = np.zeros(stream_kernels.S_SIZE)
         self._frames = np.zeros(stream_kernels.FRAMES_BYTES, dtype=np.uint8)
         self._ends = np.zeros(stream_kernels.MAX_ROWS * len(stream_kernels.LAYOUTS), dtype=np.int64)
-        self._framed_count = 0  # frames in the last `_framed_streams`, each ending at _ends[i]
         self.signing_key = signing_key
         self.recent_commands: dict[tuple, tuple[float, int]] = {}
         self.pending_relay: dict[int, tuple[GcsLink, object, float]] = {}
@@ -153,30 +152,29 @@ class GcsServer(ParameterProtocol, CommandProtocol, MissionProtocol, StandardMod
                         self._kinds[framed] = kind
                         framed += 1
                 wake = min(wake, due)
-            framed_bytes = self._framed_streams(g.link, framed) if framed else b""
+            frames, ends = self._framed_streams(g.link, framed) if framed else (b"", ())
             if g.batched:
-                g.link.send_batch(due_msgs, framed_bytes)
+                g.link.send_batch(due_msgs, frames)
             else:
                 start = 0
-                for end in self._ends[:self._framed_count].tolist() if framed_bytes else ():
-                    g.link.send_bytes(framed_bytes[start:end])
+                for end in ends:
+                    g.link.send_bytes(frames[start:end])
                     start = end
                 for msg in due_msgs:
                     g.link.send(msg)  # a datagram each: mavutil's reader takes one message per datagram read
             g.stream_clock_s, g.stream_wake_s = clock_s, wake
 
-    def _framed_streams(self, link: UdpLink, count: int) -> bytes:
-        """The frames of the streams in _kinds[:count] (`stream_kernels.stream_frames`), at the link's sequence
-        numbers, each ending at _ends[i]; nothing when the link has no peer yet (as `send`, which would not pack
-        them)."""
+    def _framed_streams(self, link: UdpLink, count: int) -> tuple[bytes, list]:
+        """The frames of the streams in _kinds[:count] (`stream_kernels.stream_frames`) at the link's sequence
+        numbers, and where each ends; none when the link has no peer yet (as `send`, which would not pack them)."""
         if link.peer is None:
-            return b""
+            return b"", []
         telemetry.fill_state(self.ap, self._stream_state)
-        frames = self._framed_count = stream_kernels.frames_of(self._stream_state, self._kinds, count, self._frames,
-                                                               self._ends, link.mav.seq, link.mav.srcSystem,
-                                                               link.mav.srcComponent)
+        frames = stream_kernels.frames_of(self._stream_state, self._kinds, count, self._frames, self._ends,
+                                          link.mav.seq, link.mav.srcSystem, link.mav.srcComponent)
         link.take_seq(frames)
-        return self._frames[:self._ends[frames - 1]].tobytes() if frames else b""
+        ends = self._ends[:frames].tolist()
+        return self._frames[:ends[-1]].tobytes() if frames else b"", ends
 
     # --- receiving ----------------------------------------------------------------------------
     def poll(self, link_index: int, budget: int = 32) -> None:

@@ -67,7 +67,7 @@ def test_the_compiled_framer_sends_the_bytes_the_builders_pack():
                 reference = mav.MAVLink(None, 1, 1)
                 reference.seq = start
                 expected = _python_frames(ap, subset, reference)
-                assert server._framed_streams(gcs, len(subset)) == expected, step
+                assert server._framed_streams(gcs, len(subset))[0] == expected, step
                 assert gcs.mav.seq == reference.seq
                 kinds_seen |= {m.get_type() for m in fastlink.decode_datagram(expected) or []}
                 states.add((ap.output is not None, ap.sim_tilt_deg is not None, ap.truth_fields is not None))
@@ -85,7 +85,12 @@ def test_the_compiled_framer_sends_the_bytes_the_builders_pack():
             server._kinds[k] = stream_kernels.KIND_OF[msg_id]
         reference = mav.MAVLink(None, 1, 1)
         reference.seq = gcs.mav.seq
-        assert server._framed_streams(gcs, len(ids)) == _python_frames(ap, ids, reference)
+        frames, ends = server._framed_streams(gcs, len(ids))
+        assert frames == _python_frames(ap, ids, reference)
+        # a plain link sends each frame alone (mavutil reads one message a datagram): `ends` cuts them apart
+        alone = [frames[a:b] for a, b in zip([0, *ends[:-1]], ends)]
+        assert all(len(fastlink.decode_datagram(f) or []) == 1 for f in alone) and b"".join(alone) == frames
+        assert len(alone) == 10  # ATTITUDE, SERVO_OUTPUT_RAW, five named values, DEBUG_VECT, the target, the truth
         assert telemetry.stream_messages(ap, mav.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW)[0].message().servo4_raw == 1750
         # and what the fields say: the estimate, the law's output, the set-point's thrust, the sim's values
         msgs = fastlink.decode_datagram(_python_frames(ap, ids, mav.MAVLink(None, 1, 1)))
