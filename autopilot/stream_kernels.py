@@ -22,10 +22,12 @@ from .frame_kernels import put_frame, struct_codes
 from .jit import float64, int64, njit, types
 from .kernel_cache import cache_dir_of, drop_stale_cache
 from .kernel_call import entry_point
+from . import mavio
 from .mavio import SIM_TILT, mav
 
 HERE = Path(__file__).resolve()
-SOURCES = (HERE, Path(frame_kernels.__file__), Path(fastlink.__file__))  # compiled in, or frozen into, the code
+SOURCES = (HERE, Path(frame_kernels.__file__), Path(fastlink.__file__),
+           Path(mavio.__file__))  # compiled in, or frozen into, the code (mavio: the sim's servo angle's name)
 
 
 def _here() -> None:

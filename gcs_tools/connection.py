@@ -149,8 +149,7 @@ class GcsClient:
         clock = SIM_CLOCKS.get(kind)
         if clock is not None:
             field, per_s = clock
-            t = msg.wire[msg.layout.number_at[field]] if type(msg) is fastlink.Frame else getattr(msg, field)
-            self.sim_time_s = max(self.sim_time_s, t / per_s)
+            self.sim_time_s = max(self.sim_time_s, getattr(msg, field) / per_s)
         elif kind == "STATUSTEXT":
             self._statustext(msg)
         for listener in self.listeners:

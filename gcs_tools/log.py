@@ -74,11 +74,11 @@ class _JsonFormat:
             for i, start, end in self._arrays:
                 values[i] = wire[start:end]
             for i, s in self._texts:
-                text = self._decoded.get(wire[s])
+                raw = wire[s]
+                if not isinstance(raw, bytes):
+                    return None
+                text = self._decoded.get(raw)
                 if text is None:
-                    raw = wire[s]
-                    if not isinstance(raw, bytes):
-                        return None
                     text = _text(raw)
                     if len(raw) <= 16 and len(self._decoded) < 256:  # the short ones that recur (the names)
                         self._decoded[raw] = text
@@ -184,7 +184,11 @@ class TelemetryLogger:
         try:  # plain numbers: JSON as they are (a NaN as null)
             return orjson.dumps(fields)
         except TypeError:  # bytes, a payload pymavlink could not decode: made JSON-safe first
-            return orjson.dumps({k: json_safe(v) for k, v in fields.items()})
+            safe = {k: json_safe(v) for k, v in fields.items()}
+        try:
+            return orjson.dumps(safe)
+        except TypeError:  # what orjson refuses and json takes (an integer beyond 64 bits): json, the rest as text
+            return json.dumps(safe, default=str).encode()
 
     def _format(self, cls, layout: fastlink.Layout | None = None) -> _JsonFormat | None:
         fast = self._formats.get(cls, False)

@@ -128,7 +128,8 @@ class GcsServer(ParameterProtocol, CommandProtocol, MissionProtocol, StandardMod
                 self._ack(g, msg, command, mav.MAV_RESULT_FAILED)
 
     def stream_tick(self, clock_s: float) -> None:
-        """Telemetry on the autopilot's clock (sim time in lockstep)."""
+        """Telemetry on the autopilot's clock (sim time in lockstep). The due streams `stream_kernels` frames go out
+        first, in one call, then the others, each in the order of the link's streams."""
         for g in self.links:
             if g.stream_clock_s <= clock_s < g.stream_wake_s - 1e-9:  # nothing due, and the clock did not go back
                 g.stream_clock_s = clock_s

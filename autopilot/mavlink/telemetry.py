@@ -2,7 +2,8 @@
 
 What QGroundControl's fly view and MAVSDK's Telemetry plugin read: attitude, position (global and
 local), GPS, VFR_HUD, altitude, landed state, home, battery, set-points, estimator and mission status.
-Pure functions of the `Autopilot` (and its `FlightStack`); the server decides when each one goes out.
+Functions of the `Autopilot` (and its `FlightStack`) that read it and change nothing of it (`fill_state` writes the
+array it is given); the server decides when each one goes out.
 """
 from __future__ import annotations
 
@@ -21,7 +22,8 @@ from .standard_modes import CURRENT_MODE, CURRENT_MODE_HZ
 
 M = mav
 # the streams a log records at up to 500 Hz: ATTITUDE_QUATERNION packed from its values with no pymavlink message
-# made, the others' fields worked out and framed by `stream_kernels` (`fill_state`, `_rows_builder`)
+# made; the others' fields worked out by `stream_kernels` (`fill_state`, `_rows_builder`), which also frames them
+# for the server's stream ticks
 ATTITUDE_QUATERNION = layout_for(M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION)
 NO_OFFSET_Q = (0, 0, 0, 0)  # the extension field's default
 DEFAULT_STREAMS_HZ = {

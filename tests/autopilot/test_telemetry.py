@@ -4,6 +4,8 @@ import math
 import struct
 from dataclasses import replace
 
+import numpy as np
+
 from autopilot import fastlink, stream_kernels
 from autopilot.mavio import EndpointSpec, UdpLink, mav
 from autopilot.mavlink import telemetry
@@ -46,7 +48,7 @@ def _python_frames(ap, msg_ids, link_mav) -> bytes:
 
 
 def test_the_compiled_framer_sends_the_bytes_the_builders_pack():
-    """A batched link's logged streams are framed in one compiled call (`stream_kernels.stream_frames`); they must be
+    """A link's logged streams (but a signing one's) are framed in one compiled call (`stream_kernels.stream_frames`); they must be
     the very frames the builders make, in order, at the link's sequence numbers (which wrap), disarmed and armed,
     before and after the sim's servo angle and truth arrive, with the outputs saturated (a 40° roll set-point)."""
     sim, ap = _pair("ftc", "mahony", True, "paper", "ideal")
@@ -116,3 +118,38 @@ def test_the_compiled_framer_sends_the_bytes_the_builders_pack():
     finally:
         gcs.close()
         _close(sim, ap)
+
+
+def _said(state, msg_id: int) -> list:
+    kind = stream_kernels.KIND_OF[msg_id]
+    rows = np.zeros((stream_kernels.MAX_ROWS, stream_kernels.ROW_WIDTH))
+    count = stream_kernels.rows_of(state, kind, rows)
+    return [fastlink.Outgoing(stream_kernels.LAYOUTS[kind], stream_kernels.wire_values(kind, rows[r]), wire=True)
+            .message() for r in range(count)]
+
+
+def test_the_stream_rows_say_what_design_6_says_with_the_outputs_on_off_and_absent():
+    """`stream_rows` against values worked out here by hand: the servo mapping, the named values, the times beyond
+    32 bits (time_boot_ms and SERVO_OUTPUT_RAW's time_usec wrap as the wire's uint32), nothing where there is none."""
+    k = stream_kernels
+    state = np.zeros(k.S_SIZE)
+    t_usec = 2 ** 33 + 1_234_567
+    state[k.S_TIME_USEC], state[k.S_F_MAX], state[k.S_TILT_MAX] = t_usec, 10.0, 0.5
+    state[k.S_HAS_OUTPUT], state[k.S_OUTPUTS_ON] = 1.0, 1.0
+    state[k.S_FORCES:k.S_FORCES + 3], state[k.S_TILT] = (3.0, 12.0, -1.0), -0.25
+    state[k.S_LAMBDA:k.S_LAMBDA + 2], state[k.S_SLIDING:k.S_SLIDING + 3] = (0.75, -0.25), (3.0, 4.0, 0.0)
+    servo = _said(state, mav.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW)[0]
+    assert (servo.time_usec, servo.servo1_raw, servo.servo2_raw, servo.servo3_raw, servo.servo4_raw) == (
+        t_usec & 0xFFFFFFFF, 1300, 2000, 1000, 1250)
+    named = _said(state, mav.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT)
+    assert [(m.name, m.time_boot_ms) for m in named] == [(n, (t_usec // 1000) & 0xFFFFFFFF)
+                                                         for n in ("lambda1", "lambda2", "s_norm", "tilt_cmd")]
+    assert [m.value for m in named[:3]] == [0.75, -0.25, 5.0] and abs(named[3].value - math.degrees(-0.25)) < 1e-5
+    state[k.S_HAS_SIM_TILT], state[k.S_SIM_TILT] = 1.0, -2.5
+    assert [(m.name, m.value) for m in _said(state, mav.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT)][4:] == [("sim_tilt", -2.5)]
+    state[k.S_OUTPUTS_ON] = 0.0  # disarmed or in failsafe: the servos idle
+    servo = _said(state, mav.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW)[0]
+    assert (servo.servo1_raw, servo.servo2_raw, servo.servo3_raw, servo.servo4_raw) == (1000, 1000, 1000, 1500)
+    state[k.S_HAS_OUTPUT] = 0.0  # the law has not run: only the sim's servo angle, no forces, no truth yet
+    assert [m.name for m in _said(state, mav.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT)] == ["sim_tilt"]
+    assert _said(state, mav.MAVLINK_MSG_ID_DEBUG_VECT) == [] == _said(state, mav.MAVLINK_MSG_ID_HIL_STATE_QUATERNION)
