@@ -48,9 +48,10 @@ def _python_frames(ap, msg_ids, link_mav) -> bytes:
 
 
 def test_the_compiled_framer_sends_the_bytes_the_builders_pack():
-    """A link's logged streams (but a signing one's) are framed in one compiled call (`stream_kernels.stream_frames`); they must be
-    the very frames the builders make, in order, at the link's sequence numbers (which wrap), disarmed and armed,
-    before and after the sim's servo angle and truth arrive, with the outputs saturated (a 40° roll set-point)."""
+    """A link's logged streams (but a signing one's) are framed in one compiled call (`stream_kernels.stream_frames`);
+    they must be the very frames the builders make, in order, at the link's sequence numbers (which wrap), disarmed
+    and armed, before and after the sim's servo angle and truth arrive, with the outputs saturated (a 40° roll
+    set-point)."""
     sim, ap = _pair("ftc", "mahony", True, "paper", "ideal")
     gcs = UdpLink(EndpointSpec("udpout", "127.0.0.1", 9), 1, 1)  # a peer, never read: only its sequence counts
     try:
