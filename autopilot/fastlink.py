@@ -73,9 +73,11 @@ class Layout:
         self._fields = [(name, s, n) for name, (s, n) in zip(cls.fieldnames, self.slots)]
         self._chars = [(name, raw, s) for name, raw, ftype, (s, _) in zip(cls.fieldnames, self.pack_attrs,
                                                                          cls.fieldtypes, self.slots) if ftype == "char"]
-        # the fields a `Frame` reads from its wire-order values with no message made: numbers, not arrays or text
+        # the fields a `Frame` reads from its wire-order values with no message made: numbers and arrays, not text
         self.number_at = {name: s for name, ftype, (s, n) in zip(cls.fieldnames, cls.fieldtypes, self.slots)
                           if n == 1 and ftype != "char"}
+        self.array_at = {name: (s, s + n) for name, ftype, (s, n) in zip(cls.fieldnames, cls.fieldtypes, self.slots)
+                         if n > 1 and ftype != "char"}
         self._wire_names = None
         if all(n == 1 for n in cls.lengths):  # no arrays: the unpacked tuple is the fields in wire order
             self._wire_names = [cls.fieldnames[a] for a in self.wire_args]
@@ -263,9 +265,9 @@ def decode_datagram(data: bytes) -> list | None:
 
 class Frame:
     """A checked frame (`split_datagram`'s) that stands for its pymavlink message and makes it only when asked for
-    more than its type, header, bytes or numbers: a ground station that logs a thousand messages a sim second
-    reads most of them only to write them down (issue 12). Anything else (an array, a text, `to_dict`) comes
-    from the message `decode_frame` makes, once."""
+    more than its type, header, bytes, numbers or arrays: a ground station that logs a thousand messages a sim
+    second reads most of them only to write them down (issue 12). Anything else (a text, `to_dict`) comes from
+    the message `decode_frame` makes, once."""
 
     __slots__ = ("frame", "header", "layout", "_wire", "_msg")
 
@@ -309,7 +311,10 @@ class Frame:
         if name in Frame.__slots__:  # not set yet (a copy being made): no message to ask
             raise AttributeError(name)
         at = self.layout.number_at.get(name)
-        return self.wire[at] if at is not None else getattr(self.message(), name)
+        if at is not None:
+            return self.wire[at]
+        span = self.layout.array_at.get(name)  # a list, as pymavlink's decode makes it
+        return list(self.wire[span[0]:span[1]]) if span is not None else getattr(self.message(), name)
 
     def __repr__(self) -> str:
         return repr(self.message())

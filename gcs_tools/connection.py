@@ -70,7 +70,6 @@ class GcsClient:
         self.target_component = target_component
         self.listeners: list[Callable] = []  # each message the vehicle sends, as it is read
         self.batch_listeners: list[Callable] = []  # a datagram's messages at once (the logger), after `listeners`
-        self._clocks: dict = {}  # per frame layout: where it carries the sim clock (`_clock_of`)
         self.latest: dict[str, object] = {}
         self.statustexts: list[str] = []
         self.sim_time_s = 0.0
@@ -118,30 +117,15 @@ class GcsClient:
 
     def _take(self, msg, out: list) -> None:
         """One message read: the vehicle's ones to `out`, `latest`, the sim clock and the listeners."""
-        if type(msg) is fastlink.Frame:  # nearly every message: the same steps with less looking up
-            if msg.header[5] != self.target_system:
+        frame = type(msg) is fastlink.Frame  # nearly every message: its type, source and clock with no decoding
+        if frame:
+            kind, source = msg.layout.name, msg.header[5]
+        else:
+            kind = msg.get_type()
+            if kind == "BAD_DATA":
                 return
-            layout = msg.layout
-            kind = layout.name
-            out.append(msg)
-            self.latest[kind] = msg
-            clock = self._clocks.get(layout, False)
-            if clock is False:
-                clock = self._clocks[layout] = self._clock_of(kind, layout)
-            if clock is not None:
-                t = msg.wire[clock[0]] / clock[1]
-                if t > self.sim_time_s:
-                    self.sim_time_s = t
-            elif kind == "STATUSTEXT":
-                self._statustext(msg)
-            for listener in self.listeners:
-                listener(msg)
-            return
-        kind = msg.get_type()
-        if kind == "BAD_DATA":
-            return
-        # pymavlink leaves the header of a message outside its dialect unset: read it from the frame
-        source = msg.get_msgbuf()[5] if kind.startswith("UNKNOWN") else msg.get_srcSystem()
+            # pymavlink leaves the header of a message outside its dialect unset: read it from the frame
+            source = msg.get_msgbuf()[5] if kind.startswith("UNKNOWN") else msg.get_srcSystem()
         if source != self.target_system:
             return
         out.append(msg)
@@ -149,24 +133,17 @@ class GcsClient:
         clock = SIM_CLOCKS.get(kind)
         if clock is not None:
             field, per_s = clock
-            self.sim_time_s = max(self.sim_time_s, getattr(msg, field) / per_s)
+            t = (msg.wire[msg.layout.number_at[field]] if frame else getattr(msg, field)) / per_s
+            if t > self.sim_time_s:
+                self.sim_time_s = t
         elif kind == "STATUSTEXT":
-            self._statustext(msg)
+            if msg.id and msg.chunk_seq > 0 and self._text_id == msg.id:
+                self.statustexts[-1] += msg.text  # a long text arrives in chunks sharing an id
+            else:
+                self.statustexts.append(msg.text)
+            self._text_id = msg.id
         for listener in self.listeners:
             listener(msg)
-
-    @staticmethod
-    def _clock_of(kind: str, layout) -> tuple | None:
-        """Where a frame of `layout` carries the sim clock among its wire values, and its units a second."""
-        clock = SIM_CLOCKS.get(kind)
-        return None if clock is None else (layout.number_at[clock[0]], clock[1])
-
-    def _statustext(self, msg) -> None:
-        if msg.id and msg.chunk_seq > 0 and self._text_id == msg.id:
-            self.statustexts[-1] += msg.text  # a long text arrives in chunks sharing an id
-        else:
-            self.statustexts.append(msg.text)
-        self._text_id = msg.id
 
     def wait(self, predicate: Callable, timeout_s: float):
         """The first message from now on that matches; the rest of its batch is kept for the next wait."""

@@ -19,7 +19,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from autopilot import fastlink
 from autopilot.control.model import quat_to_euler
 from autopilot.control.profiles import load_profile
 from sim.scenario import load_scenario
@@ -30,7 +29,6 @@ from .log import TelemetryLogger
 from .scenario import SitlProcesses, prepare
 
 
-_QUATERNION_AT = fastlink.HIL_STATE_QUATERNION.at("attitude_quaternion")
 DEFAULT_SCENARIO = "paper_table1"  # the paper's world: ρ(t), J × 1.1, sensor noise — a fault shows on it
 
 
@@ -85,9 +83,8 @@ class Sitl:
 
     def _record(self, msg) -> None:
         kind = msg.get_type()
-        if kind == "HIL_STATE_QUATERNION":  # a received frame's quaternion from its wire values: no message made
-            q = msg.wire[_QUATERNION_AT:_QUATERNION_AT + 4] if type(msg) is fastlink.Frame else msg.attitude_quaternion
-            eta = quat_to_euler(q)
+        if kind == "HIL_STATE_QUATERNION":
+            eta = quat_to_euler(msg.attitude_quaternion)
             self._samples["truth"].append((msg.time_usec / 1e6, *map(math.degrees, eta)))
         elif kind == "ATTITUDE":
             self._samples["estimate"].append((msg.time_boot_ms / 1e3, math.degrees(msg.roll),

@@ -20,7 +20,6 @@ from .commands import CommandProtocol
 from .missions import MissionProtocol
 from .parameters import ParameterProtocol
 from .standard_modes import StandardModesProtocol
-from ..stream_kernels import KIND_OF
 from .telemetry import DEFAULT_STREAMS_HZ
 
 WALL_STREAMS_S = {mav.MAVLINK_MSG_ID_HEARTBEAT: 1.0, mav.MAVLINK_MSG_ID_SYS_STATUS: 1.0}
@@ -146,7 +145,7 @@ class GcsServer(ParameterProtocol, CommandProtocol, MissionProtocol, StandardMod
                     # keep the phase (due + interval) so the mean rate is exact on a 2 ms clock
                     late = due is None or clock_s - due > interval or clock_s < due - 2 * interval
                     due = g.next_due_s[mid] = clock_s + interval if late else due + interval
-                    kind = KIND_OF.get(mid) if compiled else None
+                    kind = stream_kernels.KIND_OF.get(mid) if compiled else None
                     if kind is None:
                         due_msgs += telemetry.stream_messages(self.ap, mid)
                     else:

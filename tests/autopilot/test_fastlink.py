@@ -90,6 +90,10 @@ def test_a_frame_gives_its_numbers_without_decoding_and_is_its_message_for_the_r
     numbers = [name for name, ftype, (_, n) in zip(layout.cls.fieldnames, layout.cls.fieldtypes, layout.slots)
                if ftype != "char" and n == 1]
     assert numbers and all(getattr(frame, name) == getattr(expected, name) for name in numbers)
+    arrays = [name for name, ftype, (_, n) in zip(layout.cls.fieldnames, layout.cls.fieldtypes, layout.slots)
+              if ftype != "char" and n > 1]
+    for name in arrays:  # a list of the same values, as pymavlink's
+        assert type(getattr(frame, name)) is list and getattr(frame, name) == getattr(expected, name), name
     assert frame._msg is None  # nothing decoded yet
     assert frame.to_dict() == expected.to_dict() and frame._msg is not None
     assert copy.copy(frames[1]).to_dict() == reference[1].to_dict()  # a copy (made with no slot set) decodes too
