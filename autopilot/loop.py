@@ -26,7 +26,7 @@ from .fastlink import (BATTERY_STATUS, HIL_ACTUATOR_CONTROLS, HIL_GPS, HIL_SENSO
 from .flight.modes import FlightMode
 from .flight_stack import BatteryReading, FlightStack, GpsFix
 from .geo import GeoPoint
-from .mavio import SIM_COMPONENT_ID, SIM_TILT, SpinWait, UdpLink, mav
+from .mavio import BLOCKING_READ_S, SIM_COMPONENT_ID, SIM_TILT, SpinWait, UdpLink, mav
 from .mavlink import GcsServer
 from .params import Settings
 from .storage import Storage, apply_params, changed_params, param_values, preflight_storage, restore_missions
@@ -437,7 +437,10 @@ class Autopilot:
             msgs = self._read_sim_first()
             if msgs is None:
                 msgs, timeout_s = waiter.read(self._read_sim_first, timeout_s)
-                waiter = self._plain_wait  # it spun (or would not): block in the select
+                if msgs is None and self.sim.blocks and timeout_s >= BLOCKING_READ_S:  # it spun (or would not):
+                    msgs = self._read_sim_first(block=True)  # block in the read (`UdpLink`: one wake-up, no select)
+                    timeout_s = 0.0 if msgs is None else timeout_s  # … then look at every socket at once
+                waiter = self._plain_wait  # or block in the select
             if msgs is not None:
                 self._reads_unselected += 1
                 for msg in msgs:
@@ -463,9 +466,9 @@ class Autopilot:
         return self._compiled_answer and self.lockstep and not self.failsafe and self.sensor_time_usec is not None \
             and self.sim.signing_key is None and self.sim.peer is not None
 
-    def _read_sim_first(self):
+    def _read_sim_first(self, block: bool = False):
         """`UdpLink.recv_first` of the sim link with the compiled answer: None when nothing was waiting."""
-        return self.sim.recv_first(self._rx, self._answer_compiled, self._sim_hot)
+        return self.sim.recv_first(self._rx, self._answer_compiled, self._sim_hot, block)
 
     def _realtime_priority(self) -> None:
         """Real-time scheduling where the OS allows it (as PX4 on Linux); a 2 ms loop must not wait

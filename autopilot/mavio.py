@@ -24,6 +24,8 @@ mav = mavlink2  # the `common` dialect, MAVLink 2
 SIM_COMPONENT_ID = 160  # tri-sim speaks as a peripheral of vehicle 1 on the sim link
 SIM_TILT = b"sim_tilt"  # NAMED_VALUE_FLOAT on the sim link: the sim's true servo angle, deg
 DATAGRAM_BYTES = 1400  # a batch of messages per datagram stays under a 1500-byte Ethernet MTU
+DONTWAIT = getattr(socket, "MSG_DONTWAIT", 0)  # a read or send that never blocks on a blocking socket (not on Windows)
+BLOCKING_READ_S = 0.01  # the longest a blocking `recv_first` waits (SO_RCVTIMEO)
 
 
 class EndpointError(ValueError):
@@ -76,6 +78,11 @@ class UdpLink:
     A udpout link to a peer that answers from the port it was sent to (the sim) may be `connected`: the socket
     then takes that peer's datagrams only, and a send skips the address and the route lookup (3.8 µs against
     sendto's 4.3-5.0 here, on the lockstep's every answer).
+
+    The socket blocks, and every read and send but one says MSG_DONTWAIT: `recv_first(block=True)` waits in the
+    read itself, for up to BLOCKING_READ_S. A lockstep daemon waiting for the other's datagram so wakes once,
+    in the read, where select() and then a read cost ~4 µs more per wake-up on each side (a bare ping-pong:
+    63-73× real time against 50-60×). Where MSG_DONTWAIT is missing the socket is non-blocking and `blocks` False.
     """
 
     def __init__(self, spec: EndpointSpec, source_system: int, source_component: int,
@@ -87,7 +94,13 @@ class UdpLink:
             raise EndpointError(f"unknown host '{spec.host}' in endpoint '{spec}'") from None
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf_bytes)
-        self.sock.setblocking(False)
+        self.blocks = bool(DONTWAIT)
+        if self.blocks:
+            self.sock.setblocking(True)
+            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVTIMEO,
+                                 struct.pack("ll", 0, round(BLOCKING_READ_S * 1e6)))
+        else:
+            self.sock.setblocking(False)
         if spec.mode == "udpin":
             self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
             try:
@@ -188,9 +201,9 @@ class UdpLink:
             return
         try:
             if self._connected:
-                self.sock.send(data)
+                self.sock.send(data, DONTWAIT)
             else:
-                self.sock.sendto(data, self.peer)
+                self.sock.sendto(data, DONTWAIT, self.peer)
             self.sent += 1
         except OSError as exc:  # ECONNREFUSED from ICMP, buffer full: drop, never die
             if exc.errno not in (errno.ECONNREFUSED, errno.ENOBUFS, errno.EAGAIN, errno.EHOSTUNREACH,
@@ -207,21 +220,22 @@ class UdpLink:
         What pymavlink's parser takes (anything unusual) is yielded as messages, hot ids included."""
         for _ in range(max_datagrams):
             try:
-                data, addr = self.sock.recvfrom(65535)
+                data, addr = self.sock.recvfrom(65535, DONTWAIT)
             except (BlockingIOError, InterruptedError):
                 return
             except ConnectionRefusedError:
                 continue
             yield from self.messages(data, addr, hot)
 
-    def recv_first(self, buffer, take, hot: dict | None = None):
+    def recv_first(self, buffer, take, hot: dict | None = None, block: bool = False):
         """One waiting datagram (non-blocking), read into `buffer` (a uint8 array) and offered to
         `take(size, sender)`, a compiled reader of the 2 ms step's datagram: when it took the datagram (True),
         nothing more (); else its messages, as `recv` yields them. None when no datagram was waiting. An unsigned
-        link only."""
+        link only. `block`: wait for one for up to BLOCKING_READ_S, where the link `blocks`."""
+        flags = 0 if block and self.blocks else DONTWAIT
         while True:
             try:
-                size, addr = self.sock.recvfrom_into(buffer)
+                size, addr = self.sock.recvfrom_into(buffer, 0, flags)
                 break
             except (BlockingIOError, InterruptedError):
                 return None

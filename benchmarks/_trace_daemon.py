@@ -45,15 +45,15 @@ def send_bytes(self, data):
     _send_bytes(self, data)
 
 
-def recv_first(self, buffer, take, hot=None):
+def recv_first(self, buffer, take, hot=None, block=False):
     if not _is_sim_link(self):
-        return _recv_first(self, buffer, take, hot)
+        return _recv_first(self, buffer, take, hot, block)
 
     def stamped(size, addr):
         _stamp(SIM_RECEIVED if IS_SIM else AP_RECEIVED)
         return take(size, addr)
 
-    return _recv_first(self, buffer, stamped, hot)
+    return _recv_first(self, buffer, stamped, hot, block)
 
 
 mavio.UdpLink.send_bytes, mavio.UdpLink.recv_first = send_bytes, recv_first

@@ -20,7 +20,8 @@ from autopilot.daemon import DEFAULT_SPIN_US
 from autopilot.fastlink import BATTERY_STATUS, HIL_ACTUATOR_CONTROLS, HIL_GPS, NAMED_VALUE_FLOAT
 from autopilot.frame_kernels import ACTUATOR_CODES, SENSOR_CODES, STATE_CODES, read_frame
 from autopilot.kernel_call import DirectCall
-from autopilot.mavio import SIM_TILT, SpinWait, UdpLink, clamp_int16, mav, safe_int, statustext_messages
+from autopilot.mavio import (BLOCKING_READ_S, SIM_TILT, SpinWait, UdpLink, clamp_int16, mav, safe_int,
+                            statustext_messages)
 
 from .faults import Fault
 from .hil_frames import (ANSWER_STEP, DATAGRAM_BYTES, NOT_AN_ANSWER, OTHER_STEP, load_answer_step, message_ids,
@@ -332,6 +333,9 @@ class SimServer:
         msgs = None
         if waiter is not None and timeout_s > 0 and self.link.signing_key is None:  # the awaited answer, read as
             msgs, timeout_s = waiter.read(self._read_first, timeout_s)  # it comes
+            if msgs is None and self.link.blocks and timeout_s >= BLOCKING_READ_S:  # else waited for in the read
+                msgs = self._read_first(block=True)  # (`UdpLink`: one wake-up, no select)
+                timeout_s -= BLOCKING_READ_S if msgs is None else 0.0
         if msgs is None:
             readable = timeout_s > 0 and self._plain_wait.wait([self.link.sock], timeout_s)
             # after a select that saw a datagram, that one only (the next select sees any more): no empty read
@@ -343,9 +347,9 @@ class SimServer:
             self._step_args = None  # a command or a parameter may change what the awaited step's call takes
             self.handle(msg)
 
-    def _read_first(self):
+    def _read_first(self, block: bool = False):
         """`UdpLink.recv_first` with `_take_answer`: None when nothing was waiting."""
-        return self.link.recv_first(self._rx, self._take_answer, self._hot)
+        return self.link.recv_first(self._rx, self._take_answer, self._hot, block)
 
     def _take_answer(self, size: int, addr) -> bool:
         """A datagram that is one well-formed HIL_ACTUATOR_CONTROLS (the autopilot's lockstep answer), read by

@@ -11,7 +11,7 @@ import pytest
 from autopilot.control import load_profile
 from autopilot.flight.modes import FlightMode
 from autopilot.loop import Autopilot
-from autopilot.mavio import SIM_COMPONENT_ID, EndpointSpec, UdpLink, mav
+from autopilot.mavio import SIM_COMPONENT_ID, EndpointSpec, SpinWait, UdpLink, mav
 from autopilot.mavlink import telemetry
 from sim.cli import DEFAULT_NOISE
 from sim.link import SimServer
@@ -256,3 +256,57 @@ def test_a_switch_to_the_truth_estimator_in_flight_takes_the_truth_the_compiled_
     assert runs[True]["compiled"] >= 290 and runs[False]["compiled"] == 0
     assert runs[True]["answers"] == runs[False]["answers"]
     assert runs[True]["eta"] == runs[False]["eta"] and runs[True]["q"] == runs[False]["q"]
+
+
+def test_waiting_in_the_sim_links_read_the_lockstep_still_answers_its_ground_station(monkeypatch):
+    """At --spin-us 0 the autopilot waits for the sim's next datagram in the read itself (`UdpLink.recv_first`
+    with `block`, no select): a datagram that comes during the wait is answered by the compiled call, and with
+    the sim silent the wait ends and the ground station's request is served in the same call."""
+    import select
+    import socket
+    import threading
+
+    profile = load_profile("paper")
+    world = World(profile.airframe, WorldConfig(plant="ideal", seed=3, noise=DEFAULT_NOISE))
+    sim = SimServer(world, UdpLink(EndpointSpec("udpin", "127.0.0.1", 0), 1, SIM_COMPONENT_ID), log=lambda _t: None)
+    gcs_link = UdpLink(EndpointSpec("udpin", "127.0.0.1", 0), 1, 1)
+    ap = Autopilot(profile, UdpLink(EndpointSpec("udpout", "127.0.0.1", sim.link.local_address[1]), 1, 1),
+                   [gcs_link], log=lambda _t: None, spin_s=0.0)
+    gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    gcs.settimeout(1.0)
+    try:
+        ap._hello_sim(mav.MAV_STATE_STANDBY)
+        sim._poll(0.0)
+        for _ in range(SETTLE_STEPS):
+            _step(sim, ap)
+        assert ap.stack.commander.arm().accepted
+        _step(sim, ap)  # the first armed step is the Python path's
+        answered, t_usec = ap.compiled_answers, int(round(sim.world.t_s * 1e6))
+        sender = threading.Timer(0.002, sim.link.send_bytes, (sim._sensor_datagram(),))
+        selects, real = [], select.select
+        monkeypatch.setattr(select, "select", lambda r, w, x, t: selects.append(t) or real(r, w, x, t))
+        sender.start()  # sent while the autopilot waits
+        ap._service_sockets(0.02, ap._lockstep_wait)
+        sender.join()
+        assert ap.compiled_answers == answered + 1 and ap.sensor_time_usec == t_usec
+        assert selects == []
+        request = mav.MAVLink_param_request_read_message(1, 1, b"SP_ROLL_DEG", -1).pack(mav.MAVLink(None, 255, 190))
+        gcs.sendto(request, gcs_link.local_address)
+        ap._service_sockets(0.02, ap._lockstep_wait)  # the sim says nothing: the wait ends, the GCS is read
+        assert selects == [0.0]
+        replies = mav.MAVLink(None).parse_buffer(gcs.recv(4096)) or []
+        assert [(m.get_type(), m.param_id) for m in replies] == [("PARAM_VALUE", "SP_ROLL_DEG")]
+        sim._reply_wait = SpinWait(0.0)  # and the sim waits for the answer in its read too
+        sim._poll(0.0)
+        t_usec = int(round(sim.world.t_s * 1e6))
+        sim.link.send_bytes(sim._sensor_datagram())
+        answering = threading.Timer(0.002, ap._service_sockets, (0.02, ap._lockstep_wait))
+        selects.clear()
+        answering.start()
+        sim._poll(0.1, sim._reply_wait)
+        answering.join()
+        assert sim.reply_time_usec == t_usec and selects == []
+    finally:
+        _close(sim, ap)
+        gcs_link.close()
+        gcs.close()

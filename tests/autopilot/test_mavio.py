@@ -122,3 +122,39 @@ def test_a_connected_udpout_link_talks_to_its_peer_only_and_survives_a_peer_that
     finally:
         link.close()
         stranger.close()
+
+
+def test_a_blocking_first_read_waits_in_the_read_itself_and_gives_up_after_its_bound(monkeypatch):
+    """The lockstep daemons wait for the other's datagram in the read (one wake-up, no select): it returns the
+    datagram that arrives during the wait, None after BLOCKING_READ_S with nothing; every other read and send
+    of the link still never blocks."""
+    import threading
+
+    import numpy as np
+
+    from autopilot.mavio import EndpointSpec, UdpLink
+
+    link = UdpLink(EndpointSpec("udpin", "127.0.0.1", 0), 1, 1)
+    _, tx = _pair()
+    buffer = np.zeros(2048, dtype=np.uint8)
+    taken = []
+    take = lambda size, addr: taken.append(buffer[:size].tobytes()) or True  # noqa: E731
+    hello = mav.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3).pack(mav.MAVLink(None))
+    monkeypatch.setattr(mavio.select, "select", lambda *a: (_ for _ in ()).throw(AssertionError("a select")))
+    try:
+        assert link.blocks  # Linux: MSG_DONTWAIT
+        assert link.recv_first(buffer, take) is None and list(link.recv()) == []  # nothing there: no wait
+        sender = threading.Timer(0.002, tx.sendto, (hello, link.local_address))
+        sender.start()
+        assert link.recv_first(buffer, take, block=True) == ()  # the datagram sent while it waited
+        sender.join()
+        assert taken == [hello]
+        assert link.recv_first(buffer, take, block=True) is None  # nothing comes: it gives up
+        tx.sendto(hello, link.local_address)
+        assert [m.get_type() for m in link.recv()] == ["HEARTBEAT"]  # the reads that never block still read
+        link.peer = link.local_address  # a send to itself, read back without a wait
+        link.send(mav.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3))
+        assert [m.get_type() for m in link.recv()] == ["HEARTBEAT"]
+    finally:
+        link.close()
+        tx.close()
