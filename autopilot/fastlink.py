@@ -227,10 +227,10 @@ def pack_message(link_mav, msg) -> bytes:
         return msg.pack(link_mav)
 
 
-def split_datagram(data: bytes) -> list | None:
+def split_datagram(data: bytes, make=None) -> list | None:
     """The frames of one datagram of well-formed, unsigned MAVLink 2 frames of known messages, each checked
-    (lengths, CRC) and not yet decoded: (frame, header) pairs; None for anything else (the caller's pymavlink
-    parser then takes the whole datagram)."""
+    (lengths, CRC) and not yet decoded: (frame, header) pairs, or `make(frame, header, layout)` of each; None for
+    anything else (the caller's pymavlink parser then takes the whole datagram)."""
     frames = []
     at, size = 0, len(data)
     if not size:
@@ -241,12 +241,13 @@ def split_datagram(data: bytes) -> list | None:
             return None
         header = HEADER.unpack_from(data, at)
         end = at + HEADER_LEN + header[1] + CRC_LEN
-        cls = mav.mavlink_map.get(header[7] | header[8] << 16)
-        if end > size or cls is None:
+        msg_id = header[7] | header[8] << 16
+        layout = _BY_ID.get(msg_id) or layout_for(msg_id)
+        if end > size or layout is None:
             return None
-        if frame_crc(view[at + 1:end - CRC_LEN], cls.crc_extra) != data[end - 2] | data[end - 1] << 8:
+        if frame_crc(view[at + 1:end - CRC_LEN], layout.crc_extra) != data[end - 2] | data[end - 1] << 8:
             return None
-        frames.append((data[at:end], header))
+        frames.append((data[at:end], header) if make is None else make(data[at:end], header, layout))
         at = end
     return frames
 
@@ -271,10 +272,12 @@ class Frame:
 
     __slots__ = ("frame", "header", "layout", "_wire", "_msg")
 
-    def __init__(self, frame: bytes, header: tuple):
+    def __init__(self, frame: bytes, header: tuple, layout: Layout | None = None):
         self.frame, self.header = frame, header
-        msg_id = header[7] | header[8] << 16
-        self.layout = _BY_ID.get(msg_id) or layout_for(msg_id)
+        if layout is None:
+            msg_id = header[7] | header[8] << 16
+            layout = _BY_ID.get(msg_id) or layout_for(msg_id)
+        self.layout = layout
         self._wire = self._msg = None
 
     def get_type(self) -> str:
@@ -322,8 +325,7 @@ class Frame:
 
 def frames_of_datagram(data: bytes) -> list | None:
     """A datagram's messages as `Frame`s, checked and not yet decoded; None where `split_datagram` says None."""
-    frames = split_datagram(data)
-    return None if frames is None else [Frame(frame, header) for frame, header in frames]
+    return split_datagram(data, Frame)
 
 
 def decode_frame(frame: bytes, header: tuple) -> mav.MAVLink_message:

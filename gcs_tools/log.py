@@ -145,9 +145,9 @@ class TelemetryLogger:
         if self._closed:
             return
         now_ns = time.time_ns()
-        routes = self._routes
+        routes, frames, frame_type = self._routes, [], fastlink.Frame
         for msg in msgs:
-            if type(msg) is fastlink.Frame:  # nearly every message: its channel and format in one look-up
+            if type(msg) is frame_type:  # nearly every message: its channel and format in one look-up
                 route = routes.get(msg.layout)
                 if route is None:
                     route = routes[msg.layout] = (self._channel(msg.get_type(), msg),
@@ -155,12 +155,13 @@ class TelemetryLogger:
                 log, fast = route
                 data = fast(msg.wire) if fast is not None else None
                 log(data if data is not None else self._dict_json(msg), now_ns)
+                frames.append(msg.frame)
             else:
                 self._channel(msg.get_type(), msg)(self._json(msg), now_ns)
-        if self._tlog is not None:
+                frames.append(bytes(msg.get_msgbuf()))
+        if self._tlog is not None and frames:  # .tlog: each frame after its 8-byte receive time (µs, big-endian)
             stamp = struct.pack(">Q", now_ns // 1000)
-            self._tlog.write(b"".join(stamp + (msg.frame if type(msg) is fastlink.Frame else bytes(msg.get_msgbuf()))
-                                      for msg in msgs))
+            self._tlog.write(stamp + stamp.join(frames))
         self.count += len(msgs)
         if time.monotonic() - self._last_flush >= self.flush_s:
             self.flush()
