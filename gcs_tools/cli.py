@@ -118,8 +118,7 @@ def cmd_params(args) -> int:
 
 
 def cmd_log(args) -> int:
-    from .log import TelemetryLogger
-    from .scenario import prepare
+    from .log import TelemetryLogger, prepare
 
     client = _client(args)
     prepare(client, args.rate_hz)

@@ -20,6 +20,15 @@ from mcap.reader import NonSeekingReader
 
 from autopilot import fastlink
 
+from .connection import GcsClient, GcsError, mav
+
+# 100 Hz per stream: at 5x real time the logger then parses ~5000 messages per wall second, which one
+# core keeps up with while the sim and the autopilot share the other (2-core CI machine).
+LOG_RATE_HZ = 100.0
+LOG_STREAMS = (mav.MAVLINK_MSG_ID_ATTITUDE, mav.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW, mav.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT,
+               mav.MAVLINK_MSG_ID_DEBUG_VECT, mav.MAVLINK_MSG_ID_ATTITUDE_TARGET,
+               mav.MAVLINK_MSG_ID_HIL_STATE_QUATERNION)
+QUIET_STREAMS = (mav.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,)
 _JSON_TYPES = {"float": "number", "double": "number", "char": "string"}
 
 
@@ -99,6 +108,16 @@ def _picker(indices: list[int]):
     if len(indices) > 1:
         return operator.itemgetter(*indices)
     return (lambda values, _i=indices[0]: (values[_i],)) if indices else (lambda values: ())
+
+
+def prepare(client: GcsClient, rate_hz: float = LOG_RATE_HZ) -> None:
+    """Streams the report needs, at rate_hz; the ones it does not need, off. (Here, not in `scenario`: `tri-gcs log`
+    then starts without the flight stack's imports.)"""
+    for msg_id in LOG_STREAMS:
+        if client.set_message_rate(msg_id, rate_hz) != mav.MAV_RESULT_ACCEPTED:
+            raise GcsError(f"autopilot refused to stream message {msg_id}")
+    for msg_id in QUIET_STREAMS:
+        client.set_message_rate(msg_id, 0)
 
 
 class TelemetryLogger:

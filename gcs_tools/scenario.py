@@ -31,18 +31,10 @@ from sim.scenario import Scenario, load_scenario
 from sim.world import World
 
 from . import inject
-from .connection import GcsClient, GcsError, mav
+from .connection import GcsClient, GcsError
 from .flight import fly_mission, fly_mission_inprocess
-from .log import TelemetryLogger
+from .log import LOG_RATE_HZ, LOG_STREAMS, QUIET_STREAMS, TelemetryLogger, prepare  # noqa: F401 (also from here)
 from .report import RunData, build_report, report_runs, scenario_plan
-
-# 100 Hz per stream: at 5x real time the logger then parses ~5000 messages per wall second, which one
-# core keeps up with while the sim and the autopilot share the other (2-core CI machine).
-LOG_RATE_HZ = 100.0
-LOG_STREAMS = (mav.MAVLINK_MSG_ID_ATTITUDE, mav.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW, mav.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT,
-               mav.MAVLINK_MSG_ID_DEBUG_VECT, mav.MAVLINK_MSG_ID_ATTITUDE_TARGET,
-               mav.MAVLINK_MSG_ID_HIL_STATE_QUATERNION)
-QUIET_STREAMS = (mav.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,)
 
 
 INJECTION_SIM_PARAMS = ("SIM_SRV_STK_EN", "SIM_SRV_STK_DEG", "SIM_MOT_LOSS_F", "SIM_FLT_AT_S")
@@ -173,15 +165,6 @@ class SitlProcesses:
 
     def __exit__(self, *exc):
         self.stop()
-
-
-def prepare(client: GcsClient, rate_hz: float = LOG_RATE_HZ) -> None:
-    """Streams the report needs, at rate_hz; the ones it does not need, off."""
-    for msg_id in LOG_STREAMS:
-        if client.set_message_rate(msg_id, rate_hz) != mav.MAV_RESULT_ACCEPTED:
-            raise GcsError(f"autopilot refused to stream message {msg_id}")
-    for msg_id in QUIET_STREAMS:
-        client.set_message_rate(msg_id, 0)
 
 
 def fly(client: GcsClient, sc: Scenario, progress=None, wall_timeout_s: float | None = None) -> float:

@@ -138,3 +138,17 @@ def test_takeoff_mode_and_land_from_the_command_line(spawn):
         assert disarmed is not None and any("disarmed: landed" in t for t in watch.statustexts)
     finally:
         watch.close()
+
+
+def test_the_loggers_path_starts_without_the_flight_stack(tmp_path):
+    """`tri-gcs log` (the client, the logger and the streams it asks for) imports neither Numba nor the
+    autopilot's kernels: it is logging in a few tenths of a second, whatever the kernels' cache holds."""
+    port = free_udp_port()
+    probe = ("import sys, gcs_tools.cli as cli\n"
+             f"code = cli.main(['--connect', 'udpin:127.0.0.1:{port}', '--timeout', '0.3', 'log', '--out', "
+             f"{str(tmp_path / 'x.mcap')!r}])\n"
+             "print(code, sorted(m for m in sys.modules if m.split('.')[0] in ('numba', 'sim', 'scipy')"
+             " or m.startswith(('autopilot.control', 'gcs_tools.scenario'))))")
+    done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=60)
+    assert done.stdout.strip() == "1 []", done.stderr  # no vehicle: the heartbeat's error, after the imports
+    assert "no heartbeat" in done.stderr
