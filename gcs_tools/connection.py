@@ -98,8 +98,7 @@ class GcsClient:
             if not data:
                 break
             first = len(out)
-            for msg in self._messages(data):
-                self._take(msg, out)
+            self._take(self._messages(data), out)
             if self.batch_listeners and len(out) > first:
                 batch = out[first:]
                 for listener in self.batch_listeners:
@@ -115,35 +114,37 @@ class GcsClient:
         msgs = fastlink.frames_of_datagram(data) if self._datagrams else None
         return msgs if msgs is not None else self.conn.mav.parse_buffer(data) or []
 
-    def _take(self, msg, out: list) -> None:
-        """One message read: the vehicle's ones to `out`, `latest`, the sim clock and the listeners."""
-        frame = type(msg) is fastlink.Frame  # nearly every message: its type, source and clock with no decoding
-        if frame:
-            kind, source = msg.layout.name, msg.header[5]
-        else:
-            kind = msg.get_type()
-            if kind == "BAD_DATA":
-                return
-            # pymavlink leaves the header of a message outside its dialect unset: read it from the frame
-            source = msg.get_msgbuf()[5] if kind.startswith("UNKNOWN") else msg.get_srcSystem()
-        if source != self.target_system:
-            return
-        out.append(msg)
-        self.latest[kind] = msg
-        clock = SIM_CLOCKS.get(kind)
-        if clock is not None:
-            field, per_s = clock
-            t = (msg.wire[msg.layout.number_at[field]] if frame else getattr(msg, field)) / per_s
-            if t > self.sim_time_s:
-                self.sim_time_s = t
-        elif kind == "STATUSTEXT":
-            if msg.id and msg.chunk_seq > 0 and self._text_id == msg.id:
-                self.statustexts[-1] += msg.text  # a long text arrives in chunks sharing an id
+    def _take(self, msgs, out: list) -> None:
+        """A datagram's messages read: the vehicle's ones to `out`, `latest`, the sim clock and the listeners."""
+        latest, listeners, target, frame_type = self.latest, self.listeners, self.target_system, fastlink.Frame
+        for msg in msgs:
+            frame = type(msg) is frame_type  # nearly every message: its type, source and clock with no decoding
+            if frame:
+                kind, source = msg.layout.name, msg.header[5]
             else:
-                self.statustexts.append(msg.text)
-            self._text_id = msg.id
-        for listener in self.listeners:
-            listener(msg)
+                kind = msg.get_type()
+                if kind == "BAD_DATA":
+                    continue
+                # pymavlink leaves the header of a message outside its dialect unset: read it from the frame
+                source = msg.get_msgbuf()[5] if kind.startswith("UNKNOWN") else msg.get_srcSystem()
+            if source != target:
+                continue
+            out.append(msg)
+            latest[kind] = msg
+            clock = SIM_CLOCKS.get(kind)
+            if clock is not None:
+                field, per_s = clock
+                t = (msg.wire[msg.layout.number_at[field]] if frame else getattr(msg, field)) / per_s
+                if t > self.sim_time_s:
+                    self.sim_time_s = t
+            elif kind == "STATUSTEXT":
+                if msg.id and msg.chunk_seq > 0 and self._text_id == msg.id:
+                    self.statustexts[-1] += msg.text  # a long text arrives in chunks sharing an id
+                else:
+                    self.statustexts.append(msg.text)
+                self._text_id = msg.id
+            for listener in listeners:
+                listener(msg)
 
     def wait(self, predicate: Callable, timeout_s: float):
         """The first message from now on that matches; the rest of its batch is kept for the next wait."""
