@@ -122,6 +122,7 @@ class UdpLink:
         self.received = 0
         self.sent = 0
         self.signing_key: bytes | None = None
+        self._held, self._held_since = b"", 0.0  # `send_batch(hold=True)`'s last datagram, not sent yet
 
     @property
     def local_address(self) -> tuple[str, int]:
@@ -172,23 +173,38 @@ class UdpLink:
         """`frame` with the fields in wire order (`Layout.unpack`'s): the 2 ms step's messages."""
         return self._counted(layout.pack_wire(self.mav, fields))
 
-    def send_batch(self, msgs, framed: bytes = b"") -> None:
+    def send_batch(self, msgs, framed: bytes = b"", hold: bool = False) -> None:
         """Several messages in as few datagrams as fit in DATAGRAM_BYTES each, as PX4's mavlink module fills its
         network buffer: one system call per batch instead of one per message. Only for a reader that parses
         every frame of a datagram (tri-gcs, QGroundControl, MAVSDK): mavutil returns one message per datagram
         it reads, so at lockstep speed batches pile up in it. `framed`: frames packed elsewhere at this link's
-        sequence numbers (the compiled streams', a few hundred bytes), which lead the first datagram."""
+        sequence numbers (the compiled streams', a few hundred bytes), which lead the first datagram.
+
+        `hold`: the last datagram, not full, waits for the next batch to fill it (`flush_held` sends it when it
+        is old, any other send on the link first): a Python reader pays ~100 µs a datagram in wake-up, system
+        calls and cold caches, about what ten messages in it cost, and a fast lockstep's 100 Hz streams fill a
+        datagram in three ticks."""
         if self.peer is None:
             return
-        batch = framed
-        for msg in msgs:
-            data = self._counted(fastlink.pack_message(self.mav, msg))
+        batch, self._held = self._held, b""
+        fresh = not batch  # the batch holds nothing older than now
+        for data in (framed, *(self._counted(fastlink.pack_message(self.mav, msg)) for msg in msgs)):
             if batch and len(batch) + len(data) > DATAGRAM_BYTES:
-                self.send_bytes(batch)
-                batch = b""
+                self._send(batch)
+                batch, fresh = b"", True
             batch += data
-        if batch:
-            self.send_bytes(batch)
+        if batch and hold:
+            self._held = batch
+            if fresh:
+                self._held_since = time.monotonic()
+        elif batch:
+            self._send(batch)
+
+    def flush_held(self, now_s: float, older_than_s: float = 0.0) -> None:
+        """Send what `send_batch` holds back once its oldest frame has waited older_than_s (monotonic clock)."""
+        if self._held and now_s - self._held_since >= older_than_s:
+            held, self._held = self._held, b""
+            self._send(held)
 
     def send_fast(self, layout: "fastlink.Layout", fields) -> None:
         """A message of the 2 ms step (`fastlink`'s layouts), its fields in wire order (`Layout.unpack`'s)."""
@@ -199,6 +215,12 @@ class UdpLink:
     def send_bytes(self, data: bytes) -> None:
         if self.peer is None:
             return
+        if self._held:  # what `send_batch` holds goes first: the frames leave in the order of their numbers
+            held, self._held = self._held, b""
+            self._send(held)
+        self._send(data)
+
+    def _send(self, data: bytes) -> None:
         try:
             if self._connected:
                 self.sock.send(data, DONTWAIT)
@@ -293,6 +315,9 @@ class UdpLink:
         self.received += count
 
     def close(self) -> None:
+        if self._held and self.peer is not None:
+            self._send(self._held)
+        self._held = b""
         self.sock.close()
 
 

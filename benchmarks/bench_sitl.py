@@ -5,6 +5,8 @@ for ATTITUDE at 10 Hz of sim time only (so that it costs little) and reads the s
 runs stream what `tri-gcs log` records at 100 and 500 Hz, to show the price of logging. Each with the
 default `--spin-us`, with 0 (always block) and with 1000.
 """
+import math
+import os
 import time
 
 from _common import emit
@@ -15,9 +17,34 @@ from gcs_tools.log import TelemetryLogger
 from gcs_tools.scenario import LOG_STREAMS, SitlProcesses, prepare
 
 WALL_S = 10.0
+TICK_S = 1.0 / os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 0.01
 
 
-def measure(controller: str, estimator: str, log_hz: float, tmp: str, spin_us: float = 0.0) -> float:
+def cpu_s(pid: int) -> float:
+    """User + system CPU time of a process so far (Linux /proc/PID/stat), s; NaN where there is none."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) * TICK_S
+    except (OSError, IndexError, ValueError):
+        return math.nan
+
+
+def cpu_us_per_step(sitl: SitlProcesses, before: tuple, sim_s: float) -> dict[str, float]:
+    """Each process's CPU µs per 2 ms step since `before` (`cpu_marks`' tuple): where a step's time goes, the
+    system calls and wake-ups included (and a spinning wait; on a VM, time other guests took from it too)."""
+    steps = max(1.0, sim_s / 0.002)
+    now = cpu_marks(sitl)
+    return {name: (b - a) / steps * 1e6 for name, a, b in zip(("sim", "autopilot", "client"), before, now)}
+
+
+def cpu_marks(sitl: SitlProcesses) -> tuple:
+    return (*(cpu_s(p.pid) for p in sitl.procs), time.process_time())
+
+
+def measure(controller: str, estimator: str, log_hz: float, tmp: str, spin_us: float = 0.0,
+            cpu: dict | None = None) -> float:
+    """Lockstep speed ×; `cpu`, when given, gets each process's CPU µs a step (`cpu_us_per_step`)."""
     with SitlProcesses(airframe="paper", plant="ideal", controller=controller, estimator=estimator,
                        spin_us=spin_us, batched=True) as sitl:
         client = GcsClient(sitl.gcs_endpoint)
@@ -35,10 +62,12 @@ def measure(controller: str, estimator: str, log_hz: float, tmp: str, spin_us: f
             armed = client.arm_when_ready(20)  # armed, the controller runs every step (disarmed it would not)
             if not armed.accepted:
                 raise RuntimeError(f"bench_sitl: arming refused: {armed.describe()}")
-            t0_sim, t0 = client.sim_time_s, time.monotonic()
+            t0_sim, t0, marks = client.sim_time_s, time.monotonic(), cpu_marks(sitl)
             while time.monotonic() - t0 < WALL_S:
                 client.pump(0.05)
             speed = (client.sim_time_s - t0_sim) / (time.monotonic() - t0)
+            if cpu is not None:
+                cpu.update(cpu_us_per_step(sitl, marks, client.sim_time_s - t0_sim))
             if log_hz:
                 logger.close()
             return speed
@@ -129,6 +158,11 @@ def udp_ceiling_x(wall_s: float = 3.0, sensor_bytes: int = 220, actuator_bytes: 
         echo.wait(timeout=5)
 
 
+def emit_cpu(tag: str, cpu: dict) -> None:
+    """The CPU a step took in each process of the run just measured, the sum and each (`cpu_us_per_step`)."""
+    emit(f"sitl_cpu_us_per_step_{tag}", sum(cpu.values()), "us", **{k: round(v, 1) for k, v in cpu.items()})
+
+
 def main() -> None:
     import tempfile
 
@@ -151,13 +185,17 @@ def main() -> None:
         for spin_us in (DEFAULT_SPIN_US, 0.0, 1000.0):
             tag = "" if spin_us == DEFAULT_SPIN_US else f"_spin{spin_us:.0f}us"
             for controller, estimator in (("ftc", "mahony"), ("smc", "mahony"), ("ftc", "truth")):
-                speed = measure(controller, estimator, 0.0, tmp, spin_us)
+                cpu = {}
+                speed = measure(controller, estimator, 0.0, tmp, spin_us, cpu)
                 emit(f"sitl_lockstep_speed_x_{controller}_{estimator}{tag}", speed, "x real time", wall_s=WALL_S)
+                emit_cpu(f"{controller}_{estimator}{tag}", cpu)
                 if (controller, estimator, spin_us) == ("ftc", "mahony", DEFAULT_SPIN_US):
                     default_spin = speed
             for log_hz in (100.0, 500.0):
+                cpu = {}
                 emit(f"sitl_lockstep_speed_x_ftc_logging_{log_hz:.0f}hz{tag}",
-                     measure("ftc", "truth", log_hz, tmp, spin_us), "x real time", wall_s=WALL_S)
+                     measure("ftc", "truth", log_hz, tmp, spin_us, cpu), "x real time", wall_s=WALL_S)
+                emit_cpu(f"ftc_logging_{log_hz:.0f}hz{tag}", cpu)
     ceilings.append(udp_ceiling_x())
     ceiling = max(ceilings)
     emit("udp_pingpong_ceiling_x", ceiling, "x real time", runs=[round(c, 1) for c in ceilings],

@@ -23,6 +23,7 @@ from .standard_modes import StandardModesProtocol
 from .telemetry import DEFAULT_STREAMS_HZ
 
 WALL_STREAMS_S = {mav.MAVLINK_MSG_ID_HEARTBEAT: 1.0, mav.MAVLINK_MSG_ID_SYS_STATUS: 1.0}
+STREAM_HOLD_S = 0.004  # a batched link's last stream datagram waits at most this long (wall) for the next ticks
 CAPABILITIES = (mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mav.MAV_PROTOCOL_CAPABILITY_MISSION_INT
                 | mav.MAV_PROTOCOL_CAPABILITY_COMMAND_INT | mav.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
                 | mav.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET | mav.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
@@ -40,7 +41,7 @@ _POS_BITS, _VEL_BITS, _ACC_BITS, _YAW_BIT = (0, 1, 2), (3, 4, 5), (6, 7, 8), 10
 
 class GcsLink:
     """One GCS endpoint with its own stream rates (SET_MESSAGE_INTERVAL is per link, as in PX4); a batched one
-    gets the messages its streams send in one step in one datagram (`UdpLink.send_batch`)."""
+    gets its streams' messages in as few datagrams as the ticks fill within STREAM_HOLD_S (`UdpLink.send_batch`)."""
 
     def __init__(self, link: UdpLink, batched: bool = False):
         self.link = link
@@ -115,6 +116,8 @@ class GcsServer(ParameterProtocol, CommandProtocol, MissionProtocol, StandardMod
     # --- periodic work ----------------------------------------------------------------------
     def wall_tick(self, now_s: float) -> None:
         for g in self.links:
+            if g.batched:
+                g.link.flush_held(now_s, STREAM_HOLD_S)
             for mid, period in WALL_STREAMS_S.items():
                 if now_s >= g.next_wall_s.get(mid, 0.0):
                     g.next_wall_s[mid] = now_s + period
@@ -154,7 +157,7 @@ class GcsServer(ParameterProtocol, CommandProtocol, MissionProtocol, StandardMod
                 wake = min(wake, due)
             frames, ends = self._framed_streams(g.link, framed) if framed else (b"", ())
             if g.batched:
-                g.link.send_batch(due_msgs, frames)
+                g.link.send_batch(due_msgs, frames, hold=True)  # filled by the next ticks (`UdpLink.send_batch`)
             else:
                 start = 0
                 for end in ends:

@@ -2,6 +2,7 @@
 taken, and a readable socket is reported either way."""
 import select
 import socket
+import time
 
 from autopilot import mavio
 from autopilot.mavio import SpinWait, mav
@@ -158,3 +159,52 @@ def test_a_blocking_first_read_waits_in_the_read_itself_and_gives_up_after_its_b
     finally:
         link.close()
         tx.close()
+
+
+def test_a_held_batch_fills_from_the_next_ones_and_leaves_before_anything_else_in_sequence_order():
+    """`send_batch(hold=True)`: the last datagram, not full, waits for the next batches (one datagram for several
+    ticks), goes out when the next would not fit, when `flush_held` finds it old, before any other send, and at
+    close; every frame once, their sequence numbers in order across the datagrams."""
+    from autopilot.mavio import DATAGRAM_BYTES, EndpointSpec, UdpLink
+
+    rx, _ = _pair()
+    link = UdpLink(EndpointSpec("udpout", "127.0.0.1", rx.getsockname()[1]), 1, 1)
+    tick = [mav.MAVLink_attitude_message(i, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6) for i in range(3)]
+
+    def datagrams() -> list[bytes]:
+        got = []
+        rx.setblocking(False)
+        try:
+            while True:
+                got.append(rx.recv(65535))
+        except BlockingIOError:
+            return got
+
+    def parsed(data: bytes) -> list:
+        return mav.MAVLink(None).parse_buffer(data)
+
+    try:
+        link.send_batch(tick, hold=True)
+        link.send_batch(tick, hold=True)
+        assert datagrams() == []  # held: two ticks in one datagram to be
+        link.flush_held(time.monotonic(), older_than_s=60.0)
+        assert datagrams() == []  # not old yet
+        link.flush_held(time.monotonic() + 61.0, older_than_s=60.0)
+        two = datagrams()
+        assert [len(parsed(d)) for d in two] == [6]
+        link.send_batch(tick, hold=True)
+        link.send(mav.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3))  # anything else: the held datagram first
+        assert [[m.get_type() for m in parsed(d)] for d in datagrams()] == [["ATTITUDE"] * 3, ["HEARTBEAT"]]
+        fit = DATAGRAM_BYTES // (len(two[0]) // 6)  # messages of this size a datagram holds
+        ticks = fit // 3 + 1  # more than that
+        for _ in range(ticks):
+            link.send_batch(tick, hold=True)
+        full = datagrams()
+        assert [len(parsed(d)) for d in full] == [fit]
+        link.close()  # the rest leaves at close
+        rest = datagrams()
+        assert [len(parsed(d)) for d in rest] == [3 * ticks - fit]
+        seqs = [m.get_seq() for d in full + rest for m in parsed(d)]
+        assert seqs == [(seqs[0] + i) % 256 for i in range(len(seqs))]
+    finally:
+        rx.close()

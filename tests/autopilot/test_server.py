@@ -5,6 +5,7 @@ import socket
 import struct
 import time
 
+import numpy as np
 import pytest
 
 os.environ.setdefault("MAVLINK20", "1")
@@ -249,8 +250,9 @@ def test_several_gcs_endpoints_at_once(spawn):
 
 
 def test_a_batched_gcs_endpoint_gets_the_same_telemetry_in_fewer_datagrams(spawn):
-    """--gcs-batched: a step's stream messages in one datagram; the same messages, at the same rates, as the
-    plain endpoint beside it gets one per datagram."""
+    """--gcs-batched: the stream messages of several ticks in one datagram (the lockstep runs ahead of the
+    4 ms a datagram may wait to fill); the same messages, at the same rates and none missing, as the plain
+    endpoint beside it gets one per datagram."""
     sim_port, plain_port, batched_port = free_udp_port(), free_udp_port(), free_udp_port()
     socks = {}
     for name, port in (("plain", plain_port), ("batched", batched_port)):
@@ -261,7 +263,7 @@ def test_a_batched_gcs_endpoint_gets_the_same_telemetry_in_fewer_datagrams(spawn
     spawn("tri-sim", "--bind", f"127.0.0.1:{sim_port}", "--lockstep", "--quiet")
     spawn("tri-autopilot", "--sim", f"127.0.0.1:{sim_port}", "--gcs", f"udpout:127.0.0.1:{plain_port}",
           "--gcs-batched", f"udpout:127.0.0.1:{batched_port}", "--lockstep", "--quiet")
-    seen = {name: {"datagrams": 0, "types": {}, "sim_ms": []} for name in socks}
+    seen = {name: {"datagrams": 0, "types": {}, "sim_ms": [], "most_ticks": 0} for name in socks}
     parsers = {name: mav.MAVLink(None) for name in socks}
     deadline = time.monotonic() + 30
     while time.monotonic() < deadline and min(len(seen[n]["sim_ms"]) for n in socks) < 400:
@@ -271,11 +273,14 @@ def test_a_batched_gcs_endpoint_gets_the_same_telemetry_in_fewer_datagrams(spawn
             except socket.timeout:
                 continue
             seen[name]["datagrams"] += 1
+            ticks = 0
             for msg in parsers[name].parse_buffer(data) or []:
                 kind = msg.get_type()
                 seen[name]["types"][kind] = seen[name]["types"].get(kind, 0) + 1
                 if kind == "ATTITUDE":
                     seen[name]["sim_ms"].append(msg.time_boot_ms)
+                    ticks += 1
+            seen[name]["most_ticks"] = max(seen[name]["most_ticks"], ticks)
     for sock in socks.values():
         sock.close()
     plain, batched = seen["plain"], seen["batched"]
@@ -287,6 +292,9 @@ def test_a_batched_gcs_endpoint_gets_the_same_telemetry_in_fewer_datagrams(spawn
         assert all(name["types"].get(kind, 0) >= len(name["sim_ms"]) - 5 for kind in streamed), name["types"]
     assert plain["datagrams"] >= sum(plain["types"].values())  # one message per datagram
     assert batched["datagrams"] * 3 < sum(batched["types"].values())  # several per datagram
+    assert batched["most_ticks"] >= 2  # … of several ticks
+    gaps = np.diff(batched["sim_ms"])
+    assert gaps.min() == gaps.max() == 20, (gaps.min(), gaps.max())  # in order, none lost or held back for good
 
 
 def test_garbage_flood_leaves_telemetry_rates_unchanged(vehicle):
