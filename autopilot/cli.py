@@ -24,8 +24,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="GCS endpoint, repeatable: udpout:HOST:PORT (we speak first) or udpin:HOST:PORT "
                         "(we listen). Default: udpout:127.0.0.1:14550 and udpout:127.0.0.1:14540")
     p.add_argument("--gcs-batched", action="append", default=[], metavar="ENDPOINT",
-                   help="a GCS endpoint as --gcs whose telemetry goes out batched, the messages due in one step in "
-                        "one datagram (as PX4 fills its network buffer): for clients that read every frame of a "
+                   help="a GCS endpoint as --gcs whose stream telemetry goes out batched, datagrams of up to 1400 "
+                        "bytes (as PX4 fills its network buffer; the last waits up to 4 ms for more): for clients that read every frame of a "
                         "datagram (tri-gcs, QGroundControl, MAVSDK), not mavutil (pymavlink, MAVProxy), which falls "
                         "behind at lockstep speed; given alone, it replaces the default GCS endpoints")
     p.add_argument("--controller", choices=CONTROLLERS, default=None,
