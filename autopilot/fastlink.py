@@ -272,12 +272,8 @@ class Frame:
 
     __slots__ = ("frame", "header", "layout", "_wire", "_msg")
 
-    def __init__(self, frame: bytes, header: tuple, layout: Layout | None = None):
-        self.frame, self.header = frame, header
-        if layout is None:
-            msg_id = header[7] | header[8] << 16
-            layout = _BY_ID.get(msg_id) or layout_for(msg_id)
-        self.layout = layout
+    def __init__(self, frame: bytes, header: tuple, layout: Layout):
+        self.frame, self.header, self.layout = frame, header, layout
         self._wire = self._msg = None
 
     def get_type(self) -> str:

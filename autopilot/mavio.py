@@ -203,8 +203,11 @@ class UdpLink:
     def flush_held(self, now_s: float, older_than_s: float = 0.0) -> None:
         """Send what `send_batch` holds back once its oldest frame has waited older_than_s (monotonic clock)."""
         if self._held and now_s - self._held_since >= older_than_s:
-            held, self._held = self._held, b""
-            self._send(held)
+            self._send_held()
+
+    def _send_held(self) -> None:
+        held, self._held = self._held, b""
+        self._send(held)
 
     def send_fast(self, layout: "fastlink.Layout", fields) -> None:
         """A message of the 2 ms step (`fastlink`'s layouts), its fields in wire order (`Layout.unpack`'s)."""
@@ -216,8 +219,7 @@ class UdpLink:
         if self.peer is None:
             return
         if self._held:  # what `send_batch` holds goes first: the frames leave in the order of their numbers
-            held, self._held = self._held, b""
-            self._send(held)
+            self._send_held()
         self._send(data)
 
     def _send(self, data: bytes) -> None:
@@ -315,9 +317,8 @@ class UdpLink:
         self.received += count
 
     def close(self) -> None:
-        if self._held and self.peer is not None:
-            self._send(self._held)
-        self._held = b""
+        if self._held:  # held only while there is a peer (`send_batch`)
+            self._send_held()
         self.sock.close()
 
 
