@@ -63,6 +63,29 @@ class Disturbance:
             rho = (x, y, z)
         return rho
 
+    def advance_periods(self, first_step: int, dt_s: float, out: np.ndarray) -> None:
+        """`advance` for the periods first_step, first_step + 1, … (each at step × dt_s, as `World` counts time),
+        one per row of `out`: the same values, served a block's rows at a time."""
+        k, count = 0, len(out)
+        while k < count:
+            out[k] = self.advance((first_step + k) * dt_s, dt_s)  # the block for this period and the ones after
+            i = self._block_i
+            take = min(count - k - 1, BLOCK - i)
+            last_t = (first_step + k + take) * dt_s
+            if take <= 0 or abs(last_t - (self._block_t + (i + take - 1) * dt_s)) > 1e-9:
+                k += 1  # the block's times no longer match: `advance` recomputes, one period at a time
+                continue
+            rows = out[k + 1:k + 1 + take]
+            rows[:] = self._block[i:i + take]
+            if self.steps:
+                t = (first_step + k + 1 + np.arange(take)) * dt_s
+                for s in self.steps:
+                    on = t >= s["t_s"]
+                    for axis in range(3):
+                        rows[on, axis] += s["value"][axis]
+            self._block_i = i + take
+            k += 1 + take
+
     def _rewind(self, used: int) -> None:
         """Put the random state back where the periods served from the current block left it."""
         if self._block is None or self._block_z is None or used >= BLOCK:

@@ -89,6 +89,14 @@ class Imu:
         self._row += 1
         return self._block, self._row - 1
 
+    def next_rows(self, count: int) -> tuple[np.ndarray, int, int]:
+        """`next_normals` for up to `count` readings at once: the block, the first row, and how many of its rows
+        (at least one) are taken, as that many calls of `next_normals` would take them."""
+        block, row = self.next_normals()
+        taken = min(count, len(block) - row)
+        self._row += taken - 1
+        return block, row, taken
+
     def noise_array(self) -> np.ndarray:
         """The noise as `physics.imu_reading` takes it (`physics.N_*`): bias, σ gyro/accel/mag, full scale
         (rad/s), field; built again only when a field changed (SIM_GYR_RANGE changes one live)."""

@@ -30,6 +30,8 @@ _physics_step = entry_point(physics.physics_step)  # once per 2 ms period: witho
 _imu_delivered = DirectCall(physics.imu_delivered)  # compiled on first use
 
 ZERO3 = (0.0, 0.0, 0.0)
+PERIODS_AHEAD_MAX = 1000  # periods `periods_ahead` gives at most (2 s)
+NO_NORMALS = (np.zeros((1, 9)), 0)  # `periods_ahead`'s normals when the IMU is not read
 
 
 @dataclass
@@ -87,6 +89,7 @@ class World:
         self._healthy = physics.healthy_schedule(cfg.substeps)  # no actuator fault: the kernel's fast path
         self._schedule = self._healthy.copy()  # faults resolved per sub-step (FaultSet.schedule)
         self._no_battery = np.zeros(0)
+        self._draws = np.zeros((PERIODS_AHEAD_MAX, 3))  # `periods_ahead`'s ρ
         self.reset()
 
     def reset(self) -> None:
@@ -207,6 +210,38 @@ class World:
             self._keep_rows(self._healthy, self.faults.quiet_until(t_last))
             return self._healthy
         return None
+
+    def periods_ahead(self, limit: int, imu: bool) -> tuple | None:
+        """Up to `limit` coming periods for a caller that steps them in compiled code (`sim.inprocess_kernels`):
+        (count, (plant, buf, battery, fault rows, plant parameters, period s), (ρ of each period, a row each;
+        the wind the IMU sees, the IMU's normals block and first row), (IMU noise, ring, calls)). The periods
+        are those the fault rows of `standing_rows` stand over, as far as the IMU's normals block goes when `imu`
+        (the caller reads the IMU each period); ρ is drawn for each as the period would draw it. None on the
+        free plant (its periods record the GPS truth) and when the coming period's faults need resolving in
+        Python. `end_periods` ends them."""
+        if self._plant == physics.FREE or self._begun is not None:
+            return None
+        rows = self.standing_rows()
+        if rows is None:
+            return None
+        count, limit = 1, min(limit, len(self._draws))
+        while count < limit and (self.steps + count) * self._dt + self._last_substep_s < self._rows_until:
+            count += 1
+        z, row = NO_NORMALS
+        if imu:
+            z, row, count = self.imu.next_rows(count)
+        draws = self._draws[:count]
+        if not self._rho_zero:
+            self.disturbance.advance_periods(self.steps, self._dt, draws)
+            self.rho = tuple(draws[count - 1].tolist())
+        world = (self._plant, self._buf, self._battery_array, rows, self.params.packed(), self.params.rotors, self._dt)
+        return count, world, (draws, self.wind.velocity_ned_m_s, z, row), (self.imu.noise_array(), self.imu.ring,
+                                                                          self.imu.calls)
+
+    def end_periods(self, count: int) -> None:
+        """`end_period` for `count` periods stepped elsewhere (`periods_ahead`)."""
+        self.steps += count
+        self.t_s = self.steps * self._dt
 
     def end_period(self) -> None:
         """The period's step is done (by `step`, or by the lockstep's one compiled call on `standing_rows`)."""

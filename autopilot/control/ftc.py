@@ -204,8 +204,13 @@ class PaperFtc:
         if not finite:
             return safe_output(self._lambda_hat)
         out = ControlOutput(forces, tilt, tau, s, self._lambda_hat, fstar)
-        self._lambda_hat, self._integral_e = lambda_hat, integral
+        self.take_state((integral, lambda_hat))
         return out
+
+    def take_state(self, state: tuple) -> None:
+        """(∫e, λ̂) as the step kernel returns them: `take`, and the in-process loop's compiled steps
+        (`sim.inprocess_kernels`)."""
+        self._integral_e, self._lambda_hat = state
 
 
 @njit(cache=True)
@@ -280,8 +285,12 @@ class WlsFtc:
         forces, tilt, tau, s, fstar, integral, finite = result
         if not finite:
             return safe_output((0.0, 0.0))
-        self._integral_e = integral
+        self.take_state(integral)
         return ControlOutput(forces, tilt, tau, s, (0.0, 0.0), fstar)
+
+    def take_state(self, state: tuple) -> None:
+        """∫e as the step kernel returns it (`PaperFtc.take_state`)."""
+        self._integral_e = state
 
 
 @njit(cache=True)

@@ -83,8 +83,13 @@ class RelaxedFtc(WlsFtc):
         forces, tilt, tau, s, fstar, new_state, finite = result
         if not finite:
             return safe_output((0.0, 0.0))
-        self._integral_e, self.spin_rad_s, self.forces_n, self.force_rate = new_state
+        self.take_state(new_state)
         return ControlOutput(forces, tilt, tau, s, (0.0, 0.0), fstar)
+
+    def take_state(self, state: tuple) -> None:
+        """(∫e, the yaw weight's filtered spin, the lead's forces and rates) as `relaxed_step` returns them
+        (`PaperFtc.take_state`)."""
+        self._integral_e, self.spin_rad_s, self.forces_n, self.force_rate = state
 
     def _arg_sources(self) -> tuple:
         return (*super()._arg_sources(), self.relaxed)

@@ -40,6 +40,9 @@ class SmcBaseline:
         """`smc_step`'s arguments but η and ω (`PaperFtc.answer_args`)."""
         return (sp.eta_rad, sp.eta_dot_rad_s, sp.eta_ddot_rad_s2, sp.thrust_n, *self._args.get())
 
+    def take_state(self, state: tuple) -> None:
+        """Stateless (`PaperFtc.take_state`)."""
+
     def take(self, result: tuple) -> ControlOutput:
         forces, tilt, tau, s0, finite = result
         return ControlOutput(forces, tilt, tau, s0, (0.0, 0.0)) if finite else safe_output((0.0, 0.0))

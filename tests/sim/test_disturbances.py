@@ -78,3 +78,19 @@ def test_the_compiled_ou_filter_is_scipy_s_lfilter_bit_for_bit():
         physics.ou_filter(z, a, gain, a * x0, out)
         for i in range(3):
             assert np.array_equal(out[:, i], lfilter([gain[i]], [1.0, -a], z[:, i], zi=[a * x0[i]])[0])
+
+
+def test_advance_periods_serves_what_advance_gives_period_by_period():
+    """A block's rows at a time (the in-process loop's compiled runs): the same values bit for bit, across
+    block ends and a step's edge, after periods already served one by one."""
+    served, reference = Disturbance(**SPEC), Disturbance(**SPEC)
+    for k in range(7):
+        assert served.advance(k * 0.002, 0.002) == reference.advance(k * 0.002, 0.002)
+    first = 7
+    for count in (1, 600, 2 * BLOCK + 3, 40):
+        rows = np.zeros((count, 3))
+        served.advance_periods(first, 0.002, rows)
+        want = [reference.advance((first + k) * 0.002, 0.002) for k in range(count)]
+        assert rows.tolist() == [list(w) for w in want]
+        first += count
+    assert served.advance(first * 0.002, 0.002) == reference.advance(first * 0.002, 0.002)  # left where it was
