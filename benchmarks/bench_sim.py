@@ -1,6 +1,7 @@
 """CPU cost of one 2 ms physics step per plant, compiled and the same source interpreted; the start-up
 cost of the compiled kernel (cold compile and warm cache); sim + controller in one process (no sockets), on
-the ideal model and the stand, and the whole flight stack in free flight.
+the ideal model and the stand (`closed_loop`: runs of steps in one compiled call, `sim/inprocess_kernels.py`),
+and the whole flight stack in free flight.
 
 The interpreted numbers come from this script run again with NUMBA_DISABLE_JIT=1 (sim/physics.py as plain
 Python, fewer steps); the cold compile from a child whose NUMBA_CACHE_DIR is an empty temporary folder (the
@@ -19,6 +20,7 @@ from _common import INTERPRETED, emit, interpreted_medians, percentile_us
 
 from autopilot.control import AttitudeSetpoint, load_profile, make_controller, warm_up
 from gcs_tools.scenario import fly_inprocess
+from sim import inprocess_kernels
 from sim.disturbances import Disturbance
 from sim.faults import Fault, FaultSet
 from sim.inprocess import closed_loop, mahony_measure
@@ -85,25 +87,31 @@ def main() -> None:
     emit("sim_start_s_warm", start_s({}, START_SNIPPET), "s",
          note="a fresh interpreter: import, build a free-plant World, one step; kernels from sim/__pycache__")
     warm_up()  # the controllers' kernels load from the cache once per process, as FlightStack does: not timed
-    for controller, airframe, plant in INPROCESS:
-        emit_best(f"inprocess_speed_x_{controller}_{plant}", partial(inprocess_speed_x, controller, airframe, plant),
-                  sim_s=INPROCESS_SIM_S, measure="truth", note="goal (issue 12): 200x for the physical FTCs")
-    emit_best("inprocess_speed_x_ftc_relaxed_stand_mahony",
-              partial(inprocess_speed_x, "ftc_relaxed", "tri1", "stand", True), sim_s=INPROCESS_SIM_S,
-              measure="IMU + Mahony")
+    inprocess_kernels.warm_up()  # and closed_loop's, on its first call
+    rows = [(f"{controller}_{plant}", controller, airframe, plant, False) for controller, airframe, plant in INPROCESS]
+    for tag, controller, airframe, plant, mahony in rows + [("ftc_relaxed_stand_mahony", "ftc_relaxed", "tri1",
+                                                             "stand", True)]:
+        extra = {"measure": "IMU + Mahony" if mahony else "truth", "sim_s": INPROCESS_SIM_S}
+        fast = emit_best(f"inprocess_speed_x_{tag}", partial(inprocess_speed_x, controller, airframe, plant, mahony),
+                         note="goal (issue 12): 200x for the physical FTCs", **extra)
+        slow = emit_best(f"inprocess_speed_x_{tag}_python_steps",
+                         partial(inprocess_speed_x, controller, airframe, plant, mahony, False),
+                         note="the same, every step through the Python path (closed_loop(compiled=False))", **extra)
+        emit(f"inprocess_compiled_runs_speedup_{tag}", fast / slow, "x")
     emit_best("inprocess_speed_x_free_flight", free_flight_speed_x, scenario="hover_stuck",
               note="goal (issue 12): 150x; the whole flight stack (Mahony, position estimator, commander, position "
                    "loop, ftc_relaxed) on the free plant")
 
 
-def emit_best(metric: str, speed_x, **extra) -> None:
+def emit_best(metric: str, speed_x, **extra) -> float:
     """The fastest of REPEATS runs (as timeit takes the best: a run only gets slower from what else the machine
     does), every run beside it."""
     runs = [speed_x() for _ in range(REPEATS)]
     emit(metric, max(runs), "x real time", runs=[round(r, 1) for r in runs], **extra)
+    return max(runs)
 
 
-def inprocess_speed_x(controller: str, airframe: str, plant: str, mahony: bool = False) -> float:
+def inprocess_speed_x(controller: str, airframe: str, plant: str, mahony: bool = False, compiled: bool = True) -> float:
     """Sim + controller in one process, the tail servo stuck at 30 s: simulated s per wall s."""
     profile = load_profile(airframe)
     world = World(profile.airframe, WorldConfig(plant=plant, inertia_scale=(1.1, 1.1, 1.1)),
@@ -113,7 +121,8 @@ def inprocess_speed_x(controller: str, airframe: str, plant: str, mahony: bool =
     measure = mahony_measure() if mahony else None
     law = make_controller(controller, profile)  # built before the clock starts: the loop is what is timed
     t0 = time.perf_counter()
-    trace = closed_loop(world, law, lambda t: hover, INPROCESS_SIM_S, diverge_deg=math.inf, measure=measure)
+    trace = closed_loop(world, law, lambda t: hover, INPROCESS_SIM_S, diverge_deg=math.inf, measure=measure,
+                        compiled=compiled)
     return float(trace.t_s[-1]) / (time.perf_counter() - t0)
 
 
