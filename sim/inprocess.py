@@ -61,10 +61,11 @@ def closed_loop(world: World, controller, setpoint: Callable[[float], AttitudeSe
                 compiled: bool = True) -> Trace:
     """Run `controller` on `world` for `duration_s`; stops early when an angle error leaves ±diverge_deg.
 
-    With `compiled`, runs of steps go to one compiled call each (`sim.inprocess_kernels`: the same trace, bit
-    for bit) where they can: a law it has a kernel for, on the ideal or stand plant, measured by the truth
-    (`measure` None) or a `MahonyMeasure`, for as long as `setpoint` gives the same object. After a divergence
-    found there, ρ and the IMU's normals are drawn up to the end of that call's steps."""
+    `setpoint` is a function of time: it is asked ahead. With `compiled`, runs of steps go to one compiled call
+    each (`sim.inprocess_kernels`: the same trace, bit for bit) where they can: one of the four laws (its own
+    class), on the ideal or stand plant, measured by the truth (`measure` None) or a `MahonyMeasure`, for as long
+    as `setpoint` gives the same object. After a divergence found there, ρ and the IMU's normals are drawn up to
+    the end of that call's steps."""
     dt = world.config.dt_s
     n = int(round(duration_s / dt))
     trace = np.empty((n, TRACE_COLUMNS))
@@ -74,10 +75,10 @@ def closed_loop(world: World, controller, setpoint: Callable[[float], AttitudeSe
     diverged = None
     limit = math.radians(diverge_deg)
     check = math.isfinite(limit)
-    kernel = STEPS.get(getattr(controller, "name", None)) if compiled and world.config.plant != "free" else None
-    if measure is not None and not isinstance(measure, MahonyMeasure):
+    kernel = STEPS.get(type(controller)) if compiled and world.config.plant != "free" else None
+    if measure is not None and type(measure) is not MahonyMeasure:
         kernel = None
-    mahony = measure.estimator.state_array if isinstance(measure, MahonyMeasure) else NO_MAHONY
+    mahony = measure.estimator.state_array if type(measure) is MahonyMeasure else NO_MAHONY
     sp = setpoint(world.t_s)
     true_eta = world.eta()
     while recorded < n:

@@ -22,9 +22,9 @@ import numpy as np
 from autopilot import estimator_kernels
 from autopilot.control import compiled as control_compiled
 from autopilot.control.compiled import wrap_pi
-from autopilot.control.ftc import paper_ftc_step, wls_ftc_step
-from autopilot.control.relaxed import relaxed_step
-from autopilot.control.smc import smc_step
+from autopilot.control.ftc import PaperFtc, WlsFtc, paper_ftc_step, wls_ftc_step
+from autopilot.control.relaxed import RelaxedFtc, relaxed_step
+from autopilot.control.smc import SmcBaseline, smc_step
 from autopilot.estimator_kernels import mahony_update
 from autopilot.jit import njit
 from autopilot.kernel_cache import cache_dir_of, drop_stale_cache
@@ -82,10 +82,19 @@ def _period(world, draws, trace, at, k, t_s, eta_d, forces, tilt, lambda_hat, s,
     return diverged
 
 
+@njit(cache=True)
+def _kept(finite, new_state, state, forces, tilt, s):
+    """A step's state and output as the Python path keeps them (the laws' `take`): the law's when finite, else
+    the state before it and idle motors (`safe_output`)."""
+    if finite:
+        return new_state, forces, tilt, s
+    return state, ZERO3, 0.0, ZERO3
+
+
 # Each runs `count` steps from the world's step `steps` (its times (steps + k + 1) dt after the k-th, as
 # `World.end_period` counts them) on a set-point that holds over them, and returns (the steps run, whether
 # the last of them left an error beyond ±limit (then it stopped), the Mahony filter's last quaternion (None:
-# not read or not initialised), the law's state). A non-finite step is run as the Python path runs it: motors idle, its state not kept.
+# not read or not initialised), the law's state).
 
 @njit(cache=True)
 def paper_ftc_steps(count, steps, world, draws, imu, mahony, trace, at, limit, eta_d, eta_dot_d, eta_ddot_d,
@@ -98,10 +107,8 @@ def paper_ftc_steps(count, steps, world, draws, imu, mahony, trace, at, limit, e
             eta, omega, eta_d, eta_dot_d, eta_ddot_d, integral_e, lambda_hat, dt, inertia, gains, sigmas, bounds,
             geometry)
         used = lambda_hat  # the output reports the λ̂ the step ran on
-        if finite:
-            integral_e, lambda_hat = integral, new_lambda
-        else:
-            forces, tilt, s = ZERO3, 0.0, ZERO3
+        (integral_e, lambda_hat), forces, tilt, s = _kept(finite, (integral, new_lambda), (integral_e, lambda_hat),
+                                                          forces, tilt, s)
         if _period(world, draws, trace, at, k, (steps + k + 1) * dt, eta_d, forces, tilt, used, s, limit):
             return k + 1, True, q, (integral_e, lambda_hat)
     return count, False, q, (integral_e, lambda_hat)
@@ -116,8 +123,7 @@ def smc_steps(count, steps, world, draws, imu, mahony, trace, at, limit, eta_d, 
         eta, omega, q = _measure(world, draws, imu, mahony, k)
         forces, tilt, _, s, finite = smc_step(eta, omega, eta_d, eta_dot_d, eta_ddot_d, thrust_n, inertia, gains,
                                               geometry)
-        if not finite:
-            forces, tilt, s = ZERO3, 0.0, ZERO3
+        _, forces, tilt, s = _kept(finite, (), (), forces, tilt, s)
         if _period(world, draws, trace, at, k, (steps + k + 1) * dt, eta_d, forces, tilt, (0.0, 0.0), s, limit):
             return k + 1, True, q, ()
     return count, False, q, ()
@@ -132,10 +138,7 @@ def wls_ftc_steps(count, steps, world, draws, imu, mahony, trace, at, limit, eta
         eta, omega, q = _measure(world, draws, imu, mahony, k)
         forces, tilt, _, s, _, integral, finite = wls_ftc_step(eta, omega, eta_d, eta_dot_d, eta_ddot_d, thrust_n,
                                                                integral_e, dt, inertia, gains, alloc)
-        if finite:
-            integral_e = integral
-        else:
-            forces, tilt, s = ZERO3, 0.0, ZERO3
+        integral_e, forces, tilt, s = _kept(finite, integral, integral_e, forces, tilt, s)
         if _period(world, draws, trace, at, k, (steps + k + 1) * dt, eta_d, forces, tilt, (0.0, 0.0), s, limit):
             return k + 1, True, q, integral_e
     return count, False, q, integral_e
@@ -151,17 +154,15 @@ def relaxed_steps(count, steps, world, draws, imu, mahony, trace, at, limit, eta
         forces, tilt, _, s, _, new_state, finite = relaxed_step(eta, omega, eta_d, eta_dot_d, eta_ddot_d, n_d,
                                                                 n_dot_d, thrust_n, state, dt, inertia, gains, knobs,
                                                                 alloc)
-        if finite:
-            state = new_state
-        else:
-            forces, tilt, s = ZERO3, 0.0, ZERO3
+        state, forces, tilt, s = _kept(finite, new_state, state, forces, tilt, s)
         if _period(world, draws, trace, at, k, (steps + k + 1) * dt, eta_d, forces, tilt, (0.0, 0.0), s, limit):
             return k + 1, True, q, state
     return count, False, q, state
 
 
-STEPS = {"ftc": DirectCall(paper_ftc_steps), "smc": DirectCall(smc_steps), "ftc_wls": DirectCall(wls_ftc_steps),
-         "ftc_relaxed": DirectCall(relaxed_steps)}
+# by the law's own class: a subclass (another `step`) takes the Python path
+STEPS = {PaperFtc: DirectCall(paper_ftc_steps), SmcBaseline: DirectCall(smc_steps),
+         WlsFtc: DirectCall(wls_ftc_steps), RelaxedFtc: DirectCall(relaxed_steps)}
 NO_MAHONY = np.zeros(0)  # the kernels' `mahony` when the law sees the plant's own attitude
 
 
@@ -173,8 +174,9 @@ def warm_up() -> None:
     from .world import World, WorldConfig
 
     trace = np.zeros((1, TRACE_COLUMNS))
-    for name, kernel in STEPS.items():
-        profile = load_profile(WARM_UP_AIRFRAMES[name])
+    for name, airframe in WARM_UP_AIRFRAMES.items():
+        profile = load_profile(airframe)
+        law = make_controller(name, profile)
         _, world, draws, imu = World(profile.airframe, WorldConfig(plant="stand")).periods_ahead(1, False)
-        kernel.call(0, 0, world, draws, imu, NO_MAHONY, trace, 0, math.inf,
-                    *make_controller(name, profile).answer_args(AttitudeSetpoint()))
+        STEPS[type(law)].call(0, 0, world, draws, imu, NO_MAHONY, trace, 0, math.inf,
+                              *law.answer_args(AttitudeSetpoint()))

@@ -106,3 +106,20 @@ def test_next_rows_take_what_next_normals_would():
     for normals in taken:
         block, row = twin.imu.next_normals()
         assert block[row].tolist() == normals
+
+
+def test_a_law_s_subclass_keeps_its_own_step():
+    """The compiled runs are for the four laws as they are: a subclass with another `step` is flown by it."""
+    from autopilot.control.ftc import PaperFtc
+
+    class Idle(PaperFtc):
+        def step(self, eta, omega, sp, dt_s):
+            out = super().step(eta, omega, sp, dt_s)
+            out.forces_n = (0.0, 0.0, 0.0)
+            return out
+
+    profile = load_profile("paper")
+    law = Idle(profile.airframe, profile.ftc)
+    trace = closed_loop(_world(profile.airframe, "ideal"), law, lambda t: AttitudeSetpoint(thrust_n=9.81), 0.2,
+                        diverge_deg=math.inf)
+    assert np.all(trace.forces_n == 0.0) and len(trace.t_s) == 100
