@@ -219,7 +219,7 @@ class World:
         (the caller reads the IMU each period); ρ is drawn for each as the period would draw it. None on the
         free plant (its periods record the GPS truth) and when the coming period's faults need resolving in
         Python. `end_periods` ends them."""
-        if self._plant == physics.FREE or self._begun is not None:
+        if self._plant == physics.FREE or self._begun is not None or limit < 1:
             return None
         rows = self.standing_rows()
         if rows is None:
