@@ -307,6 +307,7 @@ def fly_inprocess(sc: Scenario, controller: str) -> tuple[RunData, float]:
                                                   thrust_n=registry.settings.hover_thrust_n)
         return sp
 
+    setpoint.holds_until = sc.setpoint_holds_until  # `closed_loop` need not ask it step by step
     started = time.perf_counter()
     trace = closed_loop(world, make_controller(controller, profile), setpoint, sc.duration_s,
                         diverge_deg=float("inf"), measure=measure)

@@ -61,7 +61,8 @@ def closed_loop(world: World, controller, setpoint: Callable[[float], AttitudeSe
                 compiled: bool = True) -> Trace:
     """Run `controller` on `world` for `duration_s`; stops early when an angle error leaves ±diverge_deg.
 
-    `setpoint` is a function of time: it is asked ahead. With `compiled`, runs of steps go to one compiled call
+    `setpoint` is a function of time: it is asked ahead, or tells with `setpoint.holds_until(t)` the first time
+    after t at which it may give another object (`Scenario.setpoint_holds_until`). With `compiled`, runs of steps go to one compiled call
     each (`sim.inprocess_kernels`: the same trace, bit for bit) where they can: one of the four laws (its own
     class), on the ideal or stand plant, measured by the truth (`measure` None) or a `MahonyMeasure`, for as long
     as `setpoint` gives the same object. After a divergence found there, ρ and the IMU's normals are drawn up to
@@ -117,9 +118,19 @@ def _compiled_steps(kernel, world: World, controller, setpoint, sp: AttitudeSetp
     whether the last of them diverged)."""
     if world.standing_rows() is None:  # a fault acts within the coming period: no need to look further
         return 0, False
-    count, most, dt = 0, min(len(trace) - recorded, PERIODS_AHEAD_MAX), world.config.dt_s
-    while count < most and setpoint((world.steps + count + 1) * dt) is sp:
-        count += 1
+    most, dt, steps = min(len(trace) - recorded, PERIODS_AHEAD_MAX), world.config.dt_s, world.steps
+    holds_until = getattr(setpoint, "holds_until", None)
+    if holds_until is None:
+        count = 0
+        while count < most and setpoint((steps + count + 1) * dt) is sp:
+            count += 1
+    else:  # the steps whose time after them is before the set-point's next change
+        end = holds_until(world.t_s)
+        count = most if end == math.inf else max(0, min(most, int(end / dt) - steps))
+        while count > 0 and (steps + count) * dt >= end:
+            count -= 1
+        while count < most and (steps + count + 1) * dt < end:
+            count += 1
     ahead = world.periods_ahead(count, measure is not None) if count else None
     if ahead is None:
         return 0, False

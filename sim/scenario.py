@@ -222,6 +222,10 @@ class Scenario:
                 current = tuple(sp["eta_deg"])
         return current
 
+    def setpoint_holds_until(self, t_s: float) -> float:
+        """The first time after t_s at which `setpoint_deg_at` may change (inf: it never does)."""
+        return min((sp["t_s"] for sp in self.setpoints if sp["t_s"] > t_s), default=math.inf)
+
 
 SWEEP_KEYS = ("stuck_angle_deg", "fault_time_s")
 REFERENCES = ("paper_table1",)  # results a report may set beside ours

@@ -123,3 +123,27 @@ def test_a_law_s_subclass_keeps_its_own_step():
     trace = closed_loop(_world(profile.airframe, "ideal"), law, lambda t: AttitudeSetpoint(thrust_n=9.81), 0.2,
                         diverge_deg=math.inf)
     assert np.all(trace.forces_n == 0.0) and len(trace.t_s) == 100
+
+
+def test_a_set_point_that_tells_when_it_changes_gives_the_same_trace():
+    """`holds_until` (as a scenario's schedule has it) instead of asking the set-point step by step."""
+    level, rolled = AttitudeSetpoint(thrust_n=9.81), AttitudeSetpoint((math.radians(4.0), 0.0, 0.0), thrust_n=9.81)
+
+    def schedule(t):
+        return rolled if 1.0 <= t < 1.5 else level
+
+    def told(t):
+        return schedule(t)
+
+    told.holds_until = lambda t: 1.0 if t < 1.0 else 1.5 if t < 1.5 else math.inf
+    python = _fly("ftc", "paper", "ideal", False, True, schedule, duration_s=3.0)
+    compiled = _fly("ftc", "paper", "ideal", True, True, told, duration_s=3.0)
+    _assert_same(python, compiled)
+    assert np.count_nonzero(compiled[0].eta_d_deg[:, 0]) == 250
+
+
+def test_a_scenario_s_schedule_tells_when_it_changes():
+    from sim.scenario import Scenario
+
+    sc = Scenario(name="s", setpoints=[{"t_s": 2.0, "eta_deg": [5, 0, 0]}, {"t_s": 1.0, "eta_deg": [1, 0, 0]}])
+    assert [sc.setpoint_holds_until(t) for t in (0.0, 1.0, 1.5, 2.0)] == [1.0, 2.0, 2.0, math.inf]
