@@ -227,9 +227,16 @@ ANSWERS = {"ftc": DirectCall(paper_ftc_answer), "smc": DirectCall(smc_answer),
            "ftc_wls": DirectCall(wls_ftc_answer), "ftc_relaxed": DirectCall(relaxed_answer)}
 
 
+_warm = False
+
+
 def warm_up() -> None:
     """Compile (or load) every law's answer kernel with the argument types the loop passes, before any
-    step needs one (`./run` does it at install; the flight stack at start-up)."""
+    step needs one (`./run` does it at install; the flight stack at start-up), once per process."""
+    global _warm
+    if _warm:
+        return
+    _warm = True
     from .control import WARM_UP_AIRFRAMES, AttitudeSetpoint, load_profile, make_controller
     from .estimator import MahonyEstimator
     from .position_estimator import PositionEstimator

@@ -5,6 +5,7 @@ in place, so a PARAM_SET reaches the law on its next step with no copy in betwee
 """
 from __future__ import annotations
 
+import copy
 import math
 import tomllib
 from dataclasses import dataclass, field, fields
@@ -281,8 +282,14 @@ def load_profile(name_or_path: str) -> Profile:
         if not ref.is_file():
             raise ProfileError(f"unknown airframe '{name_or_path}' (shipped: paper, tri1; or give a .toml path)")
         text, source = ref.read_text(), f"{name_or_path}.toml"
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ProfileError(f"{source}: {exc}") from exc
-    return profile_from_dict(data, source)
+    data = _PARSED.get(text)
+    if data is None:
+        try:
+            data = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as exc:
+            raise ProfileError(f"{source}: {exc}") from exc
+        _PARSED[text] = data
+    return profile_from_dict(copy.deepcopy(data), source)  # a profile of its own: parameters write into it
+
+
+_PARSED: dict[str, dict] = {}  # a profile file's text -> its TOML, parsed once per process (campaigns load many)

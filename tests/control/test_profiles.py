@@ -31,3 +31,13 @@ def test_bad_profiles_are_refused_with_a_reason(tmp_path):
         load_profile(str(missing))
     with pytest.raises(ProfileError, match="unknown airframe"):
         load_profile("nosuch")
+
+
+def test_each_load_is_a_profile_of_its_own():
+    """A file is parsed once per process (campaigns load many profiles); what a parameter writes into one
+    profile never reaches the next one loaded."""
+    first, second = load_profile("tri1"), load_profile("tri1")
+    first.ftc.c1[0] = 99.0
+    first.airframe.mass_kg = 9.0
+    assert second.ftc.c1[0] != 99.0 and second.airframe.mass_kg != 9.0
+    assert load_profile("tri1").ftc.c1 == second.ftc.c1
