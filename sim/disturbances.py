@@ -76,7 +76,7 @@ class Disturbance:
                 k += 1  # the block's times no longer match: `advance` recomputes, one period at a time
                 continue
             rows = out[k + 1:k + 1 + take]
-            rows[:] = self._block[i:i + take]
+            rows[:] = self._block_rows[i:i + take]
             if self.steps:
                 t = (first_step + k + 1 + np.arange(take)) * dt_s
                 for s in self.steps:
@@ -113,4 +113,5 @@ class Disturbance:
                               np.array([a * x for x in self._ou], dtype=np.float64), self._block_ou)
             self._ou = self._block_ou[-1].tolist()
             rho += self._block_ou
+        self._block_rows = rho  # the same values as an array, for `advance_periods`
         return [tuple(row) for row in rho.tolist()]
