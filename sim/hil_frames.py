@@ -29,6 +29,7 @@ from autopilot.kernel_call import DirectCall
 from autopilot.kernel_cache import cache_dir_of, drop_stale_cache
 
 from . import physics
+from .world import NO_NORMALS  # `load_answer_step`'s: no draw
 
 HERE = Path(__file__).resolve()
 SOURCES = (HERE, Path(physics.__file__), Path(frame_kernels.__file__), Path(fastlink.__file__), Path(geo.__file__))
@@ -45,7 +46,6 @@ FRAME_OVERHEAD = fastlink.HEADER_LEN + fastlink.CRC_LEN
 DATAGRAM_BYTES = 2 * FRAME_OVERHEAD + HIL_SENSOR.struct.size + HIL_STATE_QUATERNION.struct.size
 INT32_MAX = 2 ** 31 - 1
 NOT_AN_ANSWER, OTHER_STEP = -1, -2  # `answer_step`'s refusals
-NO_NORMALS = (np.zeros((1, 9)), 0)  # `load_answer_step`'s: no draw
 
 
 def message_ids(sysid: int, compid: int) -> np.ndarray:

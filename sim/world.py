@@ -31,7 +31,7 @@ _imu_delivered = DirectCall(physics.imu_delivered)  # compiled on first use
 
 ZERO3 = (0.0, 0.0, 0.0)
 PERIODS_AHEAD_MAX = 1000  # periods `periods_ahead` gives at most (2 s)
-NO_NORMALS = (np.zeros((1, 9)), 0)  # `periods_ahead`'s normals when the IMU is not read
+NO_NORMALS = (np.zeros((1, 9)), 0)  # normals for a call that draws none (the IMU not read)
 
 
 @dataclass
