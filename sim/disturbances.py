@@ -28,7 +28,8 @@ class Disturbance:
         self._rng = np.random.default_rng(self.seed)
         self._ou = [0.0, 0.0, 0.0]
         self._normals = np.zeros(0)  # drawn NORMAL_CHUNK at a time; consumed three per period (x, y, z)
-        self._block = None  # ρ for the next BLOCK periods, computed at once
+        self._block = None  # ρ for the next BLOCK periods, computed at once (tuples for `advance`) …
+        self._block_rows = None  # … and the same values as an array, for `advance_periods`
         self._block_t = self._block_dt = math.nan
         self._block_i = 0
         self._block_z = self._block_ou = None
@@ -113,5 +114,5 @@ class Disturbance:
                               np.array([a * x for x in self._ou], dtype=np.float64), self._block_ou)
             self._ou = self._block_ou[-1].tolist()
             rho += self._block_ou
-        self._block_rows = rho  # the same values as an array, for `advance_periods`
+        self._block_rows = rho
         return [tuple(row) for row in rho.tolist()]
