@@ -62,11 +62,11 @@ def closed_loop(world: World, controller, setpoint: Callable[[float], AttitudeSe
     """Run `controller` on `world` for `duration_s`; stops early when an angle error leaves ±diverge_deg.
 
     `setpoint` is a function of time: it is asked ahead, or tells with `setpoint.holds_until(t)` the first time
-    after t at which it may give another object (`Scenario.setpoint_holds_until`). With `compiled`, runs of steps go to one compiled call
-    each (`sim.inprocess_kernels`: the same trace, bit for bit) where they can: one of the four laws (its own
-    class), on the ideal or stand plant, measured by the truth (`measure` None) or a `MahonyMeasure`, for as long
-    as `setpoint` gives the same object. After a divergence found there, ρ and the IMU's normals are drawn up to
-    the end of that call's steps."""
+    after t at which it may give another object (`Scenario.setpoint_holds_until`). With `compiled`, runs of steps
+    go to one compiled call each (`sim.inprocess_kernels`: the same trace, bit for bit) where they can: one of the
+    four laws (its own class), on the ideal or stand plant, measured by the truth (`measure` None) or a
+    `MahonyMeasure`, for as long as `setpoint` gives the same object. After a divergence found there, ρ and the
+    IMU's normals are drawn up to the end of that call's steps."""
     dt = world.config.dt_s
     n = int(round(duration_s / dt))
     trace = np.empty((n, TRACE_COLUMNS))
@@ -76,10 +76,9 @@ def closed_loop(world: World, controller, setpoint: Callable[[float], AttitudeSe
     diverged = None
     limit = math.radians(diverge_deg)
     check = math.isfinite(limit)
-    kernel = STEPS.get(type(controller)) if compiled and world.config.plant != "free" else None
-    if measure is not None and type(measure) is not MahonyMeasure:
-        kernel = None
     mahony = measure.estimator.state_array if type(measure) is MahonyMeasure else NO_MAHONY
+    compiled = compiled and world.config.plant != "free" and (measure is None or type(measure) is MahonyMeasure)
+    kernel = STEPS.get(type(controller)) if compiled else None
     sp = setpoint(world.t_s)
     true_eta = world.eta()
     while recorded < n:
@@ -125,10 +124,7 @@ def _compiled_steps(kernel, world: World, controller, setpoint, sp: AttitudeSetp
         while count < most and setpoint((steps + count + 1) * dt) is sp:
             count += 1
     else:  # the steps whose time after them is before the set-point's next change
-        end = holds_until(world.t_s)
-        count = most if end == math.inf else max(0, min(most, int(end / dt) - steps))
-        while count > 0 and (steps + count) * dt >= end:
-            count -= 1
+        end, count = holds_until(world.t_s), 0
         while count < most and (steps + count + 1) * dt < end:
             count += 1
     ahead = world.periods_ahead(count, measure is not None) if count else None
