@@ -403,9 +403,8 @@ class Autopilot:
                 self._ask_sim_parameters()
                 next_ask = time.monotonic() + (0.05 if self._sim_params_total is None else 0.3)
             select.select([self.sim.sock], [], [], 0.05)
-            for msg in self.sim.recv():
-                if msg.get_type() == "PARAM_VALUE":
-                    self._on_sim_message(msg)
+            for msg in self.sim.recv():  # a lockstep sim that heard our hello steps at once: its first sensor
+                self._on_sim_message(msg)  # datagram is answered here, or the sim would wait resend_s for it
             if self._sim_parameters_complete():
                 return
         self.log("simulator did not list its parameters yet; SIM_* parameters come when it does")

@@ -168,10 +168,13 @@ def main() -> None:
 
     ceilings = [udp_ceiling_x()]  # taken three times across the run, the best is the ceiling: the machine's
     start_s, sixty_s = tri_sitl_60s()  # load varies by a fifth from minute to minute (benchmarks/README.md)
-    emit("tri_sitl_start_s", start_s, "s", note="fresh tri-sim + tri-autopilot (kernels cached) to the first "
-         "heartbeat and the fixture's log streams set")
-    emit("tri_sitl_60s_wall_s", sixty_s, "s", note="goal (issue 12): 3 s; start, arm and 60 s of sim time with "
-         "the tri_sitl fixture's 100 Hz MCAP log")
+    emit("tri_sitl_start_s", start_s, "s", note="a session's first test: the daemon forker's start (imports, "
+         "kernels cached) and its tri-sim + tri-autopilot to the first heartbeat and the fixture's log streams set")
+    emit("tri_sitl_60s_wall_s", sixty_s, "s", note="goal (issue 12): 3 s; a session's first test: start, arm and "
+         "60 s of sim time with the tri_sitl fixture's 100 Hz MCAP log")
+    start_s, sixty_s = tri_sitl_60s()
+    emit("tri_sitl_start_s_warm", start_s, "s", note="every later test of the session: its pair forked at once")
+    emit("tri_sitl_60s_wall_s_warm", sixty_s, "s", note="goal (issue 12): 3 s; the same test later in the session")
     flight = measure_flight()
     emit("sitl_lockstep_speed_x_free_flight_all_loops", flight, "x real time", wall_s=WALL_S,
          note="tri1, free plant, hovering in Hold: estimators + commander + trajectory + position + attitude")

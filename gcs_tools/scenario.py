@@ -33,21 +33,12 @@ from sim.world import World
 from . import inject
 from .connection import GcsClient, GcsError
 from .flight import fly_mission, fly_mission_inprocess
+from .forker import die_with_parent, shared_forker
 from .log import LOG_RATE_HZ, LOG_STREAMS, QUIET_STREAMS, TelemetryLogger, prepare  # noqa: F401 (also from here)
 from .report import RunData, build_report, report_runs, scenario_plan
 
 
 INJECTION_SIM_PARAMS = ("SIM_SRV_STK_EN", "SIM_SRV_STK_DEG", "SIM_MOT_LOSS_F", "SIM_FLT_AT_S")
-
-
-def _die_with_parent() -> None:
-    """Children get SIGTERM when the runner dies, even by SIGKILL (Linux prctl PR_SET_PDEATHSIG)."""
-    try:
-        import ctypes
-
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)
-    except (OSError, AttributeError):
-        pass
 
 
 def free_udp_port() -> int:
@@ -80,37 +71,42 @@ class SitlProcesses:
     extra_gcs: list[str] = field(default_factory=list)
     spin_us: float = DEFAULT_SPIN_US
     batched: bool = False  # the GCS endpoint's telemetry batched: only for a tri-gcs client (GcsClient)
+    fork: bool = True  # forked by this process's warm daemon forker (`forker`) where it runs, else started fresh
 
     def start(self) -> "SitlProcesses":
         self.sim_port = free_udp_port()
         self.gcs_port = free_udp_port()
         self.log_dir = Path(self.log_dir) if self.log_dir else None
-        sim_cmd = [*_console_script("tri-sim"), "--plant", self.plant, "--airframe", self.airframe,
-                   "--bind", f"127.0.0.1:{self.sim_port}", "--lockstep", "--seed", str(self.seed),
-                   "--spin-us", str(self.spin_us)]
+        sim_args = ["--plant", self.plant, "--airframe", self.airframe, "--bind", f"127.0.0.1:{self.sim_port}",
+                   "--lockstep", "--seed", str(self.seed), "--spin-us", str(self.spin_us)]
         if self.scenario_path:
-            sim_cmd += ["--scenario", str(self.scenario_path)]
-        ap_cmd = [*_console_script("tri-autopilot"), "--sim", f"127.0.0.1:{self.sim_port}",
+            sim_args += ["--scenario", str(self.scenario_path)]
+        ap_args = ["--sim", f"127.0.0.1:{self.sim_port}",
                   "--gcs-batched" if self.batched else "--gcs", f"udpout:127.0.0.1:{self.gcs_port}",
                   "--controller", self.controller,
                   "--airframe", self.airframe, "--estimator", self.estimator, "--lockstep",
                   "--spin-us", str(self.spin_us)]
         for endpoint in self.extra_gcs:
-            ap_cmd += ["--gcs", endpoint]
+            ap_args += ["--gcs", endpoint]
         for name, value in self.params.items():  # the sim's own parameters go to the sim, as a GCS's would
-            (sim_cmd if name.startswith("SIM_") else ap_cmd).extend(["--param", f"{name}={value}"])
+            (sim_args if name.startswith("SIM_") else ap_args).extend(["--param", f"{name}={value}"])
         self.outputs = []
         self.procs = []
         self._scratch = Path(tempfile.mkdtemp(prefix="tri_sitl_"))  # storage, and the logs unless log_dir
         folder = self.log_dir or self._scratch
         folder.mkdir(parents=True, exist_ok=True)
         self.log_paths = [folder / f"{self.controller}_{name}.log" for name in ("sim", "autopilot")]
-        ap_cmd += ["--storage", str(self._scratch / "storage")]  # each run starts from the defaults
-        for path, cmd in zip(self.log_paths, (sim_cmd, ap_cmd)):
+        ap_args += ["--storage", str(self._scratch / "storage")]  # each run starts from the defaults
+        forker = shared_forker() if self.fork else None
+        for name, path, args in zip(("tri-sim", "tri-autopilot"), self.log_paths, (sim_args, ap_args)):
+            if forker is not None:
+                self.procs.append(forker.start(name, args, path))
+                continue
             out = open(path, "w")
             self.outputs.append(out)
-            self.procs.append(subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                               start_new_session=True, preexec_fn=_die_with_parent))
+            self.procs.append(subprocess.Popen([*_console_script(name), *args], stdout=out, stderr=subprocess.STDOUT,
+                                               stdin=subprocess.DEVNULL, start_new_session=True,
+                                               preexec_fn=die_with_parent))
         return self
 
     def wait_ready(self, client: GcsClient, timeout_s: float = 20.0):

@@ -89,7 +89,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         (server.run_lockstep if args.lockstep else server.run_realtime)()
     finally:
-        log(f"stopped at t={world.t_s:.3f}s after {world.steps} steps; {link.bad_datagrams} bad datagrams ignored")
+        log(f"stopped at t={world.t_s:.3f}s after {world.steps} steps; {link.bad_datagrams} bad datagrams ignored, "
+            f"{server.resent} re-sent")
         link.close()
     return 0
 

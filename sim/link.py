@@ -153,6 +153,7 @@ class SimServer:
         # the next datagram it sent, the IMU normals of the next datagram (drawn while the autopilot computes)
         self._ahead = False
         self.compiled_steps = 0  # lockstep steps the answer's compiled call took (the others: Python's path)
+        self.resent = 0  # lockstep datagrams sent again: their answer did not come within resend_s
         self._awaited_usec = -1
         self._sent_ahead: bytes | None = None
         self._normals: tuple | None = None
@@ -467,6 +468,7 @@ class SimServer:
         while self.running and self.reply_time_usec != t_usec:
             remaining = deadline - time.monotonic()
             if remaining <= 0:  # lost packet or restarted autopilot: send the same step again
+                self.resent += 1
                 self.link.send_bytes(self._datagram_sent)
                 deadline = time.monotonic() + self.resend_s
                 continue

@@ -79,13 +79,14 @@ def test_inprocess_run_agrees_with_the_sitl_run(paper_report, tmp_path):
     ({"controller": "ftc_nope"}, r"tri-autopilot exited with status 2 at start-up: .*invalid choice: 'ftc_nope'"),
     ({"params": {"SIM_NOPE": 1}}, r"tri-sim exited with status 2 at start-up: tri-sim: error: --param SIM_NOPE=1"),
 ])
-def test_a_daemon_that_dies_at_start_up_is_reported_at_once_with_its_reason(kwargs, message):
+@pytest.mark.parametrize("fork", [True, False], ids=["forked", "fresh"])
+def test_a_daemon_that_dies_at_start_up_is_reported_at_once_with_its_reason(kwargs, message, fork):
     import time
 
     from gcs_tools.connection import GcsClient, GcsError
     from gcs_tools.scenario import SitlProcesses
 
-    with SitlProcesses(**kwargs) as sitl:
+    with SitlProcesses(**kwargs, fork=fork) as sitl:
         client = GcsClient(sitl.gcs_endpoint)
         started = time.monotonic()
         with pytest.raises(GcsError, match=message):

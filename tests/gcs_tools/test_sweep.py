@@ -44,7 +44,8 @@ stuck_angle_deg = [-5.0, 5.0]
 
 
 def _start_long_run(tmp_path, **popen):
-    """A 600 s scenario under tri-gcs; returns the runner and the pids of its sim and autopilot."""
+    """A 600 s scenario under tri-gcs; returns the runner and the pids of every process under it: its sim and
+    autopilot (forked by the daemon forker, itself one of them; or started fresh)."""
     import time
 
     scenario = tmp_path / "long.toml"
@@ -52,13 +53,27 @@ def _start_long_run(tmp_path, **popen):
     runner = subprocess.Popen([sys.executable, "-m", "gcs_tools.cli", "scenario", "run", str(scenario), "--out",
                                str(tmp_path / "out")], **popen)
     deadline = time.monotonic() + 30
-    children = []
-    while time.monotonic() < deadline and len(children) < 2:
+    under = []
+    while time.monotonic() < deadline and sum(_name(pid).startswith("tri-") for pid in under) < 2:
         time.sleep(0.5)
-        children = [int(p) for p in subprocess.run(["pgrep", "-P", str(runner.pid)], capture_output=True,
-                                                    text=True).stdout.split()]
-    assert len(children) == 2, "tri-sim and tri-autopilot should be running"
-    return runner, children
+        under = _descendants(runner.pid)
+    assert sorted(_name(pid) for pid in under if _name(pid).startswith("tri-")) == ["tri-autopilot", "tri-sim"], \
+        "tri-sim and tri-autopilot should be running"
+    return runner, under
+
+
+def _descendants(pid: int) -> list[int]:
+    children = [int(p) for p in subprocess.run(["pgrep", "-P", str(pid)], capture_output=True, text=True).stdout.split()]
+    return children + [d for child in children for d in _descendants(child)]
+
+
+def _name(pid: int) -> str:
+    """The process's name (`comm`): a daemon's console script, or the name its fork gave itself."""
+    try:
+        with open(f"/proc/{pid}/comm") as fh:
+            return fh.read().strip()
+    except FileNotFoundError:
+        return ""
 
 
 def _alive(pids):
