@@ -63,7 +63,8 @@ def _start_long_run(tmp_path, **popen):
 
 
 def _descendants(pid: int) -> list[int]:
-    children = [int(p) for p in subprocess.run(["pgrep", "-P", str(pid)], capture_output=True, text=True).stdout.split()]
+    found = subprocess.run(["pgrep", "-P", str(pid)], capture_output=True, text=True).stdout
+    children = [int(p) for p in found.split()]
     return children + [d for child in children for d in _descendants(child)]
 
 
