@@ -72,7 +72,6 @@ def _child(main, daemon: str, args: list, log_path: str, cwd: str) -> None:
         os.setsid()
         die_with_parent()
         _prctl(15, daemon.encode())  # PR_SET_NAME: `ps -o comm`, top and pgrep show the daemon, not the forker
-        signal.set_wakeup_fd(-1)
         for sig in (signal.SIGCHLD, signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, signal.SIG_DFL)
         out = os.open(log_path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
@@ -149,6 +148,7 @@ def serve() -> None:
             sys.stdout.flush()
             pid = os.fork()
             if pid == 0:
+                signal.set_wakeup_fd(-1)
                 os.close(wake_r)
                 os.close(wake_w)
                 _child(mains[request["daemon"]], request["daemon"], request["args"], request["log"], request["cwd"])
@@ -190,6 +190,7 @@ class Forker:
     """The forker process and its daemons, seen from the process that starts them."""
 
     def __init__(self):
+        """Started, not yet waited for: it loads while the caller goes on (`wait_ready`, the first `start`)."""
         self.env, self.owner_pid = dict(os.environ), os.getpid()
         self._lock = threading.RLock()  # one request and one read of its replies at a time
         self.proc = subprocess.Popen([sys.executable, "-m", "gcs_tools.forker"], stdin=subprocess.PIPE,
@@ -197,8 +198,11 @@ class Forker:
         self._pending = b""
         self._daemons: dict[int, ForkedDaemon] = {}
         self._replies: list[dict] = []
+        self.ready = False
+
+    def wait_ready(self) -> None:
         deadline = time.monotonic() + READY_TIMEOUT_S
-        while not any(r.get("ready") for r in self._replies):
+        while not self.ready:
             left = deadline - time.monotonic()
             if left <= 0 or (not self.read_events(min(left, 0.5)) and not self.alive()):
                 self.close()
@@ -206,6 +210,11 @@ class Forker:
 
     def alive(self) -> bool:
         return self.proc.poll() is None
+
+    def has_daemons(self) -> bool:
+        """Whether a daemon of its may still run (its exit not read yet)."""
+        self.read_events(0.0)
+        return bool(self._daemons) and self.alive()
 
     def read_events(self, timeout_s: float) -> bool:
         """Take what the forker said within timeout_s (exits go to their daemons); whether it said anything."""
@@ -223,7 +232,9 @@ class Forker:
         while b"\n" in self._pending:
             line, self._pending = self._pending.split(b"\n", 1)
             event = json.loads(line)
-            if "exit" in event:
+            if event.get("ready"):
+                self.ready = True
+            elif "exit" in event:
                 daemon = self._daemons.pop(event["exit"], None)
                 if daemon is not None:
                     daemon.returncode = event["code"]
@@ -236,6 +247,7 @@ class Forker:
             return self._start(daemon, args, log_path)
 
     def _start(self, daemon: str, args: list, log_path: Path) -> ForkedDaemon:
+        self.wait_ready()
         request = {"daemon": daemon, "args": [str(a) for a in args], "log": str(log_path), "cwd": os.getcwd()}
         self.proc.stdin.write((json.dumps(request) + "\n").encode())
         self.proc.stdin.flush()
@@ -261,10 +273,17 @@ class Forker:
 
 
 _forker: Forker | None = None
+_retired: list[Forker] = []  # replaced while daemons of theirs ran
 _failed = False
 
 
-def shared_forker() -> Forker | None:
+def prestart() -> None:
+    """Start this process's forker now, without waiting for it (the pytest plugin, once it has collected a
+    `tri_sitl` test: it loads while the tests before it run)."""
+    shared_forker(wait=False)
+
+
+def shared_forker(wait: bool = True) -> Forker | None:
     """This process's forker, started at its first use (again when it died or the environment changed);
     None when turned off (TRI_SITL_FORK=0) or when it could not start (the caller starts the console scripts)."""
     global _forker, _failed
@@ -273,14 +292,19 @@ def shared_forker() -> Forker | None:
     if _forker is not None and _forker.owner_pid != os.getpid():
         _forker = None  # a fork of the process that started it (a worker pool's): that one's, not ours to use
     if _forker is not None and (not _forker.alive() or _forker.env != os.environ):
-        _forker.close()
+        if _forker.has_daemons():
+            _retired.append(_forker)  # its daemons run on (they die with it): it ends with this process
+        else:
+            _forker.close()
         _forker = None
-    if _forker is None:
-        try:
+    try:
+        if _forker is None:
             _forker = Forker()
-        except (OSError, RuntimeError):
-            _failed = True
-            return None
+        if wait:
+            _forker.wait_ready()
+    except (OSError, RuntimeError):
+        _failed, _forker = True, None
+        return None
     return _forker
 
 

@@ -23,7 +23,7 @@ from autopilot.control.model import quat_to_euler
 from autopilot.control.profiles import load_profile
 from sim.scenario import load_scenario
 
-from . import inject
+from . import forker, inject
 from .connection import GcsClient, GcsError, mav
 from .log import TelemetryLogger
 from .scenario import SitlProcesses, prepare
@@ -212,6 +212,13 @@ def pytest_runtest_makereport(item, call):
     outcome = yield
     report = outcome.get_result()
     setattr(item, f"_tri_rep_{report.when}", report)
+
+
+def pytest_collection_finish(session):
+    """A session that will start SITL pairs starts the daemon forker now, so that it loads during the tests
+    before the first of them (`forker.prestart`)."""
+    if any({"tri_sitl", "tri_sitl_factory"} & set(getattr(item, "fixturenames", ())) for item in session.items):
+        forker.prestart()
 
 
 def pytest_addoption(parser):

@@ -117,3 +117,20 @@ def test_turned_off_or_in_another_environment_a_pair_starts_fresh(monkeypatch, t
     monkeypatch.setenv("TRI_SITL_FORK", "1")  # another environment than the forker was started in: a new one
     second = forker.shared_forker()
     assert second is not first and second.env == dict(os.environ) and not first.alive()
+
+
+def _ready(sitl: SitlProcesses) -> None:
+    client = GcsClient(sitl.gcs_endpoint)
+    sitl.wait_ready(client)
+    client.close()
+
+
+def test_a_pair_running_when_the_environment_changes_runs_on(monkeypatch, tmp_path):
+    with SitlProcesses(log_dir=tmp_path / "a") as first:
+        _ready(first)
+        monkeypatch.setenv("TRI_SITL_TEST_MARK", "1")
+        with SitlProcesses(log_dir=tmp_path / "b") as second:  # from a new forker, in the new environment
+            _ready(second)
+            assert first.procs[0].forker is not second.procs[0].forker
+            assert first.alive() and second.alive()
+    assert [p.returncode for p in (*first.procs, *second.procs)] == [0, 0, 0, 0]  # each stopped by its SIGTERM

@@ -68,3 +68,21 @@ def test_failing_assertion_reports_worst_sample_and_keeps_logs(outside):
     for path in kept:
         assert Path(path).stat().st_size > 0
     shutil.rmtree(Path(kept[0]).parent.parent, ignore_errors=True)
+
+
+def test_a_session_with_sitl_tests_starts_the_daemon_forker_at_collection_and_one_without_does_not(outside):
+    (outside / "test_sitl.py").write_text(
+        "from gcs_tools import forker\n\n"
+        "def test_before_any_sitl_test():\n"
+        "    assert forker._forker is not None\n\n"
+        "def test_sitl(tri_sitl):\n"
+        "    tri_sitl.run_for(0.1)\n"
+        "    assert all(isinstance(p, forker.ForkedDaemon) for p in tri_sitl.processes.procs)\n")
+    (outside / "test_plain.py").write_text(
+        "from gcs_tools import forker\n\n"
+        "def test_no_forker():\n"
+        "    assert forker._forker is None\n")
+    done = _pytest(outside, "test_sitl.py")
+    assert done.returncode == 0 and "2 passed" in done.stdout, done.stdout[-3000:] + done.stderr[-2000:]
+    done = _pytest(outside, "test_plain.py")
+    assert done.returncode == 0 and "1 passed" in done.stdout, done.stdout[-3000:] + done.stderr[-2000:]
