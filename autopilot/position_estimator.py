@@ -246,8 +246,8 @@ class PositionEstimator:
 
     @property
     def converged(self) -> bool:
-        prm = self.params
-        bias_sigma = math.sqrt(max(self._P.item(axis, 2, 2) for axis in range(3)))
+        prm, cov = self.params, self._P
+        bias_sigma = math.sqrt(max(cov.item(0, 2, 2), cov.item(1, 2, 2), cov.item(2, 2, 2)))
         return (self.gps_ok and self.horizontal_valid and self.vertical_valid and self.eph_m <= prm.converged_eph_m
                 and self.epv_m <= prm.converged_epv_m and bias_sigma <= prm.converged_accel_bias_sigma_m_s2)
 

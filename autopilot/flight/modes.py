@@ -57,9 +57,11 @@ class FlightMode(enum.IntEnum):
     @property
     def needs_position(self) -> bool:
         """Modes that hold or fly to a point need a valid horizontal position (LAND can descend without)."""
-        return self in (FlightMode.POSCTL, FlightMode.AUTO_TAKEOFF, FlightMode.AUTO_LOITER,
-                        FlightMode.AUTO_MISSION, FlightMode.AUTO_RTL)
+        return self in _POSITION_MODES
 
+
+_POSITION_MODES = frozenset((FlightMode.POSCTL, FlightMode.AUTO_TAKEOFF, FlightMode.AUTO_LOITER, FlightMode.AUTO_MISSION,
+                             FlightMode.AUTO_RTL))  # a set made once: the commander asks at 50 Hz
 
 # the names QGroundControl shows for PX4 modes, used in "mode: Mission"
 MODE_NAMES = {
