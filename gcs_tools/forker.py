@@ -114,6 +114,7 @@ def _say(obj: dict) -> None:
 
 def serve() -> None:
     die_with_parent()
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # a Ctrl-C is its client's to handle: it ends when the client does
     mains = _load()
     gc.collect()
     gc.freeze()  # what the daemons inherit stays out of their collections: no page copied for a GC's sake

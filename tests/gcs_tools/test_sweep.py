@@ -114,3 +114,21 @@ def test_killed_runner_takes_its_processes_along(tmp_path):
     while time.monotonic() < deadline and _alive(children):
         time.sleep(0.2)
     assert _alive(children) == [], "orphans left after SIGKILL of the runner"
+
+
+def test_ctrl_c_in_a_terminal_stops_everything_without_a_traceback(tmp_path):
+    """A terminal's Ctrl-C reaches the runner's whole process group (the daemon forker too, not its daemons)."""
+    import os
+    import signal
+    import time
+
+    runner, under = _start_long_run(tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                    start_new_session=True)
+    time.sleep(1.0)
+    os.killpg(runner.pid, signal.SIGINT)
+    _, err = runner.communicate(timeout=20)
+    assert "interrupted" in err and "Traceback" not in err, err[-2000:]
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline and _alive(under):
+        time.sleep(0.2)
+    assert _alive(under) == [], "orphans left after Ctrl-C"
