@@ -100,8 +100,11 @@ class SitlProcesses:
         forker = shared_forker() if self.fork else None
         for name, path, args in zip(("tri-sim", "tri-autopilot"), self.log_paths, (sim_args, ap_args)):
             if forker is not None:
-                self.procs.append(forker.start(name, args, path))
-                continue
+                try:
+                    self.procs.append(forker.start(name, args, path))
+                    continue
+                except (OSError, RuntimeError):  # the forker is gone: this pair starts fresh
+                    forker = None
             out = open(path, "w")
             self.outputs.append(out)
             self.procs.append(subprocess.Popen([*_console_script(name), *args], stdout=out, stderr=subprocess.STDOUT,

@@ -134,3 +134,13 @@ def test_a_pair_running_when_the_environment_changes_runs_on(monkeypatch, tmp_pa
             assert first.procs[0].forker is not second.procs[0].forker
             assert first.alive() and second.alive()
     assert [p.returncode for p in (*first.procs, *second.procs)] == [0, 0, 0, 0]  # each stopped by its SIGTERM
+
+
+def test_a_forker_that_fails_to_start_a_daemon_leaves_the_pair_to_start_fresh(monkeypatch, tmp_path):
+    def broken(self, daemon, args, log_path):
+        raise BrokenPipeError("the forker is gone")
+
+    monkeypatch.setattr(forker.Forker, "start", broken)
+    with SitlProcesses(log_dir=tmp_path) as sitl:
+        assert all(isinstance(p, subprocess.Popen) for p in sitl.procs)
+        _ready(sitl)
