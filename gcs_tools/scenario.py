@@ -41,6 +41,9 @@ from .report import RunData, build_report, report_runs, scenario_plan
 INJECTION_SIM_PARAMS = ("SIM_SRV_STK_EN", "SIM_SRV_STK_DEG", "SIM_MOT_LOSS_F", "SIM_FLT_AT_S")
 
 
+PORT_RETRIES = 3  # a sim port taken by someone else between its choice and the sim's bind: tried again this often
+
+
 def free_udp_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
@@ -74,9 +77,17 @@ class SitlProcesses:
     fork: bool = True  # forked by this process's warm daemon forker (`forker`) where it runs, else started fresh
 
     def start(self) -> "SitlProcesses":
-        self.sim_port = free_udp_port()
+        # the forker ready before any port is chosen: a port's choice and its bind stay milliseconds apart
+        self._forker = shared_forker() if self.fork else None
         self.gcs_port = free_udp_port()
         self.log_dir = Path(self.log_dir) if self.log_dir else None
+        self._scratch = Path(tempfile.mkdtemp(prefix="tri_sitl_"))  # storage, and the logs unless log_dir
+        self._launch()
+        return self
+
+    def _launch(self) -> None:
+        """Both daemons, the sim on a port free a moment ago (`wait_ready` tries another if it was taken since)."""
+        self.sim_port = free_udp_port()
         sim_args = ["--plant", self.plant, "--airframe", self.airframe, "--bind", f"127.0.0.1:{self.sim_port}",
                    "--lockstep", "--seed", str(self.seed), "--spin-us", str(self.spin_us)]
         if self.scenario_path:
@@ -92,31 +103,36 @@ class SitlProcesses:
             (sim_args if name.startswith("SIM_") else ap_args).extend(["--param", f"{name}={value}"])
         self.outputs = []
         self.procs = []
-        self._scratch = Path(tempfile.mkdtemp(prefix="tri_sitl_"))  # storage, and the logs unless log_dir
         folder = self.log_dir or self._scratch
         folder.mkdir(parents=True, exist_ok=True)
         self.log_paths = [folder / f"{self.controller}_{name}.log" for name in ("sim", "autopilot")]
         ap_args += ["--storage", str(self._scratch / "storage")]  # each run starts from the defaults
-        forker = shared_forker() if self.fork else None
         for name, path, args in zip(("tri-sim", "tri-autopilot"), self.log_paths, (sim_args, ap_args)):
-            if forker is not None:
+            if self._forker is not None:
                 try:
-                    self.procs.append(forker.start(name, args, path))
+                    self.procs.append(self._forker.start(name, args, path))
                     continue
                 except (OSError, RuntimeError):  # the forker is gone: this pair starts fresh
-                    forker = None
+                    self._forker = None
             out = open(path, "w")
             self.outputs.append(out)
             self.procs.append(subprocess.Popen([*_console_script(name), *args], stdout=out, stderr=subprocess.STDOUT,
                                                stdin=subprocess.DEVNULL, start_new_session=True,
                                                preexec_fn=die_with_parent))
-        return self
 
     def wait_ready(self, client: GcsClient, timeout_s: float = 20.0):
-        """The autopilot's first heartbeat; a daemon that exits first is reported at once, with its reason."""
+        """The autopilot's first heartbeat; a daemon that exits first is reported at once, with its reason. A sim
+        whose port was taken between `free_udp_port` and its bind (another process's socket got it) is started
+        again, with the autopilot, on another port, up to PORT_RETRIES times."""
         deadline = time.monotonic() + timeout_s
+        retries = 0
         while True:
             failure = self.exit_report()
+            if failure and retries < PORT_RETRIES and f"cannot listen on 127.0.0.1:{self.sim_port}" in failure:
+                retries += 1
+                self._stop_daemons()
+                self._launch()
+                continue
             if failure:
                 raise GcsError(failure)
             try:
@@ -145,6 +161,11 @@ class SitlProcesses:
         return all(p.poll() is None for p in self.procs)
 
     def stop(self) -> None:
+        self._stop_daemons()
+        if getattr(self, "_scratch", None):
+            shutil.rmtree(self._scratch, ignore_errors=True)
+
+    def _stop_daemons(self) -> None:
         for p in getattr(self, "procs", []):
             if p.poll() is None:
                 p.send_signal(signal.SIGTERM)
@@ -156,8 +177,6 @@ class SitlProcesses:
                 p.wait()
         for out in getattr(self, "outputs", []):
             out.close()
-        if getattr(self, "_scratch", None):
-            shutil.rmtree(self._scratch, ignore_errors=True)
 
     def __enter__(self):
         return self.start()

@@ -102,3 +102,26 @@ def test_scenario_run_refuses_a_bad_parameter_before_starting_anything(tmp_path)
                            str(tmp_path / "out")], capture_output=True, text=True, timeout=60)
     assert done.returncode == 2 and "[params] FTC_NOPE: unknown parameter 'FTC_NOPE'" in done.stderr, done.stderr
     assert "Traceback" not in done.stderr
+
+
+def test_a_sim_port_taken_after_it_was_chosen_is_replaced(monkeypatch, tmp_path):
+    """`free_udp_port` can only say a port was free: another socket may take it before tri-sim binds it."""
+    import socket
+
+    from gcs_tools import scenario
+    from gcs_tools.connection import GcsClient
+
+    taken = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    taken.bind(("127.0.0.1", 0))
+    ports = [scenario.free_udp_port(), taken.getsockname()[1]]  # the GCS port, then the sim's: taken
+    real = scenario.free_udp_port
+    monkeypatch.setattr(scenario, "free_udp_port", lambda: ports.pop(0) if ports else real())
+    try:
+        with scenario.SitlProcesses(log_dir=tmp_path) as sitl:
+            assert sitl.sim_port == taken.getsockname()[1]
+            client = GcsClient(sitl.gcs_endpoint)
+            sitl.wait_ready(client)
+            client.close()
+            assert sitl.sim_port != taken.getsockname()[1] and sitl.alive()
+    finally:
+        taken.close()
