@@ -86,16 +86,27 @@ class RunData:
 
 def _rotations(eta_rad: np.ndarray) -> np.ndarray:
     """(N, 3, 3) rotations body → NED of ZYX Euler angles (N, 3)."""
-    sf, cf = np.sin(eta_rad[:, 0]), np.cos(eta_rad[:, 0])
-    st, ct = np.sin(eta_rad[:, 1]), np.cos(eta_rad[:, 1])
-    sp, cp = np.sin(eta_rad[:, 2]), np.cos(eta_rad[:, 2])
-    return np.stack([np.stack([ct * cp, sf * st * cp - cf * sp, cf * st * cp + sf * sp], axis=1),
-                     np.stack([ct * sp, sf * st * sp + cf * cp, cf * st * sp - sf * cp], axis=1),
-                     np.stack([-st, sf * ct, cf * ct], axis=1)], axis=1)
+    sf, cf, st, ct, sp, cp = _trig(eta_rad)
+    z0, z1, z2 = _z_column(sf, cf, st, ct, sp, cp)
+    return np.stack([np.stack([ct * cp, sf * st * cp - cf * sp, z0], axis=1),
+                     np.stack([ct * sp, sf * st * sp + cf * cp, z1], axis=1),
+                     np.stack([-st, sf * ct, z2], axis=1)], axis=1)
 
 
 def _body_z(eta_rad: np.ndarray) -> np.ndarray:
-    return _rotations(eta_rad)[:, :, 2]
+    """(N, 3) the body z axis in NED: `_rotations`' third column, without the rest (the reports take it for every
+    sample of every run)."""
+    return np.stack(_z_column(*_trig(eta_rad)), axis=1)
+
+
+def _trig(eta_rad: np.ndarray) -> tuple:
+    """sin and cos of roll, pitch and yaw, each (N,)."""
+    return (np.sin(eta_rad[:, 0]), np.cos(eta_rad[:, 0]), np.sin(eta_rad[:, 1]), np.cos(eta_rad[:, 1]),
+            np.sin(eta_rad[:, 2]), np.cos(eta_rad[:, 2]))
+
+
+def _z_column(sf, cf, st, ct, sp, cp) -> tuple:
+    return cf * st * cp + sf * sp, cf * st * sp - sf * cp, cf * ct
 
 
 def _quat_to_euler_deg(quaternions) -> np.ndarray:
