@@ -90,9 +90,12 @@ def _child(main, daemon: str, args: list, log_path: str, cwd: str) -> None:
         np.random.seed()
         sys.argv = [daemon, *args]
         code = main(args) or 0
-    except SystemExit as stop:
-        code = stop.code if isinstance(stop.code, int) else (0 if stop.code is None else 1)
-        if not isinstance(stop.code, int) and stop.code is not None:
+    except SystemExit as stop:  # as the interpreter exits: None is 0, a number itself, anything else printed and 1
+        if stop.code is None:
+            code = 0
+        elif isinstance(stop.code, int):
+            code = stop.code
+        else:
             print(stop.code, file=sys.stderr)
     except BaseException:  # noqa: BLE001 (reported in the daemon's own output, as an interpreter would)
         import traceback
@@ -108,6 +111,7 @@ def _child(main, daemon: str, args: list, log_path: str, cwd: str) -> None:
 
 
 def _say(obj: dict) -> None:
+    """One line to the client, flushed: a fork inherits no buffered output."""
     sys.stdout.write(json.dumps(obj) + "\n")
     sys.stdout.flush()
 
@@ -146,7 +150,6 @@ def serve() -> None:
         while b"\n" in pending:
             line, pending = pending.split(b"\n", 1)
             request = json.loads(line)
-            sys.stdout.flush()
             pid = os.fork()
             if pid == 0:
                 signal.set_wakeup_fd(-1)
@@ -198,7 +201,7 @@ class Forker:
                                      stdout=subprocess.PIPE, stderr=None, preexec_fn=die_with_parent)
         self._pending = b""
         self._daemons: dict[int, ForkedDaemon] = {}
-        self._replies: list[dict] = []
+        self._started: list[int] = []  # pids the forker reported, not yet taken by `start`
         self.ready = False
 
     def wait_ready(self) -> None:
@@ -240,7 +243,7 @@ class Forker:
                 if daemon is not None:
                     daemon.returncode = event["code"]
             else:
-                self._replies.append(event)
+                self._started.append(event["pid"])
         return True
 
     def start(self, daemon: str, args: list, log_path: Path) -> ForkedDaemon:
@@ -254,11 +257,10 @@ class Forker:
         self.proc.stdin.flush()
         deadline = time.monotonic() + 10.0
         while True:
-            for i, reply in enumerate(self._replies):
-                if "pid" in reply:
-                    del self._replies[i]
-                    forked = self._daemons[reply["pid"]] = ForkedDaemon(self, reply["pid"], [daemon, *args])
-                    return forked
+            if self._started:
+                pid = self._started.pop(0)
+                forked = self._daemons[pid] = ForkedDaemon(self, pid, [daemon, *args])
+                return forked
             left = deadline - time.monotonic()
             if left <= 0 or (not self.read_events(min(left, 0.5)) and not self.alive()):
                 raise RuntimeError(f"the daemon forker did not start {daemon}")

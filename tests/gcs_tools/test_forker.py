@@ -13,6 +13,8 @@ from gcs_tools.connection import GcsClient
 from gcs_tools.scenario import SitlProcesses, free_udp_port, prepare
 from sim.scenario import load_scenario
 
+from .processes import alive
+
 STREAMED = ("ATTITUDE", "HIL_STATE_QUATERNION")
 
 
@@ -91,18 +93,9 @@ def test_the_forker_and_its_daemons_die_with_the_process_that_started_them(tmp_p
     parent.kill()
     parent.wait()
     deadline = time.monotonic() + 10.0
-    while time.monotonic() < deadline and any(_running(pid) for pid in pids):
+    while time.monotonic() < deadline and alive(pids):
         time.sleep(0.05)
-    assert not any(_running(pid) for pid in pids)
-
-
-def _running(pid: int) -> bool:
-    """Alive and not a zombie (an orphan's zombie waits for whoever reaps here)."""
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
-    except FileNotFoundError:
-        return False
+    assert alive(pids) == []
 
 
 def test_turned_off_or_in_another_environment_a_pair_starts_fresh(monkeypatch, tmp_path):

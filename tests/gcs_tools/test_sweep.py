@@ -5,6 +5,8 @@ import sys
 
 import pytest
 
+from .processes import alive
+
 
 @pytest.mark.parametrize("mode", [[], ["--inprocess"]], ids=["sitl", "inprocess"])
 def test_sweep_over_stuck_angles(tmp_path, mode):
@@ -77,20 +79,6 @@ def _name(pid: int) -> str:
         return ""
 
 
-def _alive(pids):
-    """Running processes among pids (a zombie waiting to be reaped has already exited)."""
-    alive = []
-    for pid in pids:
-        try:
-            with open(f"/proc/{pid}/stat") as fh:
-                state = fh.read().rsplit(")", 1)[1].split()[0]
-        except FileNotFoundError:
-            continue
-        if state != "Z":
-            alive.append(pid)
-    return alive
-
-
 def test_scenario_runner_leaves_no_orphans_when_interrupted(tmp_path):
     import signal
     import time
@@ -100,7 +88,7 @@ def test_scenario_runner_leaves_no_orphans_when_interrupted(tmp_path):
     runner.send_signal(signal.SIGINT)
     runner.wait(timeout=20)
     time.sleep(0.5)
-    assert _alive(children) == [], "orphans left after Ctrl-C"
+    assert alive(children) == [], "orphans left after Ctrl-C"
 
 
 def test_killed_runner_takes_its_processes_along(tmp_path):
@@ -111,9 +99,9 @@ def test_killed_runner_takes_its_processes_along(tmp_path):
     runner.send_signal(signal.SIGKILL)
     runner.wait()
     deadline = time.monotonic() + 10
-    while time.monotonic() < deadline and _alive(children):
+    while time.monotonic() < deadline and alive(children):
         time.sleep(0.2)
-    assert _alive(children) == [], "orphans left after SIGKILL of the runner"
+    assert alive(children) == [], "orphans left after SIGKILL of the runner"
 
 
 def test_ctrl_c_in_a_terminal_stops_everything_without_a_traceback(tmp_path):
@@ -129,6 +117,6 @@ def test_ctrl_c_in_a_terminal_stops_everything_without_a_traceback(tmp_path):
     _, err = runner.communicate(timeout=20)
     assert "interrupted" in err and "Traceback" not in err, err[-2000:]
     deadline = time.monotonic() + 10
-    while time.monotonic() < deadline and _alive(under):
+    while time.monotonic() < deadline and alive(under):
         time.sleep(0.2)
-    assert _alive(under) == [], "orphans left after Ctrl-C"
+    assert alive(under) == [], "orphans left after Ctrl-C"
