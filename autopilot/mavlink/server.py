@@ -23,6 +23,7 @@ from .standard_modes import StandardModesProtocol
 from .telemetry import DEFAULT_STREAMS_HZ
 
 WALL_STREAMS_S = {mav.MAVLINK_MSG_ID_HEARTBEAT: 1.0, mav.MAVLINK_MSG_ID_SYS_STATUS: 1.0}
+STREAM_PHASE_S = 0.002  # streams tick on the sim-time grid k·interval + this (`_slot_from`)
 STREAM_HOLD_S = 0.004  # a batched link's last stream datagram waits at most this long (wall) for the next ticks
 CAPABILITIES = (mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mav.MAV_PROTOCOL_CAPABILITY_MISSION_INT
                 | mav.MAV_PROTOCOL_CAPABILITY_COMMAND_INT | mav.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
@@ -144,10 +145,10 @@ class GcsServer(ParameterProtocol, CommandProtocol, MissionProtocol, StandardMod
                 if interval is None:
                     continue
                 due = g.next_due_s.get(mid)
-                if due is None or clock_s >= due - 1e-9 or clock_s < due - 2 * interval:
-                    # keep the phase (due + interval) so the mean rate is exact on a 2 ms clock
-                    late = due is None or clock_s - due > interval or clock_s < due - 2 * interval
-                    due = g.next_due_s[mid] = clock_s + interval if late else due + interval
+                if due is None or clock_s - due > interval or clock_s < due - 2 * interval:
+                    due = g.next_due_s[mid] = _slot_from(clock_s, interval)  # new, or the clock jumped: the grid's
+                if clock_s >= due - 1e-9:
+                    due = g.next_due_s[mid] = due + interval  # the phase kept: the mean rate exact on a 2 ms clock
                     kind = stream_kernels.KIND_OF.get(mid) if compiled else None
                     if kind is None:
                         due_msgs += telemetry.stream_messages(self.ap, mid)
@@ -285,3 +286,11 @@ class GcsServer(ParameterProtocol, CommandProtocol, MissionProtocol, StandardMod
                                                               list(reply)))
 
 
+def _slot_from(clock_s: float, interval_s: float) -> float:
+    """A stream's first due time at or after clock_s, on the sim-time grid k·interval + STREAM_PHASE_S. Every
+    stream of a rate then ticks on the same steps, framed in one call, where each used to keep the phase of the
+    moment its rate was set (the six logged streams at 100 Hz: up to five ticks a 10 ms instead of one, the state
+    gathered for each); and in lockstep the grid's steps are free of the outer loops (`flight_stack`'s
+    POSITION_PHASE and COMMANDER_PHASE) and of the sim's barometer and GPS datagrams (sim steps 0 of 10 and of
+    50). The first message of a new rate comes within one interval; every gap is the interval."""
+    return math.ceil((clock_s - STREAM_PHASE_S) / interval_s - 1e-9) * interval_s + STREAM_PHASE_S

@@ -154,3 +154,46 @@ def test_the_stream_rows_say_what_design_6_says_with_the_outputs_on_off_and_abse
     state[k.S_HAS_OUTPUT] = 0.0  # the law has not run: only the sim's servo angle, no forces, no truth yet
     assert [m.name for m in _said(state, mav.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT)] == ["sim_tilt"]
     assert _said(state, mav.MAVLINK_MSG_ID_DEBUG_VECT) == [] == _said(state, mav.MAVLINK_MSG_ID_HIL_STATE_QUATERNION)
+
+
+def test_the_streams_of_one_rate_tick_together_on_one_grid_however_their_rates_were_set():
+    """Each stream used to keep the phase of the moment its rate was set: the six logged streams, set one command
+    after another, ticked on up to five steps of every 10 ms, the state gathered each time. Now a rate's streams
+    tick together on the sim-time grid k·interval + STREAM_PHASE_S (in lockstep a step free of the outer loops),
+    the first message within one interval, every gap the interval."""
+    import socket
+
+    from autopilot.mavlink.server import STREAM_PHASE_S, GcsLink
+
+    sim, ap = _pair("ftc", "mahony", True, "paper", "ideal")
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    sock.setblocking(False)
+    g = GcsLink(UdpLink(EndpointSpec("udpout", "127.0.0.1", sock.getsockname()[1]), 1, 1))
+    try:
+        ap.server.links.append(g)
+        server, streams = ap.server, (mav.MAVLINK_MSG_ID_ATTITUDE, mav.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW)
+        for mid in g.interval_s:
+            server._set_interval(g, mid, -1)
+        sent: dict[str, list[int]] = {"ATTITUDE": [], "SERVO_OUTPUT_RAW": []}
+        parser = mav.MAVLink(None)
+        for step in range(200):
+            clock_ms = 2 * step + 1000
+            if step in (3, 7):  # the two rates set 8 ms apart, neither on the grid
+                assert server._set_interval(g, streams[step == 7], 10_000) == mav.MAV_RESULT_ACCEPTED
+            server.stream_tick(clock_ms / 1000)
+            while True:
+                try:
+                    data = sock.recv(65535)
+                except BlockingIOError:
+                    break
+                for msg in parser.parse_buffer(data) or []:
+                    sent[msg.get_type()].append(clock_ms)
+        attitude, servo = sent["ATTITUDE"], sent["SERVO_OUTPUT_RAW"]
+        assert attitude[0] - 1006 < 10 and servo[0] - 1014 < 10  # within one interval of their rates' setting
+        assert servo == attitude[1:] and all(t % 10 == round(STREAM_PHASE_S * 1000) for t in attitude)
+        assert set(np.diff(attitude)) == {10} and len(attitude) >= 38
+    finally:
+        g.link.close()
+        sock.close()
+        _close(sim, ap)
