@@ -7,6 +7,8 @@ default `--spin-us`, with 0 (always block) and with 1000.
 """
 import math
 import os
+import select
+import socket
 import time
 
 from _common import emit
@@ -43,8 +45,9 @@ def cpu_marks(sitl: SitlProcesses) -> tuple:
 
 
 def measure(controller: str, estimator: str, log_hz: float, tmp: str, spin_us: float = 0.0,
-            cpu: dict | None = None) -> float:
-    """Lockstep speed ×; `cpu`, when given, gets each process's CPU µs a step (`cpu_us_per_step`)."""
+            cpu: dict | None = None, drain: bool = False) -> float:
+    """Lockstep speed ×; `cpu`, when given, gets each process's CPU µs a step (`cpu_us_per_step`). With `drain`,
+    the log's streams go to a client that only empties its socket (what the autopilot's streaming costs alone)."""
     with SitlProcesses(airframe="paper", plant="ideal", controller=controller, estimator=estimator,
                        spin_us=spin_us, batched=True) as sitl:
         client = GcsClient(sitl.gcs_endpoint)
@@ -55,7 +58,8 @@ def measure(controller: str, estimator: str, log_hz: float, tmp: str, spin_us: f
             if log_hz:
                 prepare(client, log_hz)
                 logger = TelemetryLogger(f"{tmp}/bench.mcap")
-                client.batch_listeners.append(logger.log_batch)
+                if not drain:
+                    client.batch_listeners.append(logger.log_batch)
             else:
                 client.set_message_rate(mav.MAVLINK_MSG_ID_ATTITUDE, 10)
             client.wait_type("ATTITUDE", 5)
@@ -63,9 +67,16 @@ def measure(controller: str, estimator: str, log_hz: float, tmp: str, spin_us: f
             if not armed.accepted:
                 raise RuntimeError(f"bench_sitl: arming refused: {armed.describe()}")
             t0_sim, t0, marks = client.sim_time_s, time.monotonic(), cpu_marks(sitl)
+            last = None
             while time.monotonic() - t0 < WALL_S:
-                client.pump(0.05)
-            speed = (client.sim_time_s - t0_sim) / (time.monotonic() - t0)
+                if drain:
+                    last = drained(client.conn.port, 0.05) or last
+                else:
+                    client.pump(0.05)
+            wall_s = time.monotonic() - t0
+            if last is not None:  # drained: the sim clock of the last datagram
+                client._take(client._messages(last), [])
+            speed = (client.sim_time_s - t0_sim) / wall_s
             if cpu is not None:
                 cpu.update(cpu_us_per_step(sitl, marks, client.sim_time_s - t0_sim))
             if log_hz:
@@ -73,6 +84,18 @@ def measure(controller: str, estimator: str, log_hz: float, tmp: str, spin_us: f
             return speed
         finally:
             client.close()
+
+
+def drained(sock, timeout_s: float) -> bytes | None:
+    """Empty the socket (waiting up to timeout_s for the first datagram); the last datagram, if any."""
+    last = None
+    if select.select([sock], [], [], timeout_s)[0]:
+        try:
+            while True:
+                last = sock.recv(65535, socket.MSG_DONTWAIT)
+        except BlockingIOError:
+            pass
+    return last
 
 
 def measure_flight(spin_us: float = DEFAULT_SPIN_US) -> float:
@@ -194,11 +217,23 @@ def main() -> None:
                 emit_cpu(f"{controller}_{estimator}{tag}", cpu)
                 if (controller, estimator, spin_us) == ("ftc", "mahony", DEFAULT_SPIN_US):
                     default_spin = speed
+                if (controller, estimator) == ("ftc", "truth"):
+                    unlogged = speed
             for log_hz in (100.0, 500.0):
                 cpu = {}
-                emit(f"sitl_lockstep_speed_x_ftc_logging_{log_hz:.0f}hz{tag}",
-                     measure("ftc", "truth", log_hz, tmp, spin_us, cpu), "x real time", wall_s=WALL_S)
+                logged = measure("ftc", "truth", log_hz, tmp, spin_us, cpu)
+                emit(f"sitl_lockstep_speed_x_ftc_logging_{log_hz:.0f}hz{tag}", logged, "x real time", wall_s=WALL_S)
                 emit_cpu(f"ftc_logging_{log_hz:.0f}hz{tag}", cpu)
+                emit(f"sitl_logging_cost_{log_hz:.0f}hz{tag}", 1.0 - logged / unlogged, "fraction",
+                     note=f"goal (issue 12): ≤ {0.2 if log_hz == 100.0 else 0.4:g} at the default spin; against "
+                          "ftc + truth unlogged, the run before")
+                if log_hz == 100.0 and not tag:
+                    cpu = {}
+                    emit("sitl_lockstep_speed_x_ftc_streams_100hz_drained",
+                         measure("ftc", "truth", log_hz, tmp, spin_us, cpu, drain=True), "x real time", wall_s=WALL_S,
+                         note="the log's streams to a client that only empties its socket: the autopilot's "
+                              "streaming alone")
+                    emit_cpu("ftc_streams_100hz_drained", cpu)
     ceilings.append(udp_ceiling_x())
     ceiling = max(ceilings)
     emit("udp_pingpong_ceiling_x", ceiling, "x real time", runs=[round(c, 1) for c in ceilings],
