@@ -141,12 +141,13 @@ class GcsServer(ParameterProtocol, CommandProtocol, MissionProtocol, StandardMod
             due_msgs = []
             framed = 0  # the due streams `stream_kernels` frames in one call, in _kinds[:framed]
             compiled = not g.link.mav.signing.sign_outgoing  # (a signing link signs each frame in Python)
+            on_grid = self.ap.lockstep  # (in real time each keeps its own phase: the ticks spread, the jitter less)
             for mid, interval in g.interval_s.items():
                 if interval is None:
                     continue
                 due = g.next_due_s.get(mid)
-                if due is None or clock_s - due > interval or clock_s < due - 2 * interval:
-                    due = g.next_due_s[mid] = _slot_from(clock_s, interval)  # new, or the clock jumped: the grid's
+                if due is None or clock_s - due > interval or clock_s < due - 2 * interval:  # new, or the clock jumped
+                    due = g.next_due_s[mid] = _slot_from(clock_s, interval) if on_grid else clock_s
                 if clock_s >= due - 1e-9:
                     due = g.next_due_s[mid] = due + interval  # the phase kept: the mean rate exact on a 2 ms clock
                     kind = stream_kernels.KIND_OF.get(mid) if compiled else None
@@ -287,8 +288,8 @@ class GcsServer(ParameterProtocol, CommandProtocol, MissionProtocol, StandardMod
 
 
 def _slot_from(clock_s: float, interval_s: float) -> float:
-    """A stream's first due time at or after clock_s, on the sim-time grid k·interval + STREAM_PHASE_S. Every
-    stream of a rate then ticks on the same steps, framed in one call, where each used to keep the phase of the
+    """A lockstep stream's first due time at or after clock_s, on the sim-time grid k·interval + STREAM_PHASE_S.
+    Every stream of a rate then ticks on the same steps, framed in one call, where each kept the phase of the
     moment its rate was set (the six logged streams at 100 Hz: up to five ticks a 10 ms instead of one, the state
     gathered for each); and in lockstep the grid's steps are free of the outer loops (`flight_stack`'s
     POSITION_PHASE and COMMANDER_PHASE) and of the sim's barometer and GPS datagrams (sim steps 0 of 10 and of
