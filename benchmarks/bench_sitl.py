@@ -2,8 +2,9 @@
 
 The GCS side is a pymavlink client that arms the vehicle (so that the controller runs every step), asks
 for ATTITUDE at 10 Hz of sim time only (so that it costs little) and reads the sim clock from it; further
-runs stream what `tri-gcs log` records at 100 and 500 Hz, to show the price of logging. Each with the
-default `--spin-us`, with 0 (always block) and with 1000.
+runs stream what `tri-gcs log` records at 100 and 500 Hz, to show the price of logging (printed as a fraction of
+the unlogged speed), and once at 100 Hz to a client that only empties its socket: the autopilot's part of it.
+Each with the default `--spin-us`, with 0 (always block) and with 1000.
 """
 import math
 import os

@@ -141,7 +141,7 @@ class GcsServer(ParameterProtocol, CommandProtocol, MissionProtocol, StandardMod
             due_msgs = []
             framed = 0  # the due streams `stream_kernels` frames in one call, in _kinds[:framed]
             compiled = not g.link.mav.signing.sign_outgoing  # (a signing link signs each frame in Python)
-            on_grid = self.ap.lockstep  # (in real time each keeps its own phase: the ticks spread, the jitter less)
+            on_grid = self.ap.lockstep  # (in real time each keeps its own phase, as before: its ticks spread out)
             for mid, interval in g.interval_s.items():
                 if interval is None:
                     continue
