@@ -129,6 +129,7 @@ class Autopilot:
         self._answer_scale = (float(profile.airframe.f_max_n), math.radians(profile.airframe.tilt_max_deg))
         self._realtime_clock_s = 0.0
         self._sim_params_total = None
+        self._relayed_sets: set[str] = set()  # the sim's parameters a PARAM_SET was relayed for, until it answers
 
     # --- control ------------------------------------------------------------------------------
     @property
@@ -178,11 +179,16 @@ class Autopilot:
             self.server.on_sim_ack(msg.command, msg.result)
         elif kind == "PARAM_VALUE":
             name = msg.param_id
-            known = name in self.params.remote
+            known, before = name in self.params.remote, self.params.remote.get(name)
             self.params.remote[name] = msg.param_value
             self.params.remote_types[name] = msg.param_type
             self._sim_params_total = msg.param_count
-            if known:
+            answered = name in self._relayed_sets
+            self._relayed_sets.discard(name)
+            # a relayed PARAM_SET's echo (accepted or not), or a value the sim changed itself, goes to every GCS; a
+            # list the sim sent again (asked twice at start-up) does not: a GCS waiting for its set's echo would
+            # take the old value for a refusal
+            if known and (answered or msg.param_value != before):
                 self.server.broadcast_param(name)
         elif kind == "STATUSTEXT":
             self.server.send_all(msg)
@@ -316,6 +322,7 @@ class Autopilot:
         return True
 
     def relay_param_set(self, name: str, value: float, ptype: int) -> None:
+        self._relayed_sets.add(name)
         self.sim.send(mav.MAVLink_param_set_message(1, SIM_COMPONENT_ID, name.encode(), value, ptype))
 
     # --- GCS-facing state -----------------------------------------------------------------------
