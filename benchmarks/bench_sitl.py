@@ -56,10 +56,11 @@ def measure(controller: str, estimator: str, log_hz: float, tmp: str, spin_us: f
             sitl.wait_ready(client)  # a daemon that exits first is reported with its reason
             for msg_id in (mav.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, *LOG_STREAMS):
                 client.set_message_rate(msg_id, 0)
+            logger = None
             if log_hz:
                 prepare(client, log_hz)
-                logger = TelemetryLogger(f"{tmp}/bench.mcap")
                 if not drain:
+                    logger = TelemetryLogger(f"{tmp}/bench.mcap")
                     client.batch_listeners.append(logger.log_batch)
             else:
                 client.set_message_rate(mav.MAVLINK_MSG_ID_ATTITUDE, 10)
@@ -80,7 +81,7 @@ def measure(controller: str, estimator: str, log_hz: float, tmp: str, spin_us: f
             speed = (client.sim_time_s - t0_sim) / wall_s
             if cpu is not None:
                 cpu.update(cpu_us_per_step(sitl, marks, client.sim_time_s - t0_sim))
-            if log_hz:
+            if logger is not None:
                 logger.close()
             return speed
         finally:
