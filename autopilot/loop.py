@@ -179,7 +179,7 @@ class Autopilot:
             self.server.on_sim_ack(msg.command, msg.result)
         elif kind == "PARAM_VALUE":
             name = msg.param_id
-            known, before = name in self.params.remote, self.params.remote.get(name)
+            before = self.params.remote.get(name)  # None the first time the sim lists it
             self.params.remote[name] = msg.param_value
             self.params.remote_types[name] = msg.param_type
             self._sim_params_total = msg.param_count
@@ -188,7 +188,7 @@ class Autopilot:
             # a relayed PARAM_SET's echo (accepted or not), or a value the sim changed itself, goes to every GCS; a
             # list the sim sent again (asked twice at start-up) does not: a GCS waiting for its set's echo would
             # take the old value for a refusal
-            if known and (answered or msg.param_value != before):
+            if before is not None and (answered or msg.param_value != before):
                 self.server.broadcast_param(name)
         elif kind == "STATUSTEXT":
             self.server.send_all(msg)
