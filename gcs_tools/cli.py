@@ -118,8 +118,14 @@ def cmd_params(args) -> int:
 
 
 def cmd_log(args) -> int:
-    from .log import TelemetryLogger, prepare
+    from .log import TelemetryLogger, mcap_from_tlog, prepare
 
+    if args.from_tlog:
+        if not Path(args.from_tlog).is_file():
+            print(f"no such .tlog: {args.from_tlog}", file=sys.stderr)
+            return 2
+        print(f"{mcap_from_tlog(args.from_tlog, args.out)} messages written to {args.out}")
+        return 0
     client = _client(args)
     prepare(client, args.rate_hz)
     logger = TelemetryLogger(args.out, args.tlog)
@@ -254,6 +260,9 @@ def build_parser() -> argparse.ArgumentParser:
     lg = sub.add_parser("log", help="record telemetry to MCAP (+ .tlog)")
     lg.add_argument("--out", required=True, help="FILE.mcap")
     lg.add_argument("--tlog", default=None, help="also write FILE.tlog")
+    lg.add_argument("--from-tlog", default=None, metavar="FILE.tlog",
+                    help="write --out from this .tlog instead of from a live vehicle (e.g. a tri_sitl test's, "
+                         "a killed scenario run's, MAVProxy's or QGroundControl's)")
     lg.add_argument("--duration", type=_positive, default=None, help="wall seconds (default: until Ctrl-C)")
     lg.add_argument("--rate-hz", type=_positive, default=500.0, help="stream rate to request (default 500)")
     lg.set_defaults(func=cmd_log)

@@ -1,7 +1,9 @@
 """Telemetry logs: MCAP (Foxglove) with one JSON topic per MAVLink message, and a .tlog.
 
 The MCAP writer flushes a chunk every `flush_s` seconds, so a logger killed with SIGKILL
-leaves a file that `read_mcap` opens with everything but the last moments.
+leaves a file that `read_mcap` opens with everything but the last moments. A lockstep run that needs its MCAP
+only afterwards records the .tlog alone (`TlogRecorder`, a fraction of the cost while the daemons run) and
+makes the MCAP from it when the run is over (`mcap_from_tlog`): the same messages, JSON and log times.
 """
 from __future__ import annotations
 
@@ -120,6 +122,91 @@ def prepare(client: GcsClient, rate_hz: float = LOG_RATE_HZ) -> None:
         client.set_message_rate(msg_id, 0)
 
 
+class TlogRecorder:
+    """A GcsClient batch listener that writes every message's frame to a .tlog, each after its 8-byte receive time
+    (µs since the epoch, big-endian: the format MAVProxy, QGroundControl and MAVExplorer read), and nothing else.
+    Flushed every `flush_s` seconds, so a killed process leaves a file `read_tlog` reads up to its last moments."""
+
+    def __init__(self, tlog_path: str | Path, flush_s: float = 1.0):
+        self.tlog_path = Path(tlog_path)
+        self.tlog_path.parent.mkdir(parents=True, exist_ok=True)
+        self._file = open(self.tlog_path, "wb")
+        self.flush_s = flush_s
+        self._last_flush = time.monotonic()
+        self.count = 0
+
+    def log_batch(self, msgs, now_ns: int | None = None) -> None:
+        """The messages of one datagram, stamped with one receive time (now, unless given)."""
+        if self._file.closed or not msgs:
+            return
+        frame_type = fastlink.Frame
+        self.write_frames([m.frame if type(m) is frame_type else bytes(m.get_msgbuf()) for m in msgs],
+                          time.time_ns() if now_ns is None else now_ns)
+
+    def write_frames(self, frames: list[bytes], now_ns: int) -> None:
+        stamp = struct.pack(">Q", now_ns // 1000)
+        self._file.write(stamp + stamp.join(frames))
+        self.count += len(frames)
+        if time.monotonic() - self._last_flush >= self.flush_s:
+            self.flush()
+
+    def flush(self) -> None:
+        if not self._file.closed:
+            self._file.flush()
+        self._last_flush = time.monotonic()
+
+    def close(self) -> None:
+        self._file.close()
+
+
+def read_tlog(path: str | Path):
+    """A .tlog's frames as (receive time µs, [frame, ...]) per run of consecutive frames stamped alike, MAVLink 1 and
+    2 (signed too); a truncated last record (a killed writer) is left out, and reading stops at bytes that are not
+    a frame's start."""
+    data = Path(path).read_bytes()
+    at, size = 0, len(data)
+    stamp_us, frames = None, []
+    while at + 8 + 3 <= size:  # a stamp and the first three bytes of a frame's header
+        start = at + 8
+        magic, length = data[start], data[start + 1]
+        if magic == 0xFD:
+            end = start + 12 + length + (13 if data[start + 2] & 0x01 else 0)  # header 10, CRC 2, signature 13
+        elif magic == 0xFE:
+            end = start + 8 + length  # header 6, CRC 2
+        else:
+            break
+        if end > size:
+            break
+        stamp = int.from_bytes(data[at:start], "big")
+        if stamp != stamp_us and frames:
+            yield stamp_us, frames
+            frames = []
+        stamp_us = stamp
+        frames.append(data[start:end])
+        at = end
+    if frames:
+        yield stamp_us, frames
+
+
+def mcap_from_tlog(tlog_path: str | Path, mcap_path: str | Path) -> int:
+    """Write the MCAP of a .tlog (a `TlogRecorder`'s, or any other tool's): every frame's message, read as the client
+    reads a datagram, its receive time as the log time; the file a `TelemetryLogger` would have written live.
+    Returns the number of messages."""
+    logger = TelemetryLogger(mcap_path)
+    parser = mav.MAVLink(None)
+    parser.robust_parsing = True
+    try:
+        for stamp_us, frames in read_tlog(tlog_path):
+            data = b"".join(frames)
+            msgs = fastlink.frames_of_datagram(data)
+            if msgs is None:  # signed, MAVLink 1, outside the dialect: pymavlink's parser, as the client's fallback
+                msgs = [m for m in parser.parse_buffer(data) or [] if m.get_type() != "BAD_DATA"]
+            logger.log_batch(msgs, stamp_us * 1000)
+    finally:
+        logger.close()
+    return logger.count
+
+
 class TelemetryLogger:
     """A GcsClient listener (`log_batch` as a batch listener, the cheaper): every message to MCAP (and raw to .tlog).
 
@@ -138,7 +225,7 @@ class TelemetryLogger:
         self._channels: dict[str, object] = {}  # per message type: its channel's `log`
         self._formats: dict[type, _JsonFormat | None] = {}  # per message class
         self._routes: dict[fastlink.Layout, tuple] = {}  # per received frame's layout: (its channel's log, format)
-        self._tlog = open(tlog_path, "wb") if tlog_path else None
+        self._tlog = TlogRecorder(tlog_path, flush_s=math.inf) if tlog_path else None  # flushed with the MCAP
         self.flush_s = flush_s
         self._last_flush = time.monotonic()
         self.count = 0
@@ -159,11 +246,13 @@ class TelemetryLogger:
         """A `GcsClient` listener: one message."""
         self.log_batch((msg,))
 
-    def log_batch(self, msgs) -> None:
-        """A `GcsClient` batch listener: the messages of one datagram, stamped with one receive time."""
+    def log_batch(self, msgs, now_ns: int | None = None) -> None:
+        """A `GcsClient` batch listener: the messages of one datagram, stamped with one receive time (now, unless
+        given)."""
         if self._closed:
             return
-        now_ns = time.time_ns()
+        if now_ns is None:
+            now_ns = time.time_ns()
         routes, frames, frame_type = self._routes, [], fastlink.Frame
         for msg in msgs:
             if type(msg) is frame_type:  # nearly every message: its channel and format in one look-up
@@ -178,9 +267,8 @@ class TelemetryLogger:
             else:
                 self._channel(msg.get_type(), msg)(self._json(msg), now_ns)
                 frames.append(bytes(msg.get_msgbuf()))
-        if self._tlog is not None and frames:  # .tlog: each frame after its 8-byte receive time (µs, big-endian)
-            stamp = struct.pack(">Q", now_ns // 1000)
-            self._tlog.write(stamp + stamp.join(frames))
+        if self._tlog is not None and frames:
+            self._tlog.write_frames(frames, now_ns)
         self.count += len(msgs)
         if time.monotonic() - self._last_flush >= self.flush_s:
             self.flush()

@@ -34,7 +34,8 @@ from . import inject
 from .connection import GcsClient, GcsError
 from .flight import fly_mission, fly_mission_inprocess
 from .forker import die_with_parent, shared_forker
-from .log import LOG_RATE_HZ, LOG_STREAMS, QUIET_STREAMS, TelemetryLogger, prepare  # noqa: F401 (also from here)
+from .log import (LOG_RATE_HZ, LOG_STREAMS, QUIET_STREAMS, TlogRecorder, mcap_from_tlog,  # noqa: F401 (also from here)
+                  prepare)
 from .report import RunData, build_report, report_runs, scenario_plan
 
 
@@ -224,14 +225,14 @@ def _run_controllers(sc: Scenario, out_dir: Path, controllers: list[str], log,
             params["THR_HOVER_N"] = sc.thrust_n
         sitl = SitlProcesses(sc.airframe, sc.plant, controller, sc.estimator, sc.path, sc.seed, params, out_dir,
                              batched=True)
-        mcap_path = out_dir / f"{controller}.mcap"
+        mcap_path, tlog_path = out_dir / f"{controller}.mcap", out_dir / f"{controller}.tlog"
         with sitl:
             client = GcsClient(sitl.gcs_endpoint)
-            logger = TelemetryLogger(mcap_path, out_dir / f"{controller}.tlog")
+            recorder = TlogRecorder(tlog_path)  # the .tlog while the pair runs, the MCAP from it afterwards (issue 12)
             try:
                 sitl.wait_ready(client)
                 prepare(client)
-                client.batch_listeners.append(logger.log_batch)
+                client.batch_listeners.append(recorder.log_batch)
 
                 def progress(t):
                     log(f"[{sc.name}{tag}] {controller}: t={t:5.1f}s / {sc.duration_s:g}s")
@@ -241,11 +242,12 @@ def _run_controllers(sc: Scenario, out_dir: Path, controllers: list[str], log,
                 else:
                     speed = fly(client, sc, progress=progress)
             finally:
-                logger.close()
+                recorder.close()
                 client.close()
+        count = mcap_from_tlog(tlog_path, mcap_path)
         speeds.append(speed)
         logs[controller] = mcap_path
-        log(f"[{sc.name}{tag}] {controller}: done at {speed:.1f}x real time, {logger.count} messages -> {mcap_path}")
+        log(f"[{sc.name}{tag}] {controller}: done at {speed:.1f}x real time, {count} messages -> {mcap_path}")
     return logs, speeds, items_reached
 
 

@@ -7,7 +7,7 @@
         tri_sitl.assert_attitude_within((1.0, 1.0, 3.0), for_s=20.0)
 
 Every wait is in sim time (lockstep), so a test means the same on a slow CI machine.
-On failure the MCAP log and both processes' output are kept and their paths printed.
+On failure the logs (MCAP and .tlog) and both processes' output are kept and their paths printed.
 """
 from __future__ import annotations
 
@@ -25,7 +25,7 @@ from sim.scenario import load_scenario
 
 from . import forker, inject
 from .connection import GcsClient, GcsError, mav
-from .log import TelemetryLogger
+from .log import TlogRecorder, mcap_from_tlog
 from .scenario import SitlProcesses, prepare
 
 
@@ -55,9 +55,11 @@ class Sitl:
             self.log_dir, batched=True)
         self.telemetry_hz = telemetry_hz
         self.mcap_path = self.log_dir / f"{controller}.mcap"
+        self.tlog_path = self.log_dir / f"{controller}.tlog"
         self._samples: dict[str, list] = {"truth": [], "estimate": []}
         self.client: GcsClient | None = None
-        self.logger: TelemetryLogger | None = None
+        self.recorder: TlogRecorder | None = None
+        self._mcap_count: int | None = None  # messages in the MCAP last written
 
     # --- lifecycle -----------------------------------------------------------------------------
     def start(self) -> "Sitl":
@@ -65,21 +67,31 @@ class Sitl:
         self.client = GcsClient(self.processes.gcs_endpoint)
         self.processes.wait_ready(self.client)
         prepare(self.client, self.telemetry_hz)
-        self.logger = TelemetryLogger(self.mcap_path)
+        self.recorder = TlogRecorder(self.tlog_path)
         self.client.listeners.append(self._record)
-        self.client.batch_listeners.append(self.logger.log_batch)
+        self.client.batch_listeners.append(self.recorder.log_batch)
         return self
 
     def stop(self) -> None:
-        if self.logger:
-            self.logger.close()
+        if self.recorder:
+            self.recorder.close()
         if self.client:
             self.client.close()
         self.processes.stop()
 
+    def mcap(self) -> Path:
+        """The run's MCAP log, written from its .tlog when asked (what was received until now): a run records the
+        .tlog alone, and a passing test, whose logs are deleted, never pays for the MCAP (issue 12)."""
+        if self.recorder is not None and self._mcap_count != self.recorder.count:
+            self.recorder.flush()
+            mcap_from_tlog(self.tlog_path, self.mcap_path)
+            self._mcap_count = self.recorder.count
+        return self.mcap_path
+
     @property
     def output_paths(self) -> list[Path]:
-        return [self.mcap_path, *sorted(self.log_dir.glob("*.log"))]
+        """The logs a failed test keeps (the MCAP is written at the fixture's teardown)."""
+        return [self.mcap_path, self.tlog_path, *sorted(self.log_dir.glob("*.log"))]
 
     def _record(self, msg) -> None:
         kind = msg.get_type()
@@ -251,6 +263,11 @@ def tri_sitl_factory(request):
     failed = any(getattr(getattr(request.node, f"_tri_rep_{w}", None), "failed", False)
                  for w in ("setup", "call"))
     if failed:
+        for handle in handles:
+            try:
+                handle.mcap()
+            except Exception as exc:  # the test's own failure matters more; its .tlog is kept
+                print(f"\ntri_sitl: no MCAP from {handle.tlog_path}: {exc}")
         paths = [str(p) for h in handles for p in h.output_paths if p.exists()]
         print(f"\ntri_sitl: logs kept for the failed test {request.node.nodeid}:\n  " + "\n  ".join(paths))
         request.node.add_report_section("call", "tri_sitl logs", "\n".join(paths))

@@ -4,6 +4,7 @@ import sys
 
 import pytest
 
+from autopilot import fastlink
 from gcs_tools.connection import mav
 from tests.conftest import free_udp_port
 
@@ -90,6 +91,7 @@ def test_no_vehicle_is_a_clear_error():
     (["--timeout", "-1", "params", "list"], "must be positive"),
     (["inject", "servo-stuck", "--angle", "nan"], "must be a finite number"),
     (["report", "no_such.mcap", "--out", "x"], "log file not found: no_such.mcap"),
+    (["log", "--from-tlog", "no_such.tlog", "--out", "x.mcap"], "no such .tlog: no_such.tlog"),
     (["scenario", "run", "no_such.toml", "--out", "x"], "scenario file not found: no_such.toml"),
     (["scenario", "run", "no_such", "--out", "x"], "no shipped scenario of that name (shipped: hold_wind, hover_stuck, mission_square"),
     (["envelope", "--out", "x", "--from", "5", "--to", "-5"], "need FROM ≤ TO"),
@@ -100,6 +102,21 @@ def test_bad_input_is_one_clear_line(tmp_path, args, message):
                           timeout=30, cwd=tmp_path)
     assert done.returncode == 2, done.stderr
     assert "Traceback" not in done.stderr and message in done.stderr, done.stderr
+
+
+def test_log_from_a_tlog_writes_its_mcap_without_a_vehicle(tmp_path):
+    from gcs_tools.log import TlogRecorder, read_mcap
+
+    packer = mav.MAVLink(None, srcSystem=1, srcComponent=1)
+    recorder = TlogRecorder(tmp_path / "run.tlog")
+    for k in range(3):
+        frames = [mav.MAVLink_attitude_message(10 * k, 0.1 * k, 0, 0, 0, 0, 0).pack(packer)]
+        recorder.log_batch(fastlink.frames_of_datagram(b"".join(frames)), 1_000_000_000 * k)
+    recorder.close()
+    done = subprocess.run([sys.executable, "-m", "gcs_tools.cli", "log", "--from-tlog", str(tmp_path / "run.tlog"),
+                           "--out", str(tmp_path / "run.mcap")], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0 and "3 messages written to" in done.stdout, done.stderr
+    assert [m["time_boot_ms"] for m in read_mcap(tmp_path / "run.mcap")["ATTITUDE"]] == [0, 10, 20]
 
 
 def test_envelope_writes_the_predicted_relaxed_hover_table_and_figure(tmp_path):

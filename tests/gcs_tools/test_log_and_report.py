@@ -76,6 +76,67 @@ def test_the_logger_writes_json_for_nan_text_and_undecoded_payloads(tmp_path):
     assert [m["data"] for m in msgs["UNKNOWN_60123"]] == [list(unknown.data)]
 
 
+def _logged(path) -> list[tuple]:
+    """An MCAP's messages as (topic, schema, JSON, log time µs), in file order."""
+    import json
+
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as fh:
+        return [(channel.topic, schema.data, json.loads(message.data), message.log_time // 1000)
+                for schema, channel, message in make_reader(fh).iter_messages(log_time_order=False)]
+
+
+def test_the_mcap_made_from_a_tlog_is_the_one_the_live_logger_writes(tmp_path):
+    """A lockstep run records the .tlog alone and makes its MCAP afterwards (issue 12): every message of the
+    dialect, in datagrams of one to five, a MAVLink 1 and a signed frame among them, a NaN, must come out with the
+    live logger's topic, schema, JSON and log time (to the .tlog's µs); a .tlog cut inside its last frame (a killed
+    writer) gives everything before that frame."""
+    import random
+
+    from autopilot import fastlink
+    from gcs_tools.connection import mav
+    from gcs_tools.log import TelemetryLogger, TlogRecorder, mcap_from_tlog, read_tlog
+    from tests.autopilot.test_fastlink import _values
+
+    rng = random.Random(11)
+    packer = mav.MAVLink(None, srcSystem=1, srcComponent=1)
+    frames = [cls(*_values(fastlink.Layout(cls), rng)).pack(packer) for _, cls in sorted(mav.mavlink_map.items())]
+    frames.append(mav.MAVLink_attitude_message(7, math.nan, 0.5, 0, 0, 0, 0).pack(packer))
+    frames.append(mav.MAVLink_heartbeat_message(2, 3, 0, 0, 4, 3).pack(packer, force_mavlink1=True))
+    signer = mav.MAVLink(None, srcSystem=1, srcComponent=1)
+    signer.signing.secret_key, signer.signing.sign_outgoing, signer.signing.link_id = bytes(range(32)), True, 1
+    frames.append(mav.MAVLink_attitude_message(9, 0.1, 0.2, 0.3, 0, 0, 0).pack(signer))
+    reader = mav.MAVLink(None)
+    reader.robust_parsing = True
+    live = TelemetryLogger(tmp_path / "live.mcap", tmp_path / "live.tlog")
+    only_tlog = TlogRecorder(tmp_path / "only.tlog")
+    at, now_ns, datagrams = 0, 1_700_000_000_123_456_789, 0
+    while at < len(frames):
+        count = rng.randint(1, 5)
+        data, at = b"".join(frames[at:at + count]), at + count
+        msgs = fastlink.frames_of_datagram(data) or reader.parse_buffer(data)  # as GcsClient._messages reads it
+        now_ns += rng.randint(1, 3_000_000)
+        live.log_batch(msgs, now_ns)
+        only_tlog.log_batch(msgs, now_ns)
+        datagrams += 1
+    live.close()
+    only_tlog.close()
+    assert (tmp_path / "live.tlog").read_bytes() == (tmp_path / "only.tlog").read_bytes()
+
+    assert mcap_from_tlog(tmp_path / "only.tlog", tmp_path / "made.mcap") == len(frames) == live.count
+    expected = _logged(tmp_path / "live.mcap")
+    assert _logged(tmp_path / "made.mcap") == expected
+    assert datagrams > 100 and len({t for *_, t in expected}) == datagrams
+
+    whole = (tmp_path / "only.tlog").read_bytes()
+    (tmp_path / "cut.tlog").write_bytes(whole[:-3])
+    kept = sum(len(group) for _, group in read_tlog(tmp_path / "cut.tlog"))
+    assert kept == len(frames) - 1
+    assert mcap_from_tlog(tmp_path / "cut.tlog", tmp_path / "cut.mcap") == kept
+    assert _logged(tmp_path / "cut.mcap") == expected[:-1]
+
+
 def _run(errors_deg, t_s):
     eta = np.array(errors_deg, dtype=float)
     return RunData("x", np.array(t_s, dtype=float), eta, np.zeros_like(eta), "test", {}, None, None)
@@ -223,7 +284,7 @@ def test_a_lockstep_logged_at_500_hz_loses_no_message(tmp_path):
         sitl.run_for(10.0)
     finally:
         sitl.stop()
-    stamps = [m["time_boot_ms"] for m in read_mcap(sitl.mcap_path)["ATTITUDE"]]
+    stamps = [m["time_boot_ms"] for m in read_mcap(sitl.mcap())["ATTITUDE"]]
     assert stamps[-1] - stamps[0] >= 9000
     steps = [b - a for a, b in zip(stamps, stamps[1:])]
     assert max(steps) <= 2, f"{sum(s > 2 for s in steps)} gaps, the longest {max(steps)} ms"

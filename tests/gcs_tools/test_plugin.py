@@ -7,6 +7,8 @@ from pathlib import Path
 
 import pytest
 
+from gcs_tools.log import read_mcap
+
 EXAMPLE = Path(__file__).resolve().parents[2] / "examples" / "test_stuck_servo_user.py"
 
 
@@ -63,10 +65,15 @@ def test_failing_assertion_reports_worst_sample_and_keeps_logs(outside):
     assert done.returncode == 1
     out = done.stdout
     assert re.search(r"roll error [+-]\d+\.\d+° at sim t=\d+\.\d+s exceeds ±0\.01°", out), out[-3000:]
-    kept = re.findall(r"^\s+(/\S+\.(?:mcap|log))$", out, re.MULTILINE)
-    assert any(p.endswith(".mcap") for p in kept) and any(p.endswith("_autopilot.log") for p in kept), out[-3000:]
+    kept = re.findall(r"^\s+(/\S+\.(?:mcap|tlog|log))$", out, re.MULTILINE)
+    assert {Path(p).suffix for p in kept} == {".mcap", ".tlog", ".log"}, out[-3000:]
+    assert any(p.endswith("_autopilot.log") for p in kept), out[-3000:]
     for path in kept:
         assert Path(path).stat().st_size > 0
+    # the MCAP, written from the .tlog at teardown, holds the run: the 2 s asserted at 100 Hz and what came before
+    logged = read_mcap(next(p for p in kept if p.endswith(".mcap")))
+    stamps = [m["time_boot_ms"] for m in logged["ATTITUDE"]]
+    assert len(stamps) >= 200 and stamps[-1] - stamps[0] >= 2000 and "HIL_STATE_QUATERNION" in logged
     shutil.rmtree(Path(kept[0]).parent.parent, ignore_errors=True)
 
 
