@@ -3,8 +3,10 @@
 The GCS side is a pymavlink client that arms the vehicle (so that the controller runs every step), asks
 for ATTITUDE at 10 Hz of sim time only (so that it costs little) and reads the sim clock from it; further
 runs stream what `tri-gcs log` records at 100 and 500 Hz, to show the price of logging (printed as a fraction of
-the unlogged speed), and once at 100 Hz to a client that only empties its socket: the autopilot's part of it.
-Each with the default `--spin-us`, with 0 (always block) and with 1000.
+the unlogged speed): logged live to MCAP, and at the default spin as the `tri_sitl` fixture logs (`deferred`: the
+.tlog while it runs, the MCAP written from it afterwards, its time counted in the speed); and once at 100 Hz to a
+client that only empties its socket: the autopilot's part of it. Each with the default `--spin-us`, with 0 (always
+block) and with 1000.
 """
 import math
 import os
@@ -16,7 +18,7 @@ from _common import emit
 
 from autopilot.daemon import DEFAULT_SPIN_US
 from gcs_tools.connection import GcsClient, mav
-from gcs_tools.log import TelemetryLogger
+from gcs_tools.log import TelemetryLogger, TlogRecorder, mcap_from_tlog
 from gcs_tools.scenario import LOG_STREAMS, SitlProcesses, prepare
 
 WALL_S = 10.0
@@ -46,9 +48,12 @@ def cpu_marks(sitl: SitlProcesses) -> tuple:
 
 
 def measure(controller: str, estimator: str, log_hz: float, tmp: str, spin_us: float = 0.0,
-            cpu: dict | None = None, drain: bool = False) -> float:
-    """Lockstep speed ×; `cpu`, when given, gets each process's CPU µs a step (`cpu_us_per_step`). With `drain`,
-    the log's streams go to a client that only empties its socket (what the autopilot's streaming costs alone)."""
+            cpu: dict | None = None, log: str = "live", parts: dict | None = None) -> float:
+    """Lockstep speed ×; `cpu`, when given, gets each process's CPU µs a step (`cpu_us_per_step`). `log` (with a
+    `log_hz`): "live" to MCAP; "deferred" to a .tlog, then its MCAP written after the run and counted in the speed
+    (`parts`, when given, gets the run's own speed and the MCAP's wall seconds); "drain" to a client that only empties
+    its socket (what the autopilot's streaming costs alone)."""
+    drain = log == "drain"
     with SitlProcesses(airframe="paper", plant="ideal", controller=controller, estimator=estimator,
                        spin_us=spin_us, batched=True) as sitl:
         client = GcsClient(sitl.gcs_endpoint)
@@ -60,7 +65,8 @@ def measure(controller: str, estimator: str, log_hz: float, tmp: str, spin_us: f
             if log_hz:
                 prepare(client, log_hz)
                 if not drain:
-                    logger = TelemetryLogger(f"{tmp}/bench.mcap")
+                    logger = (TlogRecorder(f"{tmp}/bench.tlog") if log == "deferred" else
+                              TelemetryLogger(f"{tmp}/bench.mcap"))
                     client.batch_listeners.append(logger.log_batch)
             else:
                 client.set_message_rate(mav.MAVLINK_MSG_ID_ATTITUDE, 10)
@@ -83,6 +89,13 @@ def measure(controller: str, estimator: str, log_hz: float, tmp: str, spin_us: f
                 cpu.update(cpu_us_per_step(sitl, marks, client.sim_time_s - t0_sim))
             if logger is not None:
                 logger.close()
+            if log == "deferred":
+                t_mcap = time.monotonic()
+                mcap_from_tlog(f"{tmp}/bench.tlog", f"{tmp}/bench.mcap")
+                mcap_s = time.monotonic() - t_mcap
+                if parts is not None:
+                    parts.update(run_speed_x=round(speed, 2), mcap_s=round(mcap_s, 3))
+                speed = (client.sim_time_s - t0_sim) / (wall_s + mcap_s)
             return speed
         finally:
             client.close()
@@ -229,10 +242,19 @@ def main() -> None:
                 emit(f"sitl_logging_cost_{log_hz:.0f}hz{tag}", 1.0 - logged / unlogged, "fraction",
                      note=f"goal (issue 12): ≤ {0.2 if log_hz == 100.0 else 0.4:g} at the default spin; against "
                           "ftc + truth unlogged, the run before")
+                if not tag:
+                    cpu, parts = {}, {}
+                    deferred = measure("ftc", "truth", log_hz, tmp, spin_us, cpu, log="deferred", parts=parts)
+                    emit(f"sitl_lockstep_speed_x_ftc_logging_{log_hz:.0f}hz_deferred", deferred, "x real time",
+                         wall_s=WALL_S, **parts, note="the .tlog while the pair runs (as the tri_sitl fixture), the "
+                         "MCAP from it afterwards: sim s over the run's wall s plus the MCAP's")
+                    emit_cpu(f"ftc_logging_{log_hz:.0f}hz_deferred", cpu)
+                    emit(f"sitl_logging_cost_{log_hz:.0f}hz_deferred", 1.0 - deferred / unlogged, "fraction",
+                         note="against the live logger's cost: the MCAP written after the run, its time counted")
                 if log_hz == 100.0 and not tag:
                     cpu = {}
                     emit("sitl_lockstep_speed_x_ftc_streams_100hz_drained",
-                         measure("ftc", "truth", log_hz, tmp, spin_us, cpu, drain=True), "x real time", wall_s=WALL_S,
+                         measure("ftc", "truth", log_hz, tmp, spin_us, cpu, log="drain"), "x real time", wall_s=WALL_S,
                          note="the log's streams to a client that only empties its socket: the autopilot's "
                               "streaming alone")
                     emit_cpu("ftc_streams_100hz_drained", cpu)

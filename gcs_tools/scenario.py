@@ -34,8 +34,7 @@ from . import inject
 from .connection import GcsClient, GcsError
 from .flight import fly_mission, fly_mission_inprocess
 from .forker import die_with_parent, shared_forker
-from .log import (LOG_RATE_HZ, LOG_STREAMS, QUIET_STREAMS, TlogRecorder, mcap_from_tlog,  # noqa: F401 (also from here)
-                  prepare)
+from .log import LOG_RATE_HZ, LOG_STREAMS, QUIET_STREAMS, TelemetryLogger, prepare  # noqa: F401 (also from here)
 from .report import RunData, build_report, report_runs, scenario_plan
 
 
@@ -225,14 +224,14 @@ def _run_controllers(sc: Scenario, out_dir: Path, controllers: list[str], log,
             params["THR_HOVER_N"] = sc.thrust_n
         sitl = SitlProcesses(sc.airframe, sc.plant, controller, sc.estimator, sc.path, sc.seed, params, out_dir,
                              batched=True)
-        mcap_path, tlog_path = out_dir / f"{controller}.mcap", out_dir / f"{controller}.tlog"
+        mcap_path = out_dir / f"{controller}.mcap"
         with sitl:
             client = GcsClient(sitl.gcs_endpoint)
-            recorder = TlogRecorder(tlog_path)  # the .tlog while the pair runs, the MCAP from it afterwards (issue 12)
+            logger = TelemetryLogger(mcap_path, out_dir / f"{controller}.tlog")
             try:
                 sitl.wait_ready(client)
                 prepare(client)
-                client.batch_listeners.append(recorder.log_batch)
+                client.batch_listeners.append(logger.log_batch)
 
                 def progress(t):
                     log(f"[{sc.name}{tag}] {controller}: t={t:5.1f}s / {sc.duration_s:g}s")
@@ -242,12 +241,11 @@ def _run_controllers(sc: Scenario, out_dir: Path, controllers: list[str], log,
                 else:
                     speed = fly(client, sc, progress=progress)
             finally:
-                recorder.close()
+                logger.close()
                 client.close()
-        count = mcap_from_tlog(tlog_path, mcap_path)
         speeds.append(speed)
         logs[controller] = mcap_path
-        log(f"[{sc.name}{tag}] {controller}: done at {speed:.1f}x real time, {count} messages -> {mcap_path}")
+        log(f"[{sc.name}{tag}] {controller}: done at {speed:.1f}x real time, {logger.count} messages -> {mcap_path}")
     return logs, speeds, items_reached
 
 
