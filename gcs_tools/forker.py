@@ -27,6 +27,8 @@ import threading
 import time
 from pathlib import Path
 
+import setproctitle
+
 DAEMONS = {"tri-sim": "sim.cli", "tri-autopilot": "autopilot.cli"}  # console script -> the module of its main
 READY_TIMEOUT_S = 120.0  # a first start after an edit compiles the kernels it loads
 ENV_SWITCH = "TRI_SITL_FORK"
@@ -71,7 +73,8 @@ def _child(main, daemon: str, args: list, log_path: str, cwd: str) -> None:
     try:
         os.setsid()
         die_with_parent()
-        _prctl(15, daemon.encode())  # PR_SET_NAME: `ps -o comm`, top and pgrep show the daemon, not the forker
+        setproctitle.setproctitle(" ".join([daemon, *args]))  # `ps aux`, `pgrep -f` show its command line, not the
+        _prctl(15, daemon.encode())  # forker's; PR_SET_NAME after it: `ps -o comm`, top and pgrep show the daemon
         for sig in (signal.SIGCHLD, signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, signal.SIG_DFL)
         out = os.open(log_path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)

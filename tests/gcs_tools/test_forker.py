@@ -63,6 +63,11 @@ def test_the_forker_starts_a_pair_at_once_and_reports_its_exit(tmp_path):
         sim, autopilot = sitl.procs
         with pytest.raises(subprocess.TimeoutExpired):
             sim.wait(0.2)
+        for proc, name in ((sim, "tri-sim"), (autopilot, "tri-autopilot")):  # as `ps`, `pgrep [-f]` see them
+            with open(f"/proc/{proc.pid}/comm") as comm, open(f"/proc/{proc.pid}/cmdline", "rb") as cmdline:
+                assert comm.read().strip() == name
+                args = cmdline.read().replace(b"\0", b" ").decode().split()
+                assert args[0] == name and "--lockstep" in args and "--spin-us" in args, args
     assert (sim.returncode, autopilot.returncode) == (0, 0)  # SIGTERM: a clean stop
     assert "tri-autopilot: stopped at sim t=" in sitl.log_paths[1].read_text()
     # and the autopilot answered the sim's first step while it asked for the sim's parameters: none sent twice
