@@ -17,7 +17,7 @@ import time
 from _common import emit
 
 from autopilot.daemon import DEFAULT_SPIN_US
-from gcs_tools.connection import GcsClient, mav
+from gcs_tools.connection import mav
 from gcs_tools.log import TelemetryLogger, TlogRecorder, mcap_from_tlog
 from gcs_tools.scenario import LOG_STREAMS, SitlProcesses, prepare
 
@@ -55,8 +55,8 @@ def measure(controller: str, estimator: str, log_hz: float, tmp: str, spin_us: f
     its socket (what the autopilot's streaming costs alone)."""
     drain = log == "drain"
     with SitlProcesses(airframe="paper", plant="ideal", controller=controller, estimator=estimator,
-                       spin_us=spin_us, batched=True) as sitl:
-        client = GcsClient(sitl.gcs_endpoint)
+                       spin_us=spin_us, batched=True, client=True) as sitl:
+        client = sitl.gcs_client
         try:
             sitl.wait_ready(client)  # a daemon that exits first is reported with its reason
             for msg_id in (mav.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, *LOG_STREAMS):
@@ -119,8 +119,8 @@ def measure_flight(spin_us: float = DEFAULT_SPIN_US) -> float:
     import math
 
     with SitlProcesses(airframe="tri1", plant="free", controller="ftc_wls", estimator="mahony",
-                       spin_us=spin_us, batched=True) as sitl:
-        client = GcsClient(sitl.gcs_endpoint)
+                       spin_us=spin_us, batched=True, client=True) as sitl:
+        client = sitl.gcs_client
         try:
             sitl.wait_ready(client)
             for msg_id in (mav.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, *LOG_STREAMS):

@@ -19,7 +19,7 @@ from _common import emit
 
 import gcs_tools.scenario as scenario
 from autopilot.daemon import DEFAULT_SPIN_US
-from gcs_tools.connection import GcsClient, mav
+from gcs_tools.connection import mav
 
 WALL_S = 4.0
 WRAPPER = Path(__file__).resolve().parent / "_trace_daemon.py"
@@ -33,8 +33,8 @@ def trace(spin_us: float, folder: str) -> tuple[float, np.ndarray, np.ndarray]:
     scenario._console_script = lambda name: [sys.executable, str(WRAPPER), name]
     try:
         with scenario.SitlProcesses(airframe="paper", plant="ideal", controller="ftc", estimator="mahony",
-                                    spin_us=spin_us, batched=True) as sitl:
-            client = GcsClient(sitl.gcs_endpoint)
+                                    spin_us=spin_us, batched=True, client=True) as sitl:
+            client = sitl.gcs_client
             try:
                 sitl.wait_ready(client)
                 for msg_id in (mav.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, *scenario.LOG_STREAMS):

@@ -66,6 +66,8 @@ class GcsClient:
         self._datagrams = isinstance(self.conn, mavutil.mavudp)  # frames never split across reads: fastlink
         if self._datagrams:  # room for what a fast lockstep streams while the logger writes (the kernel caps it)
             self.conn.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF_BYTES)
+            if endpoint.startswith("udpin:") and endpoint.endswith(":0"):  # the port the kernel picked, as errors say
+                self.endpoint = "udpin:%s:%d" % self.conn.port.getsockname()
         self.target_system = target_system
         self.target_component = target_component
         self.listeners: list[Callable] = []  # each message the vehicle sends, as it is read

@@ -75,11 +75,17 @@ class SitlProcesses:
     spin_us: float = DEFAULT_SPIN_US
     batched: bool = False  # the GCS endpoint's telemetry batched: only for a tri-gcs client (GcsClient)
     fork: bool = True  # forked by this process's warm daemon forker (`forker`) where it runs, else started fresh
+    client: bool = False  # `gcs_client`: a GcsClient whose socket holds the GCS port before the daemons start
 
     def start(self) -> "SitlProcesses":
         # the forker ready before any port is chosen: a port's choice and its bind stay milliseconds apart
         self._forker = shared_forker() if self.fork else None
-        self.gcs_port = free_udp_port()
+        self.gcs_client: GcsClient | None = None
+        if self.client:  # bound first, on a port the kernel picks: no other socket can take it before the client
+            self.gcs_client = GcsClient("udpin:127.0.0.1:0")
+            self.gcs_port = self.gcs_client.conn.port.getsockname()[1]
+        else:  # for a client that binds the endpoint itself (MAVProxy, MAVSDK): a port free a moment ago
+            self.gcs_port = free_udp_port()
         self.log_dir = Path(self.log_dir) if self.log_dir else None
         self._scratch = Path(tempfile.mkdtemp(prefix="tri_sitl_"))  # storage, and the logs unless log_dir
         self._launch()
@@ -162,6 +168,9 @@ class SitlProcesses:
 
     def stop(self) -> None:
         self._stop_daemons()
+        if getattr(self, "gcs_client", None) is not None:
+            self.gcs_client.close()
+            self.gcs_client = None
         if getattr(self, "_scratch", None):
             shutil.rmtree(self._scratch, ignore_errors=True)
 
@@ -223,10 +232,10 @@ def _run_controllers(sc: Scenario, out_dir: Path, controllers: list[str], log,
         if sc.thrust_n is not None:
             params["THR_HOVER_N"] = sc.thrust_n
         sitl = SitlProcesses(sc.airframe, sc.plant, controller, sc.estimator, sc.path, sc.seed, params, out_dir,
-                             batched=True)
+                             batched=True, client=True)
         mcap_path = out_dir / f"{controller}.mcap"
         with sitl:
-            client = GcsClient(sitl.gcs_endpoint)
+            client = sitl.gcs_client
             logger = TelemetryLogger(mcap_path, out_dir / f"{controller}.tlog")
             try:
                 sitl.wait_ready(client)
@@ -242,7 +251,6 @@ def _run_controllers(sc: Scenario, out_dir: Path, controllers: list[str], log,
                     speed = fly(client, sc, progress=progress)
             finally:
                 logger.close()
-                client.close()
         speeds.append(speed)
         logs[controller] = mcap_path
         log(f"[{sc.name}{tag}] {controller}: done at {speed:.1f}x real time, {logger.count} messages -> {mcap_path}")

@@ -52,7 +52,7 @@ class Sitl:
             airframe, plant or (sc.plant if sc else "stand"), controller,
             estimator or (sc.estimator if sc else profile.defaults.estimator), sc.path if sc else None,
             seed if seed is not None else (sc.seed if sc else 0), {**(sc.params if sc else {}), **(params or {})},
-            self.log_dir, batched=True)
+            self.log_dir, batched=True, client=True)
         self.telemetry_hz = telemetry_hz
         self.mcap_path = self.log_dir / f"{controller}.mcap"
         self.tlog_path = self.log_dir / f"{controller}.tlog"
@@ -64,7 +64,7 @@ class Sitl:
     # --- lifecycle -----------------------------------------------------------------------------
     def start(self) -> "Sitl":
         self.processes.start()
-        self.client = GcsClient(self.processes.gcs_endpoint)
+        self.client = self.processes.gcs_client
         self.processes.wait_ready(self.client)
         prepare(self.client, self.telemetry_hz)
         self.recorder = TlogRecorder(self.tlog_path)

@@ -125,3 +125,37 @@ def test_a_sim_port_taken_after_it_was_chosen_is_replaced(monkeypatch, tmp_path)
             assert sitl.sim_port != taken.getsockname()[1] and sitl.alive()
     finally:
         taken.close()
+
+
+@pytest.mark.parametrize("own_client", [True, False])
+def test_a_pairs_own_client_holds_the_gcs_port_before_the_daemons_start(monkeypatch, tmp_path, own_client):
+    """With `client=True` (the fixture, the scenario runner) the GCS port is the client's socket's, bound before
+    any daemon starts, so no process asking for a free port meanwhile (another pair, under pytest-xdist) is given
+    it and hears this pair's telemetry; an endpoint for a client that binds it itself is a port free a moment ago."""
+    import errno
+    import socket
+
+    from gcs_tools import scenario
+
+    held = []
+    launch = scenario.SitlProcesses._launch
+
+    def probing_launch(self):
+        probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            probe.bind(("127.0.0.1", self.gcs_port))
+            held.append(False)
+        except OSError as exc:
+            held.append(exc.errno == errno.EADDRINUSE)
+        finally:
+            probe.close()
+        launch(self)
+
+    monkeypatch.setattr(scenario.SitlProcesses, "_launch", probing_launch)
+    with scenario.SitlProcesses(log_dir=tmp_path, client=own_client) as sitl:
+        if own_client:
+            assert sitl.gcs_client.endpoint == sitl.gcs_endpoint  # the picked port, as its errors name it
+            assert sitl.wait_ready(sitl.gcs_client).get_srcSystem() == 1
+        else:
+            assert sitl.gcs_client is None
+    assert held == [own_client]
