@@ -8,6 +8,7 @@ the unlogged speed): logged live to MCAP, and at the default spin as the `tri_si
 client that only empties its socket: the autopilot's part of it. Each with the default `--spin-us`, with 0 (always
 block) and with 1000.
 """
+import collections
 import math
 import os
 import select
@@ -75,15 +76,15 @@ def measure(controller: str, estimator: str, log_hz: float, tmp: str, spin_us: f
             if not armed.accepted:
                 raise RuntimeError(f"bench_sitl: arming refused: {armed.describe()}")
             t0_sim, t0, marks = client.sim_time_s, time.monotonic(), cpu_marks(sitl)
-            last = None
+            recent = collections.deque(maxlen=16)  # drained: the last datagrams, some with the sim clock
             while time.monotonic() - t0 < WALL_S:
                 if drain:
-                    last = drained(client.conn.port, 0.05) or last
+                    drained(client.conn.port, 0.05, recent)
                 else:
                     client.pump(0.05)
             wall_s = time.monotonic() - t0
-            if last is not None:  # drained: the sim clock of the last datagram
-                client._take(client._messages(last), [])
+            for datagram in recent:  # drained: the sim clock of the last (a heartbeat's datagram has none)
+                client._take(client._messages(datagram), [])
             speed = (client.sim_time_s - t0_sim) / wall_s
             if cpu is not None:
                 cpu.update(cpu_us_per_step(sitl, marks, client.sim_time_s - t0_sim))
@@ -101,16 +102,14 @@ def measure(controller: str, estimator: str, log_hz: float, tmp: str, spin_us: f
             client.close()
 
 
-def drained(sock, timeout_s: float) -> bytes | None:
-    """Empty the socket (waiting up to timeout_s for the first datagram); the last datagram, if any."""
-    last = None
+def drained(sock, timeout_s: float, recent: collections.deque) -> None:
+    """Empty the socket (waiting up to timeout_s for the first datagram) into `recent`."""
     if select.select([sock], [], [], timeout_s)[0]:
         try:
             while True:
-                last = sock.recv(65535, socket.MSG_DONTWAIT)
+                recent.append(sock.recv(65535, socket.MSG_DONTWAIT))
         except BlockingIOError:
             pass
-    return last
 
 
 def measure_flight(spin_us: float = DEFAULT_SPIN_US) -> float:
