@@ -101,8 +101,7 @@ class UdpLink:
                                  struct.pack("ll", 0, round(BLOCKING_READ_S * 1e6)))
         else:
             self.sock.setblocking(False)
-        if spec.mode == "udpin":
-            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        if spec.mode == "udpin":  # no SO_REUSEADDR: a port in use is an error, not two listeners sharing its datagrams
             try:
                 self.sock.bind((host, spec.port))
             except OSError as exc:

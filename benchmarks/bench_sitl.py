@@ -58,48 +58,44 @@ def measure(controller: str, estimator: str, log_hz: float, tmp: str, spin_us: f
     with SitlProcesses(airframe="paper", plant="ideal", controller=controller, estimator=estimator,
                        spin_us=spin_us, batched=True, client=True) as sitl:
         client = sitl.gcs_client
-        try:
-            sitl.wait_ready(client)  # a daemon that exits first is reported with its reason
-            for msg_id in (mav.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, *LOG_STREAMS):
-                client.set_message_rate(msg_id, 0)
-            logger = None
-            if log_hz:
-                prepare(client, log_hz)
-                if not drain:
-                    logger = (TlogRecorder(f"{tmp}/bench.tlog") if log == "deferred" else
-                              TelemetryLogger(f"{tmp}/bench.mcap"))
-                    client.batch_listeners.append(logger.log_batch)
+        sitl.wait_ready(client)  # a daemon that exits first is reported with its reason
+        for msg_id in (mav.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, *LOG_STREAMS):
+            client.set_message_rate(msg_id, 0)
+        logger = None
+        if log_hz:
+            prepare(client, log_hz)
+            if not drain:
+                logger = TlogRecorder(f"{tmp}/bench.tlog") if log == "deferred" else TelemetryLogger(f"{tmp}/bench.mcap")
+                client.batch_listeners.append(logger.log_batch)
+        else:
+            client.set_message_rate(mav.MAVLINK_MSG_ID_ATTITUDE, 10)
+        client.wait_type("ATTITUDE", 5)
+        armed = client.arm_when_ready(20)  # armed, the controller runs every step (disarmed it would not)
+        if not armed.accepted:
+            raise RuntimeError(f"bench_sitl: arming refused: {armed.describe()}")
+        t0_sim, t0, marks = client.sim_time_s, time.monotonic(), cpu_marks(sitl)
+        recent = collections.deque(maxlen=16)  # drained: the last datagrams, some with the sim clock
+        while time.monotonic() - t0 < WALL_S:
+            if drain:
+                drained(client.conn.port, 0.05, recent)
             else:
-                client.set_message_rate(mav.MAVLINK_MSG_ID_ATTITUDE, 10)
-            client.wait_type("ATTITUDE", 5)
-            armed = client.arm_when_ready(20)  # armed, the controller runs every step (disarmed it would not)
-            if not armed.accepted:
-                raise RuntimeError(f"bench_sitl: arming refused: {armed.describe()}")
-            t0_sim, t0, marks = client.sim_time_s, time.monotonic(), cpu_marks(sitl)
-            recent = collections.deque(maxlen=16)  # drained: the last datagrams, some with the sim clock
-            while time.monotonic() - t0 < WALL_S:
-                if drain:
-                    drained(client.conn.port, 0.05, recent)
-                else:
-                    client.pump(0.05)
-            wall_s = time.monotonic() - t0
-            for datagram in recent:  # drained: the sim clock of the last (a heartbeat's datagram has none)
-                client._take(client._messages(datagram), [])
-            speed = (client.sim_time_s - t0_sim) / wall_s
-            if cpu is not None:
-                cpu.update(cpu_us_per_step(sitl, marks, client.sim_time_s - t0_sim))
-            if logger is not None:
-                logger.close()
-            if log == "deferred":
-                t_mcap = time.monotonic()
-                mcap_from_tlog(f"{tmp}/bench.tlog", f"{tmp}/bench.mcap")
-                mcap_s = time.monotonic() - t_mcap
-                if parts is not None:
-                    parts.update(run_speed_x=round(speed, 2), mcap_s=round(mcap_s, 3))
-                speed = (client.sim_time_s - t0_sim) / (wall_s + mcap_s)
-            return speed
-        finally:
-            client.close()
+                client.pump(0.05)
+        wall_s = time.monotonic() - t0
+        for datagram in recent:  # drained: the sim clock of the last (a heartbeat's datagram has none)
+            client._take(client._messages(datagram), [])
+        sim_s = client.sim_time_s - t0_sim
+        if cpu is not None:
+            cpu.update(cpu_us_per_step(sitl, marks, sim_s))
+        if logger is not None:
+            logger.close()
+    if log != "deferred":
+        return sim_s / wall_s
+    t_mcap = time.monotonic()  # the pair stopped, as the fixture's teardown writes it
+    mcap_from_tlog(f"{tmp}/bench.tlog", f"{tmp}/bench.mcap")
+    mcap_s = time.monotonic() - t_mcap
+    if parts is not None:
+        parts.update(run_speed_x=round(sim_s / wall_s, 2), mcap_s=round(mcap_s, 3))
+    return sim_s / (wall_s + mcap_s)
 
 
 def drained(sock, timeout_s: float, recent: collections.deque) -> None:
@@ -120,26 +116,23 @@ def measure_flight(spin_us: float = DEFAULT_SPIN_US) -> float:
     with SitlProcesses(airframe="tri1", plant="free", controller="ftc_wls", estimator="mahony",
                        spin_us=spin_us, batched=True, client=True) as sitl:
         client = sitl.gcs_client
-        try:
-            sitl.wait_ready(client)
-            for msg_id in (mav.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, *LOG_STREAMS):
-                client.set_message_rate(msg_id, 0)
-            client.set_message_rate(mav.MAVLINK_MSG_ID_ATTITUDE, 10)
-            client.wait_armable(20)
-            client.arm(True)
-            client.command(mav.MAV_CMD_NAV_TAKEOFF, (math.nan,) * 6 + (5.0,))
-            client.wait_sim_time(client.sim_time_s + 10.0, 60)
-            t0_sim, t0 = client.sim_time_s, time.monotonic()
-            while time.monotonic() - t0 < WALL_S:
-                client.pump(0.05)
-            return (client.sim_time_s - t0_sim) / (time.monotonic() - t0)
-        finally:
-            client.close()
+        sitl.wait_ready(client)
+        for msg_id in (mav.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, *LOG_STREAMS):
+            client.set_message_rate(msg_id, 0)
+        client.set_message_rate(mav.MAVLINK_MSG_ID_ATTITUDE, 10)
+        client.wait_armable(20)
+        client.arm(True)
+        client.command(mav.MAV_CMD_NAV_TAKEOFF, (math.nan,) * 6 + (5.0,))
+        client.wait_sim_time(client.sim_time_s + 10.0, 60)
+        t0_sim, t0 = client.sim_time_s, time.monotonic()
+        while time.monotonic() - t0 < WALL_S:
+            client.pump(0.05)
+        return (client.sim_time_s - t0_sim) / (time.monotonic() - t0)
 
 
 def tri_sitl_60s() -> tuple[float, float]:
     """What a test with the `tri_sitl` fixture costs: (start-up until the first heartbeat and the log's
-    streams are set, s; start, arm and 60 s of sim time with the fixture's 100 Hz MCAP log, wall s)."""
+    streams are set, s; start, arm and 60 s of sim time with the fixture's 100 Hz streams recorded, wall s)."""
     import tempfile
     from pathlib import Path
 
@@ -208,7 +201,7 @@ def main() -> None:
     emit("tri_sitl_start_s", start_s, "s", note="a session's first test: the daemon forker's start (imports, "
          "kernels cached) and its tri-sim + tri-autopilot to the first heartbeat and the fixture's log streams set")
     emit("tri_sitl_60s_wall_s", sixty_s, "s", note="goal (issue 12): 3 s; a session's first test: start, arm and "
-         "60 s of sim time with the tri_sitl fixture's 100 Hz MCAP log")
+         "60 s of sim time with the tri_sitl fixture's 100 Hz streams recorded (.tlog)")
     start_s, sixty_s = tri_sitl_60s()
     emit("tri_sitl_start_s_warm", start_s, "s", note="every later test of the session: its pair forked at once")
     emit("tri_sitl_60s_wall_s_warm", sixty_s, "s", note="goal (issue 12): 3 s; the same test later in the session")

@@ -35,20 +35,17 @@ def trace(spin_us: float, folder: str) -> tuple[float, np.ndarray, np.ndarray]:
         with scenario.SitlProcesses(airframe="paper", plant="ideal", controller="ftc", estimator="mahony",
                                     spin_us=spin_us, batched=True, client=True) as sitl:
             client = sitl.gcs_client
-            try:
-                sitl.wait_ready(client)
-                for msg_id in (mav.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, *scenario.LOG_STREAMS):
-                    client.set_message_rate(msg_id, 0)
-                client.set_message_rate(mav.MAVLINK_MSG_ID_ATTITUDE, 10)
-                client.wait_type("ATTITUDE", 5)
-                if not client.arm_when_ready(20).accepted:
-                    raise RuntimeError("trace_lockstep: arming refused")
-                t0_sim, t0 = client.sim_time_s, time.monotonic()
-                while time.monotonic() - t0 < WALL_S:
-                    client.pump(0.05)
-                speed = (client.sim_time_s - t0_sim) / (time.monotonic() - t0)
-            finally:
-                client.close()
+            sitl.wait_ready(client)
+            for msg_id in (mav.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, *scenario.LOG_STREAMS):
+                client.set_message_rate(msg_id, 0)
+            client.set_message_rate(mav.MAVLINK_MSG_ID_ATTITUDE, 10)
+            client.wait_type("ATTITUDE", 5)
+            if not client.arm_when_ready(20).accepted:
+                raise RuntimeError("trace_lockstep: arming refused")
+            t0_sim, t0 = client.sim_time_s, time.monotonic()
+            while time.monotonic() - t0 < WALL_S:
+                client.pump(0.05)
+            speed = (client.sim_time_s - t0_sim) / (time.monotonic() - t0)
     finally:
         scenario._console_script = console
         del os.environ["TRI_TRACE_DIR"]

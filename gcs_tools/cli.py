@@ -121,11 +121,20 @@ def cmd_log(args) -> int:
     from .log import TelemetryLogger, mcap_from_tlog, prepare
 
     if args.from_tlog:
-        if not Path(args.from_tlog).is_file():
-            print(f"no such .tlog: {args.from_tlog}", file=sys.stderr)
+        source = Path(args.from_tlog)
+        if not source.is_file():
+            print(f"no such .tlog: {source}", file=sys.stderr)
             return 2
-        print(f"{mcap_from_tlog(args.from_tlog, args.out)} messages written to {args.out}")
-        return 0
+        if Path(args.out).resolve() == source.resolve():
+            print(f"--out {args.out} is the .tlog itself: name another file", file=sys.stderr)
+            return 2
+        skipped: list = []
+        count = mcap_from_tlog(source, args.out, skipped)
+        if skipped:
+            print(f"{source}: {sum(n for _, n in skipped)} bytes in {len(skipped)} place(s) are not .tlog records "
+                  f"(the first at byte {skipped[0][0]}); passed over", file=sys.stderr)
+        print(f"{count} messages written to {args.out}")
+        return 0 if count else 1
     client = _client(args)
     prepare(client, args.rate_hz)
     logger = TelemetryLogger(args.out, args.tlog)

@@ -66,7 +66,10 @@ class GcsClient:
         self._datagrams = isinstance(self.conn, mavutil.mavudp)  # frames never split across reads: fastlink
         if self._datagrams:  # room for what a fast lockstep streams while the logger writes (the kernel caps it)
             self.conn.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF_BYTES)
-            if endpoint.startswith("udpin:") and endpoint.endswith(":0"):  # the port the kernel picked, as errors say
+            if endpoint.startswith("udpin:") and endpoint.endswith(":0"):  # a port the kernel picked: this client's
+                # alone (pymavlink binds with SO_REUSEADDR, and Linux gives a port held so to another such socket
+                # binding port 0), and named as it is in errors
+                self.conn.port.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 0)
                 self.endpoint = "udpin:%s:%d" % self.conn.port.getsockname()
         self.target_system = target_system
         self.target_component = target_component

@@ -159,13 +159,19 @@ class TlogRecorder:
         self._file.close()
 
 
-def read_tlog(path: str | Path):
+TLOG_STAMP_US = (946_684_800_000_000, 4_102_444_800_000_000)  # 2000..2100: a record's stamp when resynchronising
+
+
+def read_tlog(path: str | Path, skipped: list | None = None):
     """A .tlog's frames as (receive time µs, [frame, ...]) per run of consecutive frames stamped alike, MAVLink 1 and
-    2 (signed too); a truncated last record (a killed writer) is left out, and reading stops at bytes that are not
-    a frame's start."""
-    data = Path(path).read_bytes()
+    2 (signed too). Bytes that are not a record (a corrupt stretch, a file that is not a .tlog, a truncated last
+    record) are passed over to the next record that is, (offset, byte count) of each such stretch to `skipped`."""
+    return _tlog_records(Path(path).read_bytes(), skipped)
+
+
+def _tlog_records(data: bytes, skipped: list | None):
     at, size = 0, len(data)
-    stamp_us, frames = None, []
+    stamp_us, frames, lost_at = None, [], None
     while at + 8 + 3 <= size:  # a stamp and the first three bytes of a frame's header
         start = at + 8
         magic, length = data[start], data[start + 1]
@@ -174,10 +180,18 @@ def read_tlog(path: str | Path):
         elif magic == 0xFE:
             end = start + 8 + length  # header 6, CRC 2
         else:
-            break
-        if end > size:
-            break
+            end = size + 1
         stamp = int.from_bytes(data[at:start], "big")
+        if lost_at is not None and not TLOG_STAMP_US[0] <= stamp < TLOG_STAMP_US[1]:
+            end = size + 1  # resynchronising: a record's start needs a plausible stamp too
+        if end > size:
+            lost_at = at if lost_at is None else lost_at
+            at += 1
+            continue
+        if lost_at is not None:
+            if skipped is not None:
+                skipped.append((lost_at, at - lost_at))
+            lost_at = None
         if stamp != stamp_us and frames:
             yield stamp_us, frames
             frames = []
@@ -186,17 +200,22 @@ def read_tlog(path: str | Path):
         at = end
     if frames:
         yield stamp_us, frames
+    lost_at = at if lost_at is None else lost_at
+    if lost_at < size and skipped is not None:
+        skipped.append((lost_at, size - lost_at))
 
 
-def mcap_from_tlog(tlog_path: str | Path, mcap_path: str | Path) -> int:
-    """Write the MCAP of a .tlog (a `TlogRecorder`'s, or any other tool's): every frame's message, read as the client
-    reads a datagram, its receive time as the log time; the file a `TelemetryLogger` would have written live.
-    Returns the number of messages."""
+def mcap_from_tlog(tlog_path: str | Path, mcap_path: str | Path, skipped: list | None = None) -> int:
+    """Write the MCAP of a .tlog: every frame's message, read as the client reads a datagram, its receive time as
+    the log time. For a .tlog a `TlogRecorder` or `tri-gcs log` wrote, the file the live `TelemetryLogger` writes
+    (log times to the µs); another tool's may hold its own messages too (a GCS's outgoing ones), written alike.
+    What could not be read goes to `skipped` (`read_tlog`). Returns the number of messages."""
+    records = _tlog_records(Path(tlog_path).read_bytes(), skipped)  # read before the MCAP is opened (the same file?)
     logger = TelemetryLogger(mcap_path)
     parser = mav.MAVLink(None)
     parser.robust_parsing = True
     try:
-        for stamp_us, frames in read_tlog(tlog_path):
+        for stamp_us, frames in records:
             data = b"".join(frames)
             msgs = fastlink.frames_of_datagram(data)
             if msgs is None:  # signed, MAVLink 1, outside the dialect: pymavlink's parser, as the client's fallback

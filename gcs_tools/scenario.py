@@ -81,14 +81,18 @@ class SitlProcesses:
         # the forker ready before any port is chosen: a port's choice and its bind stay milliseconds apart
         self._forker = shared_forker() if self.fork else None
         self.gcs_client: GcsClient | None = None
-        if self.client:  # bound first, on a port the kernel picks: no other socket can take it before the client
-            self.gcs_client = GcsClient("udpin:127.0.0.1:0")
-            self.gcs_port = self.gcs_client.conn.port.getsockname()[1]
-        else:  # for a client that binds the endpoint itself (MAVProxy, MAVSDK): a port free a moment ago
-            self.gcs_port = free_udp_port()
-        self.log_dir = Path(self.log_dir) if self.log_dir else None
-        self._scratch = Path(tempfile.mkdtemp(prefix="tri_sitl_"))  # storage, and the logs unless log_dir
-        self._launch()
+        try:
+            if self.client:  # bound first, on a port the kernel picks and no other socket may share (`GcsClient`)
+                self.gcs_client = GcsClient("udpin:127.0.0.1:0")
+                self.gcs_port = self.gcs_client.conn.port.getsockname()[1]
+            else:  # for a client that binds the endpoint itself (MAVProxy, MAVSDK): a port free a moment ago
+                self.gcs_port = free_udp_port()
+            self.log_dir = Path(self.log_dir) if self.log_dir else None
+            self._scratch = Path(tempfile.mkdtemp(prefix="tri_sitl_"))  # storage, and the logs unless log_dir
+            self._launch()
+        except BaseException:  # nothing left behind: a daemon already started, the socket, the scratch folder
+            self.stop()
+            raise
         return self
 
     def _launch(self) -> None:

@@ -75,9 +75,7 @@ class Sitl:
     def stop(self) -> None:
         if self.recorder:
             self.recorder.close()
-        if self.client:
-            self.client.close()
-        self.processes.stop()
+        self.processes.stop()  # the daemons, then the client's socket (the GCS port held until they are gone)
 
     def mcap(self) -> Path:
         """The run's MCAP log, written from its .tlog when asked (what was received until now): a run records the
@@ -92,6 +90,11 @@ class Sitl:
     def output_paths(self) -> list[Path]:
         """The logs a failed test keeps (the MCAP is written at the fixture's teardown)."""
         return [self.mcap_path, self.tlog_path, *sorted(self.log_dir.glob("*.log"))]
+
+    def _logs(self) -> str:
+        """The logs, as a failure names them before the MCAP exists."""
+        return ", ".join([str(self.tlog_path), f"{self.mcap_path} (from the .tlog: at the tri_sitl fixture's teardown, "
+                          "or by Sitl.mcap())", *map(str, sorted(self.log_dir.glob("*.log")))])
 
     def _record(self, msg) -> None:
         kind = msg.get_type()
@@ -194,7 +197,7 @@ class Sitl:
         closest = np.abs(err).min(axis=0) if len(err) else [float("nan")] * 3
         raise AssertionError(f"attitude did not reach {target} ± {tol_deg}° within {within_s:g} s of sim time; "
                              f"closest |error| per axis {np.round(closest, 3).tolist()}°. Logs: "
-                             + ", ".join(map(str, self.output_paths)))
+                             + self._logs())
 
     def assert_attitude_within(self, bounds_deg, for_s: float, target_deg=None) -> None:
         """Run for `for_s` sim seconds; every sample's |error| per axis must stay within bounds_deg."""
@@ -215,7 +218,7 @@ class Sitl:
                 f"(worst sample of {len(err)} over {for_s:g} s; max |error| roll {worst[0]:.3f}°, pitch "
                 f"{worst[1]:.3f}°, yaw {worst[2]:.3f}°; controller {self.processes.controller}"
                 f"{'' if self.armed else '; the vehicle is NOT armed: call arm() first'}). Logs: "
-                + ", ".join(map(str, self.output_paths)))
+                + self._logs())
 
 
 # --- the pytest plugin ------------------------------------------------------------------------------

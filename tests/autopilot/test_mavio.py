@@ -88,6 +88,33 @@ def test_the_runnable_count_is_read_from_proc_loadavg():
     assert waiter._runnable() >= 1  # this test itself is running
 
 
+def test_a_udpin_link_on_a_port_in_use_is_an_error_and_its_own_port_is_shared_with_no_one():
+    """Two listeners on one port would split its datagrams silently (SO_REUSEADDR on both): a sim started on a port
+    a pymavlink GCS (which binds with SO_REUSEADDR) holds is refused at once, and a GCS binding the sim's port is."""
+    import pytest
+
+    from autopilot.mavio import EndpointError, EndpointSpec, UdpLink
+
+    def reusing(port: int) -> socket.socket:
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        sock.bind(("127.0.0.1", port))
+        return sock
+
+    held = reusing(0)
+    try:
+        with pytest.raises(EndpointError, match="cannot listen on 127.0.0.1"):
+            UdpLink(EndpointSpec("udpin", "127.0.0.1", held.getsockname()[1]), 1, 1)
+    finally:
+        held.close()
+    link = UdpLink(EndpointSpec("udpin", "127.0.0.1", 0), 1, 1)
+    try:
+        with pytest.raises(OSError):
+            reusing(link.sock.getsockname()[1]).close()
+    finally:
+        link.sock.close()
+
+
 def test_a_connected_udpout_link_talks_to_its_peer_only_and_survives_a_peer_that_is_not_listening():
     """The autopilot's sim link is connected (a send without the address lookup): the sim's datagrams come in,
     a stranger's do not, and "port unreachable" while the sim is down is neither raised nor fatal."""

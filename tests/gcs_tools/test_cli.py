@@ -117,6 +117,14 @@ def test_log_from_a_tlog_writes_its_mcap_without_a_vehicle(tmp_path):
                            "--out", str(tmp_path / "run.mcap")], capture_output=True, text=True, timeout=60)
     assert done.returncode == 0 and "3 messages written to" in done.stdout, done.stderr
     assert [m["time_boot_ms"] for m in read_mcap(tmp_path / "run.mcap")["ATTITUDE"]] == [0, 10, 20]
+    onto_itself = subprocess.run([sys.executable, "-m", "gcs_tools.cli", "log", "--from-tlog",
+                                  str(tmp_path / "run.tlog"), "--out", str(tmp_path / "run.tlog")],
+                                 capture_output=True, text=True, timeout=60)
+    assert onto_itself.returncode == 2 and "is the .tlog itself" in onto_itself.stderr
+    (tmp_path / "not.tlog").write_bytes((tmp_path / "run.mcap").read_bytes())  # not a .tlog at all
+    wrong = subprocess.run([sys.executable, "-m", "gcs_tools.cli", "log", "--from-tlog", str(tmp_path / "not.tlog"),
+                            "--out", str(tmp_path / "not.mcap")], capture_output=True, text=True, timeout=60)
+    assert wrong.returncode == 1 and "0 messages" in wrong.stdout and "are not .tlog records" in wrong.stderr
 
 
 def test_envelope_writes_the_predicted_relaxed_hover_table_and_figure(tmp_path):

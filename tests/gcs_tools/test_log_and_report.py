@@ -131,10 +131,19 @@ def test_the_mcap_made_from_a_tlog_is_the_one_the_live_logger_writes(tmp_path):
 
     whole = (tmp_path / "only.tlog").read_bytes()
     (tmp_path / "cut.tlog").write_bytes(whole[:-3])
-    kept = sum(len(group) for _, group in read_tlog(tmp_path / "cut.tlog"))
-    assert kept == len(frames) - 1
+    skipped = []
+    kept = sum(len(group) for _, group in read_tlog(tmp_path / "cut.tlog", skipped))
+    assert kept == len(frames) - 1 and len(skipped) == 1 and skipped[0][0] + skipped[0][1] == len(whole) - 3
     assert mcap_from_tlog(tmp_path / "cut.tlog", tmp_path / "cut.mcap") == kept
     assert _logged(tmp_path / "cut.mcap") == expected[:-1]
+
+    # a corrupt stretch between two records (a disk's, another tool's junk): passed over, every frame read
+    second = 8 + len(frames[0])
+    junk = b"\xfd\x07garbage!" + bytes(5)
+    (tmp_path / "junk.tlog").write_bytes(whole[:second] + junk + whole[second:])
+    skipped = []
+    assert mcap_from_tlog(tmp_path / "junk.tlog", tmp_path / "junk.mcap", skipped) == len(frames)
+    assert skipped == [(second, len(junk))] and _logged(tmp_path / "junk.mcap") == expected
 
 
 def _run(errors_deg, t_s):

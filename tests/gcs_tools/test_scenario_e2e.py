@@ -142,7 +142,8 @@ def test_a_pairs_own_client_holds_the_gcs_port_before_the_daemons_start(monkeypa
 
     def probing_launch(self):
         probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        try:
+        probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as pymavlink's udpin binds: it may share a
+        try:  # port whose holder set SO_REUSEADDR too
             probe.bind(("127.0.0.1", self.gcs_port))
             held.append(False)
         except OSError as exc:
