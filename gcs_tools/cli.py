@@ -154,12 +154,19 @@ def cmd_log(args) -> int:
 
 
 def cmd_report(args) -> int:
+    from .log import mcap_from_tlog
     from .report import build_report
 
     for f in args.logs:
         if not Path(f).is_file():
             raise ValueError(f"log file not found: {f}")
-    logs = {Path(f).stem: Path(f) for f in args.logs}
+    logs = {}
+    for f in map(Path, args.logs):
+        if f.suffix == ".tlog":  # its MCAP first, into the report's folder (a kept tri_sitl .tlog, a killed run's)
+            Path(args.out).mkdir(parents=True, exist_ok=True)
+            mcap_from_tlog(f, Path(args.out) / f"{f.stem}.mcap")
+            f = Path(args.out) / f"{f.stem}.mcap"
+        logs[f.stem] = f
     report = build_report(logs, Path(args.out), args.name or Path(args.logs[0]).stem, args.fault_at,
                           reference="paper_table1" if args.compare_paper else None)
     print((Path(args.out) / "report.md").read_text())
@@ -277,7 +284,7 @@ def build_parser() -> argparse.ArgumentParser:
     lg.set_defaults(func=cmd_log)
 
     rp = sub.add_parser("report", help="Table 1 metrics and figures from MCAP logs")
-    rp.add_argument("logs", nargs="+", help="one MCAP per controller, named after it (ftc.mcap, smc.mcap)")
+    rp.add_argument("logs", nargs="+", help="one MCAP (or .tlog) per controller, named after it (ftc.mcap, smc.mcap)")
     rp.add_argument("--out", required=True, help="output directory")
     rp.add_argument("--fault-at", type=_positive, default=None, metavar="S",
                     help="fault time in sim seconds (default: from the log's STATUSTEXT)")

@@ -297,3 +297,30 @@ def test_a_lockstep_logged_at_500_hz_loses_no_message(tmp_path):
     assert stamps[-1] - stamps[0] >= 9000
     steps = [b - a for a, b in zip(stamps, stamps[1:])]
     assert max(steps) <= 2, f"{sum(s > 2 for s in steps)} gaps, the longest {max(steps)} ms"
+
+
+def test_a_report_of_a_runs_tlog_is_the_report_of_its_mcap(tmp_path):
+    """`tri-gcs report` takes a `.tlog` too (a kept `tri_sitl` one, a killed run's): it writes its MCAP into the
+    report's folder first, and the metrics are those of the MCAP the fixture writes."""
+    import json
+    import shutil
+
+    from gcs_tools.testing import Sitl
+
+    sitl = Sitl(tmp_path / "run").start()
+    try:
+        sitl.arm()
+        sitl.run_for(12.0)
+    finally:
+        sitl.stop()
+    tlog = tmp_path / "ftc.tlog"
+    shutil.copy(sitl.tlog_path, tlog)
+    reports = {}
+    for kind, log in (("mcap", sitl.mcap()), ("tlog", tlog)):
+        done = subprocess.run([sys.executable, "-m", "gcs_tools.cli", "report", str(log), "--out",
+                               str(tmp_path / kind)], capture_output=True, text=True, timeout=120)
+        assert done.returncode == 0, done.stderr
+        reports[kind] = json.loads((tmp_path / kind / "report.json").read_text())
+    assert (tmp_path / "tlog" / "ftc.mcap").stat().st_size > 0
+    pre = reports["tlog"]["runs"]["ftc"]["pre_fault"]
+    assert reports["tlog"]["runs"] == reports["mcap"]["runs"] and max(pre["max_abs_deg"]) < 5.0, pre
