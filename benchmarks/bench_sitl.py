@@ -65,7 +65,8 @@ def measure(controller: str, estimator: str, log_hz: float, tmp: str, spin_us: f
         if log_hz:
             prepare(client, log_hz)
             if not drain:
-                logger = TlogRecorder(f"{tmp}/bench.tlog") if log == "deferred" else TelemetryLogger(f"{tmp}/bench.mcap")
+                logger = (TlogRecorder(f"{tmp}/bench.tlog") if log == "deferred" else
+                          TelemetryLogger(f"{tmp}/bench.mcap"))
                 client.batch_listeners.append(logger.log_batch)
         else:
             client.set_message_rate(mav.MAVLINK_MSG_ID_ATTITUDE, 10)

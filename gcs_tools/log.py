@@ -171,32 +171,22 @@ def read_tlog(path: str | Path, skipped: list | None = None):
 
 def _tlog_records(data: bytes, skipped: list | None):
     at, size = 0, len(data)
-    stamp_us, frames, lost_at = None, [], None
+    stamp_us, frames, lost_at = None, [], None  # lost_at: where the bytes that are not records began
     while at + 8 + 3 <= size:  # a stamp and the first three bytes of a frame's header
-        start = at + 8
-        magic, length = data[start], data[start + 1]
-        if magic == 0xFD:
-            end = start + 12 + length + (13 if data[start + 2] & 0x01 else 0)  # header 10, CRC 2, signature 13
-        elif magic == 0xFE:
-            end = start + 8 + length  # header 6, CRC 2
-        else:
-            end = size + 1
-        stamp = int.from_bytes(data[at:start], "big")
-        if lost_at is not None and not TLOG_STAMP_US[0] <= stamp < TLOG_STAMP_US[1]:
-            end = size + 1  # resynchronising: a record's start needs a plausible stamp too
-        if end > size:
+        end = _record_end(data, at, resynchronising=lost_at is not None)
+        if end is None:
             lost_at = at if lost_at is None else lost_at
             at += 1
             continue
-        if lost_at is not None:
-            if skipped is not None:
-                skipped.append((lost_at, at - lost_at))
-            lost_at = None
+        if lost_at is not None and skipped is not None:
+            skipped.append((lost_at, at - lost_at))
+        lost_at = None
+        stamp = int.from_bytes(data[at:at + 8], "big")
         if stamp != stamp_us and frames:
             yield stamp_us, frames
             frames = []
         stamp_us = stamp
-        frames.append(data[start:end])
+        frames.append(data[at + 8:end])
         at = end
     if frames:
         yield stamp_us, frames
@@ -205,12 +195,28 @@ def _tlog_records(data: bytes, skipped: list | None):
         skipped.append((lost_at, size - lost_at))
 
 
+def _record_end(data: bytes, at: int, resynchronising: bool) -> int | None:
+    """Where the record (stamp, frame) at `at` ends; None where it is not one or runs past the data. While
+    resynchronising after bytes that were not, its stamp must be plausible too (`TLOG_STAMP_US`)."""
+    start = at + 8
+    magic, length = data[start], data[start + 1]
+    if magic == 0xFD:
+        end = start + 12 + length + (13 if data[start + 2] & 0x01 else 0)  # header 10, CRC 2, signature 13
+    elif magic == 0xFE:
+        end = start + 8 + length  # header 6, CRC 2
+    else:
+        return None
+    if resynchronising and not TLOG_STAMP_US[0] <= int.from_bytes(data[at:start], "big") < TLOG_STAMP_US[1]:
+        return None
+    return end if end <= len(data) else None
+
+
 def mcap_from_tlog(tlog_path: str | Path, mcap_path: str | Path, skipped: list | None = None) -> int:
     """Write the MCAP of a .tlog: every frame's message, read as the client reads a datagram, its receive time as
     the log time. For a .tlog a `TlogRecorder` or `tri-gcs log` wrote, the file the live `TelemetryLogger` writes
     (log times to the µs); another tool's may hold its own messages too (a GCS's outgoing ones), written alike.
     What could not be read goes to `skipped` (`read_tlog`). Returns the number of messages."""
-    records = _tlog_records(Path(tlog_path).read_bytes(), skipped)  # read before the MCAP is opened (the same file?)
+    records = read_tlog(tlog_path, skipped)  # the file read before the MCAP is opened (it may be the same file)
     logger = TelemetryLogger(mcap_path)
     parser = mav.MAVLink(None)
     parser.robust_parsing = True

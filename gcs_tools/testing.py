@@ -89,12 +89,15 @@ class Sitl:
     @property
     def output_paths(self) -> list[Path]:
         """The logs a failed test keeps (the MCAP is written at the fixture's teardown)."""
-        return [self.mcap_path, self.tlog_path, *sorted(self.log_dir.glob("*.log"))]
+        return [self.mcap_path, self.tlog_path, *self._daemon_logs()]
+
+    def _daemon_logs(self) -> list[Path]:
+        return sorted(self.log_dir.glob("*.log"))
 
     def _logs(self) -> str:
         """The logs, as a failure names them before the MCAP exists."""
         return ", ".join([str(self.tlog_path), f"{self.mcap_path} (from the .tlog: at the tri_sitl fixture's teardown, "
-                          "or by Sitl.mcap())", *map(str, sorted(self.log_dir.glob("*.log")))])
+                          "or by Sitl.mcap())", *map(str, self._daemon_logs())])
 
     def _record(self, msg) -> None:
         kind = msg.get_type()
