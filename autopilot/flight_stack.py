@@ -26,6 +26,7 @@ from .answer_kernels import warm_up as warm_up_answers
 from .control.output import ControlOutput
 from .control.position import PositionController, PositionGains, PositionSetpoint
 from .control.profiles import Profile
+from .control.setpoint import feed_forward
 from .control.trajectory import Trajectory, TrajectoryLimits
 from .estimator import MahonyEstimator, TruthEstimator
 from .flight.commander import Commander, CommanderOutput, VehicleStatus
@@ -33,6 +34,7 @@ from .flight.modes import FlightMode
 from .flight.navigator import NavTarget, StatusText, TargetKind
 from .flight.params import FlightParams
 from .geo import GeoPoint, ned_from_geodetic
+from .kernel_call import DirectCall
 from .params import ParamRegistry, Settings
 from .position_estimator import PositionEstimator, PositionEstimatorParams
 
@@ -51,6 +53,7 @@ ATTITUDE_SETTLE_S = 3.0  # the attitude filter's alignment (1 s) and gyro-bias s
 FLIGHT_ACCEL_WEIGHT = 0.1  # in position flight the accelerometer's 'up' is trusted less (PX4: ATT_W_ACC 0.2)
 NO_ACCEL, NO_QUATERNION = (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0)  # the answer kernel's unused estimator inputs
 GPS_ACCEL_TAU_S = 0.3  # low-pass of the GPS-velocity derivative that compensates the attitude filter
+FEED_FORWARD = DirectCall(feed_forward)
 
 
 @dataclass(frozen=True)
@@ -256,6 +259,57 @@ class FlightStack:
         self.output = self.controller.take(result)
         return self.output
 
+    def flight_inputs(self) -> tuple | None:
+        """What the in-process flight's compiled steps (`sim.flight_kernels`) need to run the coming steps as
+        `step` and `step_outer` would: ((the attitude filter's state, its accelerometer weight, the position
+        estimate's `prediction_args`, armed, the set-point moves at its feed-forward rates; the filter's GPS
+        acceleration is `gps_accel_ned` once the step's samples are in), (the position estimate and velocity,
+        the set-point's thrust direction and its rate), the law's `answer_args`); None when the next step must take `step` (no sample yet, the truth estimator, a
+        controller switch or a home move pending, just armed or just disarmed). Between the steps whose outer
+        loops need Python (`steps_to_outer_python`) nothing else changes these."""
+        if self._reading is None or self.settings.estimator == 0 or self.commander.home_request is not None:
+            return None
+        armed = self.armed
+        if self._controller_index != self.settings.controller or armed != self._was_armed:
+            return None
+        sp = self._attitude_setpoint() if armed else self.attitude_setpoint
+        pe = self.position_estimator
+        return ((self.mahony.state_array, self._accel_weight(), pe.prediction_args(True), armed,
+                 armed and self.mode not in ATTITUDE_MODES),
+                (pe.position_ned, pe.velocity_ned, sp.body_z_ned, sp.body_z_rate_ned), self.controller.answer_args(sp))
+
+    def steps_to_outer_python(self) -> int:
+        """The coming steps up to the first whose outer loops run Python (the commander's, the position loop's),
+        counting it: 1 when it is the next."""
+        s = self._steps + 1
+        steps = (COMMANDER_PHASE - s) % COMMANDER_DIVIDER
+        if self.armed and self._was_armed and self.mode not in ATTITUDE_MODES:
+            steps = min(steps, (POSITION_PHASE - s) % POSITION_DIVIDER)
+        return steps + 1
+
+    def take_flight(self, ran: int, time_s: float, result: tuple, state_before: tuple, eta_d, n_d, sample: tuple,
+                    eta, omega, q, position_ned, velocity_ned, baro_alt_m: float) -> ControlOutput | None:
+        """The compiled steps' end (`flight_inputs`), kept as `on_sensors`, `step` and `step_outer` keep theirs:
+        the last step's sample (its barometer `baro_alt_m`, NaN when not fresh), estimate and law result (its
+        state before that step: the output reports it), the set-point moved on. Its output, as `step`'s."""
+        self._steps += ran
+        self.time_s, self._reading, self._baro_alt_m = time_s, sample, baro_alt_m
+        self.eta, self.omega = eta, omega
+        self.mahony.updated(q)
+        self.position_estimator.predicted(position_ned, velocity_ned)
+        if q is not None:
+            self._predicted_step = self._steps
+        self.position_ned, self.velocity_ned = position_ned, velocity_ned
+        if not self.armed:
+            self.output = None
+            return None
+        if self.mode not in ATTITUDE_MODES:
+            sp = self.attitude_setpoint
+            sp.eta_rad, sp.body_z_ned = eta_d, n_d
+        self.controller.take_state(state_before)
+        self.output = self.controller.take(result)
+        return self.output
+
     def step_outer(self, dt_s: float) -> None:
         """The outer loops on this step's sample, for the next step's attitude set-point: the position
         estimate, the commander and navigator (50 Hz), the trajectory and position control (100 Hz)."""
@@ -274,10 +328,8 @@ class FlightStack:
             self._position_step(dt_s * POSITION_DIVIDER)
         else:  # between position steps the set-point moves on at its feed-forward rate
             sp = self.attitude_setpoint
-            e, rate = sp.eta_rad, sp.eta_dot_rad_s
-            sp.eta_rad = (e[0] + rate[0] * dt_s, e[1] + rate[1] * dt_s, e[2] + rate[2] * dt_s)
-            n, rate = sp.body_z_ned, sp.body_z_rate_ned
-            sp.body_z_ned = _unit((n[0] + rate[0] * dt_s, n[1] + rate[1] * dt_s, n[2] + rate[2] * dt_s))
+            sp.eta_rad, sp.body_z_ned = FEED_FORWARD.call(sp.eta_rad, sp.eta_dot_rad_s, sp.body_z_ned,
+                                                          sp.body_z_rate_ned, dt_s)
 
     def _select_controller(self, force: bool = False) -> None:
         if force or self._controller_index != self.settings.controller:
@@ -457,11 +509,6 @@ class FlightStack:
         elif mode is FlightMode.OFFBOARD and self.offboard_attitude is not None and self.offboard_position is None:
             self.attitude_setpoint = self.offboard_attitude
         return self.attitude_setpoint
-
-
-def _unit(v):
-    norm = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
-    return (v[0] / norm, v[1] / norm, v[2] / norm) if norm > 0.0 else v
 
 
 def _distance(a, b) -> float:

@@ -167,6 +167,11 @@ class PositionEstimator:
         return (predict, self._buf, GRAVITY_M_S2, p.accel_noise_m_s2_rt_hz, p.accel_bias_noise_m_s3_rt_hz,
                 p.baro_offset_noise_m_rt_s)
 
+    def baro_args(self) -> np.ndarray:
+        """`update_baro`'s parameters (K_*), for a caller that fuses the barometer in compiled code; its result
+        comes back through `predicted`."""
+        return self._packed_params()
+
     def predicted(self, position_ned, velocity_ned) -> None:
         """What a `predict_attitude` run elsewhere on this estimate's buffer returned."""
         self._position, self._velocity = position_ned, velocity_ned

@@ -18,14 +18,18 @@ import time
 import numpy as np
 
 from autopilot.control import CONTROLLERS
-from autopilot.control.position import target_attitude
+from autopilot.control.model import quat_to_euler
+from autopilot.control.position import target_euler
 from autopilot.estimator import ESTIMATORS
 from autopilot.flight.mission import MissionItem
-from autopilot.flight_stack import BatteryReading, FlightStack, GpsFix
+from autopilot.flight_stack import COMMANDER_DIVIDER, BatteryReading, FlightStack, GpsFix
 from autopilot.geo import GeoPoint, geodetic_from_ned, ned_from_geodetic
-from sim.link import battery_due
-from sim.scenario import Scenario
+from sim.flight_kernels import (FLIGHTS, R_BODY_Z_D, R_ESTIMATE, R_ETA_D, R_FORCES, R_QUATERNION, R_SERVO, R_SIZE,
+                                R_TILT_CMD)
+from sim.link import BATTERY_EVERY_STEPS, BATTERY_PHASE, battery_due
+from sim.sensors import BaroReading
 from sim.world import World
+from sim.scenario import Scenario
 
 from .connection import GcsClient, GcsError, mav
 from .inject import schedule
@@ -52,6 +56,11 @@ def feed(world: World, stack: FlightStack) -> None:
         # has no GCS to switch EST_MODE, so the Mahony runs never need it)
         stack.on_truth(world.quaternion(), world.omega(), geodetic_from_ned(world.position_ned(), world.config.home),
                        world.velocity_ned())
+    feed_samples(world, stack)
+
+
+def feed_samples(world: World, stack: FlightStack) -> None:
+    """`feed`'s HIL_GPS and BATTERY_STATUS, when this period carries them."""
     if world.gps_due():
         g = world.read_gps()
         stack.on_gps(GpsFix(world.t_s, GeoPoint(g.lat_deg, g.lon_deg, g.alt_m), g.vel_ned_m_s, g.eph_m, g.epv_m,
@@ -61,20 +70,39 @@ def feed(world: World, stack: FlightStack) -> None:
         stack.on_battery(BatteryReading(b.voltage_v, b.current_a, b.remaining_pct, b.consumed_mah))
 
 
-def _estimate_in(stack: FlightStack, home: GeoPoint) -> tuple[float, float, float]:
+def _estimate_in(position_ned, origin: GeoPoint | None, home: GeoPoint) -> tuple[float, float, float]:
     """The autopilot's position about `home` (the plan's), through the geodetic point it would report
-    in GLOBAL_POSITION_INT: its own NED origin is its first GPS fix, not the sim's home."""
-    if stack.home is None:
+    in GLOBAL_POSITION_INT: its own NED origin (`origin`) is its first GPS fix, not the sim's home."""
+    if origin is None:
         return math.nan, math.nan, math.nan
-    return ned_from_geodetic(geodetic_from_ned(stack.position_ned, stack.home), home)
+    return ned_from_geodetic(geodetic_from_ned(position_ned, origin), home)
 
 
 def _texts(result) -> str:
     return "; ".join(t.text for t in result.texts)
 
 
-def fly_mission_inprocess(sc: Scenario, controller: str) -> tuple[RunData, float]:
-    """The mission with no processes: the same World and autopilot code as SITL, in one loop."""
+def _record(world: World, stack: FlightStack, out) -> tuple:
+    """The period just ended as a record row (`sim.flight_kernels.R_*`), as the compiled steps write theirs."""
+    sp = stack.attitude_setpoint
+    return (world.t_s, *world.position_ned(), *world.quaternion(), *sp.eta_rad, *sp.body_z_ned, *stack.position_ned,
+            *(out.forces_n if out else (0.0, 0.0, 0.0)), out.tilt_cmd_rad if out else 0.0, world.servo_rad)
+
+
+def _row(record, origin: GeoPoint | None, home: GeoPoint) -> tuple:
+    """A record row (R_*) as the run's trace keeps it: t, position (3), quaternion (4), η (3) and the attitude
+    set-point's target (3), the estimate about the plan's home (3), forces (3), tilt command and servo in °."""
+    quaternion = tuple(record[R_QUATERNION:R_QUATERNION + 4])
+    target = target_euler(tuple(record[R_ETA_D:R_ETA_D + 3]), tuple(record[R_BODY_Z_D:R_BODY_Z_D + 3]))
+    return (*record[:R_QUATERNION + 4], *quat_to_euler(quaternion), *target,
+            *_estimate_in(tuple(record[R_ESTIMATE:R_ESTIMATE + 3]), origin, home),
+            *record[R_FORCES:R_FORCES + 3], math.degrees(record[R_TILT_CMD]), math.degrees(record[R_SERVO]))
+
+
+def fly_mission_inprocess(sc: Scenario, controller: str, compiled: bool = True) -> tuple[RunData, float]:
+    """The mission with no processes: the same World and autopilot code as SITL, in one loop. With
+    `compiled`, runs of steps go to one compiled call each where they can (`sim.flight_kernels`: the same
+    flight, bit for bit)."""
     from .scenario import inprocess_setup
 
     profile, registry, world, stack = inprocess_setup(sc)
@@ -88,40 +116,53 @@ def fly_mission_inprocess(sc: Scenario, controller: str) -> tuple[RunData, float
     rows, reached, touchdowns, texts = [], [], [], []
     started, next_arm, airborne = False, ARM_NOT_BEFORE_S, False
     outbox, commander = stack.outbox, stack.commander
+    steps = CompiledSteps(world, stack) if compiled and world.config.plant == "free" else None
+    home = world.config.home
     wall = time.perf_counter()
     while world.t_s < sc.duration_s:
-        feed(world, stack)
-        out = stack.step(dt)
-        stack.step_outer(dt)
-        if not started and world.t_s >= next_arm:
-            next_arm = world.t_s + ARM_RETRY_S
-            armed = commander.arm()
-            if armed.accepted:
-                began = commander.mission_start()
-                if not began.accepted:
-                    raise GcsError(f"{sc.name}: MISSION_START refused: {_texts(began)}")
-                started = True
-            elif world.t_s > ARM_TIMEOUT_S:
-                raise GcsError(f"{sc.name}: arming refused for {ARM_TIMEOUT_S:g} s: {_texts(armed)}")
-        if out is None or not out.finite:  # as the MAVLink loop: motors idle, never a NaN to the plant
-            out = None
-            world.step((0.0, 0.0, 0.0), 0.0)
+        # the compiled steps stop before an arming attempt and before the steps that look for the end
+        ran = steps.run(next_arm if not started else sc.duration_s, rows) \
+            if steps is not None and not (started and airborne and not stack.armed) else 0
+        if ran:
+            out = stack.output
+            if not steps.python_outer:
+                touchdowns += steps.touchdowns
+                airborne = airborne or not commander.landed
+                continue
+            stack.step_outer(dt)  # the last step's outer loops; its period has run (it does not feed them)
         else:
-            world.step(out.forces_n, out.tilt_cmd_rad)
+            feed(world, stack)
+            out = stack.step(dt)
+            stack.step_outer(dt)
+            if not started and world.t_s >= next_arm:
+                next_arm = world.t_s + ARM_RETRY_S
+                armed = commander.arm()
+                if armed.accepted:
+                    began = commander.mission_start()
+                    if not began.accepted:
+                        raise GcsError(f"{sc.name}: MISSION_START refused: {_texts(began)}")
+                    started = True
+                elif world.t_s > ARM_TIMEOUT_S:
+                    raise GcsError(f"{sc.name}: arming refused for {ARM_TIMEOUT_S:g} s: {_texts(armed)}")
+            if out is None or not out.finite:  # as the MAVLink loop: motors idle, never a NaN to the plant
+                world.step((0.0, 0.0, 0.0), 0.0)
+            else:
+                world.step(out.forces_n, out.tilt_cmd_rad)
+        if out is not None and not out.finite:
+            out = None
         if outbox.items_reached:  # the outbox fills at the commander's rate: most steps have nothing
             reached += [(world.t_s, seq) for seq in outbox.items_reached]
             outbox.items_reached.clear()
         if outbox.texts:
             texts += [(world.t_s, t.text) for t in outbox.texts]
             outbox.texts.clear()
-        if world.touchdown_unreported():
+        if ran:
+            touchdowns += steps.touchdowns
+        elif world.touchdown_unreported():
             touchdowns.append(world.take_touchdown())
         airborne = airborne or not commander.landed
         if world.steps % RECORD_EVERY == 0:
-            sp = stack.attitude_setpoint
-            rows.append((world.t_s, *world.position_ned(), *world.quaternion(), *world.eta(), *target_attitude(sp),
-                         *_estimate_in(stack, world.config.home), *(out.forces_n if out else (0.0, 0.0, 0.0)),
-                         math.degrees(out.tilt_cmd_rad) if out else 0.0, math.degrees(world.servo_rad)))
+            rows.append(_row(_record(world, stack, out), stack.home, home))
         if started and airborne and not stack.armed and world.position_ned()[2] > -GROUNDED_M \
                 and abs(world.velocity_ned()[2]) < GROUNDED_M_S:
             break  # disarmed at rest on the ground (a flight terminated in the air falls there first: its impact counts)
@@ -136,6 +177,101 @@ def fly_mission_inprocess(sc: Scenario, controller: str) -> tuple[RunData, float
     run = RunData(controller, t, np.degrees(a[:, 8:11]), np.degrees(a[:, 11:14]), "in-process sim truth", series,
                   first.t_s if first else None, first.angle_deg if first else None, trace)
     return run, speed_x
+
+
+class CompiledSteps:
+    """Runs of a flight's steps in one call of the law's flight kernel each (`sim.flight_kernels`): the steps
+    up to the next whose flight-stack or sensor work needs Python."""
+
+    def __init__(self, world: World, stack: FlightStack):
+        self.world, self.stack = world, stack
+        self._touchdowns = np.zeros(COMMANDER_DIVIDER)  # a run is never longer than the commander's period
+        self._log = np.zeros((COMMANDER_DIVIDER, R_SIZE))
+        self._baro = np.zeros(3)  # the kernel's barometer sample (`BaroReading`'s fields)
+        self._out = (self._touchdowns, self._log, self._baro)
+        self._no_baro = (-1, 0.0, 0.0, 0.0, 0.0, 0.0, np.zeros(0))  # the kernel's `baro` when none is fresh
+        self._gps = (world.gps.truth_ring, world.gps.truth_count)
+        self.python_outer = False  # whether the last run's last step waits for `FlightStack.step_outer`
+        self.touchdowns: list[float] = []  # the last run's touchdowns (vertical speed)
+
+    def run(self, before_s: float, rows: list) -> int:
+        """The coming steps that start before `before_s`, as far as one call takes them, their 100 Hz records
+        appended to `rows` (a last step's whose outer loops are Python's is the caller's to record). The steps
+        run; 0 when the next needs the Python path."""
+        world, stack = self.world, self.stack
+        inputs = stack.flight_inputs()
+        kernel = FLIGHTS.get(stack.controller.name) if inputs is not None else None
+        if kernel is None:
+            return 0
+        w, dt = world.steps, world.config.dt_s
+        count, python_outer = stack.steps_to_outer_python(), True
+        if world.gps_due(w):
+            count = 1  # the flight stack's outer loops fuse the fix
+        else:  # up to a later step's GPS fix or battery status (`feed_samples`)
+            later = _steps_to_samples(world, w)
+            if later < count:
+                count, python_outer = later, False
+        while count and (w + count - 1) * dt >= before_s:
+            count, python_outer = count - 1, False
+        at, most = world.baro_fresh_within(count)
+        if most < count:
+            count, python_outer = most, False
+        ahead = world.periods_ahead(count, True) if count else None
+        if ahead is None:
+            return 0
+        ran, world_args, draws, imu = ahead
+        python_outer = python_outer and ran == count
+        feed_samples(world, stack)  # the first step's, as `feed` gives them
+        (mahony, weight, prediction, armed, moves), (position, velocity, n_d, n_dot_d), law = inputs
+        state = (mahony, stack.gps_accel_ned, weight, prediction, armed, moves, python_outer, RECORD_EVERY, position,
+                 velocity, n_d, n_dot_d)
+        baro = (at, *world.baro_sample_args(), stack.position_estimator.baro_args()) if 0 <= at < ran \
+            else self._no_baro
+        result, before, eta_d, n_d, sample, eta, omega, q, position, velocity, touched, recorded = kernel.call(
+            ran, w, world_args, draws, imu, self._gps, state, baro, self._out, *law)
+        world.end_periods(ran)
+        baro_alt_m = math.nan
+        if baro is not self._no_baro:
+            reading = BaroReading(*self._baro.tolist())
+            world.baro_taken(w + at, reading)
+            if at == ran - 1:
+                baro_alt_m = reading.pressure_alt_m
+        stack.take_flight(ran, (w + ran - 1) * dt, result, before, eta_d, n_d, sample, eta, omega, q, position,
+                          velocity, baro_alt_m)
+        self.python_outer = python_outer
+        self.touchdowns = self._touchdowns[:touched].tolist()
+        home = world.config.home
+        for record in self._log[:recorded].tolist():
+            rows.append(_row(record, stack.home, home))
+        return ran
+
+
+def warm_up() -> None:
+    """Compile (or load) every law's flight kernel with the argument types `CompiledSteps` passes (`./run` does it
+    at install): one compiled step of each law on a fresh free-plant World, after the Python path's first."""
+    from autopilot.control import WARM_UP_AIRFRAMES, load_profile
+    from autopilot.params import Settings
+    from sim.world import WorldConfig
+
+    for name, airframe in WARM_UP_AIRFRAMES.items():
+        profile = load_profile(airframe)
+        world, stack = World(profile.airframe, WorldConfig(plant="free")), FlightStack(profile, Settings())
+        stack.settings.controller, stack.settings.estimator = CONTROLLERS.index(name), ESTIMATORS.index("mahony")
+        feed(world, stack)
+        stack.step(world.config.dt_s)
+        stack.step_outer(world.config.dt_s)
+        world.step((0.0, 0.0, 0.0), 0.0)
+        CompiledSteps(world, stack).run(math.inf, [])
+
+
+def _steps_to_samples(world: World, steps: int) -> int:
+    """The coming periods after the one at this step count up to the next that brings `feed_samples` a GPS fix
+    or a battery status, counting from the one at `steps` (1: the next)."""
+    every = world.gps_every
+    later = every - steps % every
+    if world.battery is not None:
+        later = min(later, (BATTERY_PHASE - steps - 1) % BATTERY_EVERY_STEPS + 1)
+    return later
 
 
 def upload_mission(client: GcsClient, items: list[MissionItem], timeout_s: float = 2.0, retries: int = 2,

@@ -6,12 +6,12 @@ Noise is seeded and zero by default (the truth, exactly); typical values are in 
 from __future__ import annotations
 
 import math
-from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from autopilot.control.live import LiveArgs
+from autopilot.jit import njit
 from autopilot.geo import GeoPoint, geodetic_from_ned
 
 EARTH_MAG_NED_GAUSS = (0.21, 0.0, 0.43)  # mid-latitude field, declination 0
@@ -31,17 +31,28 @@ ISA_LAPSE_K_M = 0.0065
 ISA_EXPONENT = 9.80665 * 0.0289644 / (8.31446 * 0.0065)  # g M / (R L) ≈ 5.2559
 
 
+@njit(cache=True)
 def isa_pressure_pa(alt_amsl_m: float) -> float:
     return ISA_P0_PA * (1.0 - ISA_LAPSE_K_M * alt_amsl_m / ISA_T0_K) ** ISA_EXPONENT
 
 
+@njit(cache=True)
 def isa_altitude_m(pressure_pa: float) -> float:
     """The inverse of `isa_pressure_pa`: what a barometric altimeter shows."""
     return ISA_T0_K / ISA_LAPSE_K_M * (1.0 - (pressure_pa / ISA_P0_PA) ** (1.0 / ISA_EXPONENT))
 
 
+@njit(cache=True)
 def isa_temperature_c(alt_amsl_m: float) -> float:
     return ISA_T0_K - ISA_LAPSE_K_M * alt_amsl_m - 273.15
+
+
+@njit(cache=True)
+def baro_sample(alt_amsl_m, pressure_sigma_hpa, temperature_sigma_c, z_pressure, z_temperature):
+    """(pressure hPa, its ISA altitude m, temperature °C) at the true altitude, with white noise of the given
+    σ on the standard normals z: `Baro.read`, and the in-process flight's compiled steps."""
+    p_hpa = isa_pressure_pa(alt_amsl_m) / 100.0 + pressure_sigma_hpa * z_pressure
+    return p_hpa, isa_altitude_m(p_hpa * 100.0), isa_temperature_c(alt_amsl_m) + temperature_sigma_c * z_temperature
 
 
 @dataclass
@@ -139,10 +150,12 @@ class Baro:
         self._z = normal_stream(np.random.default_rng(seed + 15485863), 2)
 
     def read(self, alt_amsl_m: float) -> BaroReading:
+        return BaroReading(*baro_sample(float(alt_amsl_m), *self.sample_args()))
+
+    def sample_args(self) -> tuple[float, float, float, float]:
+        """`baro_sample`'s arguments after the altitude, for the next reading: its σ and its normals (drawn)."""
         n = self.noise
-        p_hpa = isa_pressure_pa(alt_amsl_m) / 100.0 + n.baro_hpa * next(self._z)
-        temp = isa_temperature_c(alt_amsl_m) + n.baro_temperature_c * next(self._z)
-        return BaroReading(p_hpa, isa_altitude_m(p_hpa * 100.0), temp)
+        return float(n.baro_hpa), float(n.baro_temperature_c), next(self._z), next(self._z)
 
 
 @dataclass
@@ -175,11 +188,19 @@ class Gps:
         self.home = home
         self._z = normal_stream(np.random.default_rng(seed + 32452843), 3)
         self._walk = [0.0, 0.0, 0.0]
-        self._truth: deque = deque(maxlen=noise.gps_delay_steps + 1)
+        # the truth of the last gps_delay_steps + 1 periods, a row each (position, velocity), and how many were
+        # recorded: a compiled loop records its periods here too (`record_truth`)
+        self.truth_ring = np.zeros((noise.gps_delay_steps + 1, 6))
+        self.truth_count = np.zeros(1, dtype=np.int64)
+        self._ring = memoryview(self.truth_ring.reshape(-1))  # its items as Python floats, faster than numpy's
 
     def record(self, position_ned_m, velocity_ned_m_s) -> None:
         """The truth of one control period (call every period, so that the delay is in periods)."""
-        self._truth.append((position_ned_m, velocity_ned_m_s))
+        n = self.truth_count.item(0)
+        at, ring = n % len(self.truth_ring) * 6, self._ring
+        ring[at], ring[at + 1], ring[at + 2] = position_ned_m
+        ring[at + 3], ring[at + 4], ring[at + 5] = velocity_ned_m_s
+        self.truth_count[0] = n + 1
 
     def read(self, dt_since_last_s: float, lost: bool) -> GpsReading:
         n = self.noise
@@ -187,7 +208,9 @@ class Gps:
         walk = n.gps_walk_m_s * math.sqrt(dt_since_last_s)
         for i in range(3):
             self._walk[i] += walk * next(z)
-        pos, vel = self._truth[0]
+        recorded, length = self.truth_count.item(0), len(self.truth_ring)
+        oldest = self.truth_ring[recorded % length if recorded >= length else 0].tolist()
+        pos, vel = oldest[:3], oldest[3:]
         noisy_pos = tuple(pos[i] + self._walk[i] + n.gps_pos_m * next(z) for i in range(3))
         noisy_vel = tuple(vel[i] + n.gps_vel_m_s * next(z) for i in range(3))
         if lost:

@@ -54,3 +54,13 @@ class Wind:
             u[i] = a * u[i] + b * next(self._z)
         self.velocity_ned_m_s = (m[0] + s * u[0], m[1] + s * u[1], m[2] + s * u[2])
         return self.velocity_ned_m_s
+
+    def advance_periods(self, dt_s: float, out: np.ndarray) -> None:
+        """The wind now in out[0], then `advance` for each next period in out[1:], a row each: the same values
+        as one call per period (for a caller that steps the periods in compiled code, `World.periods_ahead`)."""
+        out[0] = self.velocity_ned_m_s
+        if self.spec.gust_std_m_s == 0.0:
+            out[1:] = self.advance(dt_s)
+            return
+        for k in range(1, len(out)):
+            out[k] = self.advance(dt_s)

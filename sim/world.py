@@ -81,7 +81,7 @@ class World:
         self.gps = Gps(cfg.noise, cfg.home, cfg.seed)
         self.wind = Wind(cfg.wind, cfg.seed)
         self._baro_every = max(1, round(1.0 / (BARO_RATE_HZ * cfg.dt_s)))
-        self._gps_every = max(1, round(1.0 / (GPS_RATE_HZ * cfg.dt_s)))
+        self.gps_every = max(1, round(1.0 / (GPS_RATE_HZ * cfg.dt_s)))  # periods from one GPS fix to the next
         self._plant = plant_code(cfg.plant)
         # the period and its sub-steps, as the step reads them (`config` is not changed after the World is made)
         self._dt, self._substeps = cfg.dt_s, cfg.substeps
@@ -90,6 +90,7 @@ class World:
         self._schedule = self._healthy.copy()  # faults resolved per sub-step (FaultSet.schedule)
         self._no_battery = np.zeros(0)
         self._draws = np.zeros((PERIODS_AHEAD_MAX, 3))  # `periods_ahead`'s ρ
+        self._winds = np.zeros((PERIODS_AHEAD_MAX + 1, 3))  # and the free plant's wind: now, then each period's
         self.reset()
 
     def reset(self) -> None:
@@ -212,14 +213,17 @@ class World:
         return None
 
     def periods_ahead(self, limit: int, imu: bool) -> tuple | None:
-        """Up to `limit` coming periods for a caller that steps them in compiled code (`sim.inprocess_kernels`):
-        (count, (plant, buf, battery, fault rows, plant parameters, period s), (ρ of each period, a row each;
-        the wind the IMU sees, the IMU's normals block and first row), (IMU noise, ring, calls)). The periods
-        are those the fault rows of `standing_rows` stand over, as far as the IMU's normals block goes when `imu`
-        (the caller reads the IMU each period); ρ is drawn for each as the period would draw it. None on the
-        free plant (its periods record the GPS truth) and when the coming period's faults need resolving in
+        """Up to `limit` coming periods for a caller that steps them in compiled code (`sim.inprocess_kernels`,
+        `sim.flight_kernels`): (count, (plant, buf, battery, fault rows, plant parameters, period s), (ρ of each
+        period, a row each; the wind; the IMU's normals block and first row), (IMU noise, ring, calls)). The
+        wind is the one the IMU sees (the last period's) on the ideal and stand plants, where it does not
+        change; on the free plant it is an array of count + 1 rows, the wind now (what the first period's IMU
+        sees) and then each period's, as `begin_period` draws it (the caller records each period's GPS truth,
+        `Gps.truth_ring`). The periods are those the fault rows of `standing_rows` stand over, as far as the
+        IMU's normals block goes when `imu` (the caller reads the IMU each period); ρ is drawn for each as the
+        period would draw it. None when the coming period is begun already or its faults need resolving in
         Python. `end_periods` ends them."""
-        if self._plant == physics.FREE or self._begun is not None or limit < 1:
+        if self._begun is not None or limit < 1:
             return None
         rows = self.standing_rows()
         if rows is None:
@@ -234,12 +238,15 @@ class World:
         if not self._rho_zero:
             self.disturbance.advance_periods(self.steps, self._dt, draws)
             self.rho = tuple(draws[count - 1].tolist())
+        wind = self.wind.velocity_ned_m_s
+        if self._plant == physics.FREE:
+            wind = self._winds[:count + 1]
+            self.wind.advance_periods(self._dt, wind)
         world = (self._plant, self._buf, self._battery_array, rows, self.params.packed(), self.params.rotors, self._dt)
-        return count, world, (draws, self.wind.velocity_ned_m_s, z, row), (self.imu.noise_array(), self.imu.ring,
-                                                                          self.imu.calls)
+        return count, world, (draws, wind, z, row), (self.imu.noise_array(), self.imu.ring, self.imu.calls)
 
     def end_periods(self, count: int) -> None:
-        """`end_period` for `count` periods stepped elsewhere (`periods_ahead`)."""
+        """`end_period` for `count` periods stepped elsewhere (`periods_ahead`), their GPS truth recorded there."""
         self.steps += count
         self.t_s = self.steps * self._dt
 
@@ -301,24 +308,46 @@ class World:
 
     def read_baro(self) -> tuple[BaroReading, bool]:
         """The barometer sample and whether it is new this period: sampled at BARO_RATE_HZ, held between."""
-        if self._baro_fresh_at(self.steps):
+        if self.baro_fresh_at(self.steps):
             self._baro_last, self._baro_step = self.baro.read(self.altitude_amsl_m()), self.steps
             return self._baro_last, True
         return self._baro_last, False
 
+    def baro_fresh_within(self, count: int) -> tuple[int, int]:
+        """For a caller that steps the coming `count` periods in compiled code: (the first of them whose
+        `read_baro` would take a fresh sample, 0 for this one, −1 none; how many of them it may step, as far as
+        the second). `baro_sample_args` draws the sample's normals, `baro_taken` keeps the sample."""
+        steps, every = self.steps, self._baro_every
+        if self._baro_last is None:
+            k = 0
+        else:  # as `baro_fresh_at`, for steps, steps + 1, …
+            k = -steps % every
+            if k == 0 and self._baro_step == steps:
+                k = every
+        return (k, min(count, k + every)) if k < count else (-1, count)
+
+    def baro_sample_args(self) -> tuple:
+        """`sensors.baro_sample`'s arguments but the plant's height: the home's altitude AMSL (the sample's
+        altitude is it minus the plant's pd), the noise σ and the next reading's normals (drawn)."""
+        return (self.config.home.alt_m, *self.baro.sample_args())
+
+    def baro_taken(self, at_step: int, reading: BaroReading) -> None:
+        """The sample `baro_ahead`'s caller read at that step count, as `read_baro` would keep it."""
+        self._baro_last, self._baro_step = reading, at_step
+
     def baro_held_next(self) -> BaroReading | None:
         """The sample the next period's `read_baro` holds (None: it takes a new one), asked before its step."""
-        return None if self._baro_fresh_at(self.steps + 1) else self._baro_last
+        return None if self.baro_fresh_at(self.steps + 1) else self._baro_last
 
-    def _baro_fresh_at(self, steps: int) -> bool:
+    def baro_fresh_at(self, steps: int) -> bool:
         """Whether `read_baro` takes a new sample at this step count (BARO_RATE_HZ; none taken yet: now)."""
         return self._baro_last is None or (steps % self._baro_every == 0 and self._baro_step != steps)
 
     def gps_due(self, steps: int | None = None) -> bool:
         """Whether this period (or the one at that step count) carries a GPS fix (GPS_RATE_HZ: every 50th 2 ms
         period)."""
-        return (self.steps if steps is None else steps) % self._gps_every == 0
+        return (self.steps if steps is None else steps) % self.gps_every == 0
 
     def read_gps(self) -> GpsReading:
         """The fix of this period: delayed, noisy, and none while a gps_loss fault is active."""
-        return self.gps.read(self._gps_every * self.config.dt_s, self.faults.gps_lost(self.t_s))
+        return self.gps.read(self.gps_every * self.config.dt_s, self.faults.gps_lost(self.t_s))

@@ -201,10 +201,14 @@ def target_attitude(sp: AttitudeSetpoint) -> Vec3:
     """The Euler attitude a set-point asks for as one rotation: body z along `body_z_ned` at the set-point's
     yaw when the position loop gave a direction (its `eta_rad` holds roll and pitch at the vehicle's yaw of
     the moment), else `eta_rad`. What ATTITUDE_TARGET carries and reports compare against."""
-    n = sp.body_z_ned
-    if not all(math.isfinite(x) for x in n):
-        return sp.eta_rad
-    return rotation_to_euler(bodyz_to_rotation(n, sp.eta_rad[2]))
+    return target_euler(sp.eta_rad, sp.body_z_ned)
+
+
+def target_euler(eta_rad: Vec3, body_z_ned: Vec3) -> Vec3:
+    """`target_attitude` of a set-point's `eta_rad` and `body_z_ned`."""
+    if not all(math.isfinite(x) for x in body_z_ned):
+        return eta_rad
+    return rotation_to_euler(bodyz_to_rotation(body_z_ned, eta_rad[2]))
 
 
 @njit(cache=True)

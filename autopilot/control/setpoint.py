@@ -4,6 +4,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from ..jit import njit
 from .model import Vec3, float3
 
 
@@ -48,3 +49,17 @@ def sine_setpoint(t_s: float, amplitude_deg: Vec3, freq_hz: float, thrust_n: flo
     return AttitudeSetpoint(
         tuple(a * sn for a in amp), tuple(a * w * cs for a in amp), tuple(-a * w * w * sn for a in amp), thrust_n
     )
+
+
+@njit(cache=True)
+def feed_forward(eta_rad, eta_dot_rad_s, body_z_ned, body_z_rate_ned, dt_s):
+    """A set-point moved on by one step of its feed-forward rates, as the flight stack moves the position
+    loop's between its steps: (η + η̇ dt, n + ṅ dt normalised; a NaN direction stays NaN)."""
+    eta = (eta_rad[0] + eta_dot_rad_s[0] * dt_s, eta_rad[1] + eta_dot_rad_s[1] * dt_s,
+           eta_rad[2] + eta_dot_rad_s[2] * dt_s)
+    n = (body_z_ned[0] + body_z_rate_ned[0] * dt_s, body_z_ned[1] + body_z_rate_ned[1] * dt_s,
+         body_z_ned[2] + body_z_rate_ned[2] * dt_s)
+    norm = math.sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2])
+    if norm > 0.0:
+        n = (n[0] / norm, n[1] / norm, n[2] / norm)
+    return eta, n

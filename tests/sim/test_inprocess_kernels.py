@@ -11,6 +11,7 @@ from sim.disturbances import Disturbance
 from sim.faults import Fault, FaultSet
 from sim.inprocess import closed_loop, mahony_measure
 from sim.sensors import SensorNoise
+from sim.wind import WindSpec
 from sim.world import World, WorldConfig
 
 FIELDS = ("t_s", "eta_deg", "eta_d_deg", "forces_n", "tilt_cmd_deg", "servo_deg", "lambda_hat", "sliding")
@@ -93,7 +94,21 @@ def test_periods_ahead_stop_before_a_fault_and_draw_rho_as_the_periods_do():
     for k in range(count):
         assert tuple(rho[k]) == twin.begin_period()[0]
         twin.step((3.0, 3.0, 3.0), 0.0)
-    assert World(profile.airframe, WorldConfig(plant="free")).periods_ahead(10, False) is None
+
+
+@pytest.mark.parametrize("gust_m_s", [0.0, 0.7], ids=["calm", "gusts"])
+def test_periods_ahead_on_the_free_plant_draw_the_wind_as_the_periods_do(gust_m_s):
+    profile = load_profile("tri1")
+    world, twin = (World(profile.airframe, WorldConfig(plant="free", wind=WindSpec((1.0, 2.0, 0.0), gust_m_s, 1.5),
+                                                       seed=2)) for _ in range(2))
+    count, _, (_, wind, _, _), _ = world.periods_ahead(40, False)
+    assert count == 40 and wind.shape == (41, 3)
+    assert tuple(wind[0]) == twin.wind.velocity_ned_m_s  # what the first period's IMU sees
+    for k in range(count):
+        assert tuple(wind[k + 1]) == twin.begin_period()[1]
+        twin.step((0.0, 0.0, 0.0), 0.0)
+    assert world.wind.velocity_ned_m_s == twin.wind.velocity_ned_m_s
+    assert len({tuple(row) for row in wind}) == (1 if gust_m_s == 0.0 else 41)
 
 
 def test_next_rows_take_what_next_normals_would():
