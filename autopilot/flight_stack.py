@@ -48,6 +48,7 @@ COMMANDER_DIVIDER = 10  # commander and navigator: 50 Hz
 POSITION_PHASE = 3
 COMMANDER_PHASE = 4
 ATTITUDE_MODES = (FlightMode.STABILIZED, FlightMode.MANUAL)
+PYTHON_POSITION_MODES = (FlightMode.OFFBOARD, FlightMode.ALTCTL)  # their set-points: `_position_step`'s Python
 NAN3 = (math.nan, math.nan, math.nan)
 ATTITUDE_SETTLE_S = 3.0  # the attitude filter's alignment (1 s) and gyro-bias settling before arming is allowed
 FLIGHT_ACCEL_WEIGHT = 0.1  # in position flight the accelerometer's 'up' is trusted less (PX4: ATT_W_ACC 0.2)
@@ -191,6 +192,11 @@ class FlightStack:
         self.battery = reading
 
     @property
+    def steps(self) -> int:
+        """The attitude steps taken since the last `reset`."""
+        return self._steps
+
+    @property
     def mode(self) -> FlightMode:
         return self.commander.mode
 
@@ -263,10 +269,11 @@ class FlightStack:
         """What the in-process flight's compiled steps (`sim.flight_kernels`) need to run the coming steps as
         `step` and `step_outer` would: ((the attitude filter's state, its accelerometer weight, the position
         estimate's `prediction_args`, armed, the set-point moves at its feed-forward rates; the filter's GPS
-        acceleration is `gps_accel_ned` once the step's samples are in), (the position estimate and velocity,
-        the set-point's thrust direction and its rate), the law's `answer_args`); None when the next step must take `step` (no sample yet, the truth estimator, a
-        controller switch or a home move pending, just armed or just disarmed). Between the steps whose outer
-        loops need Python (`steps_to_outer_python`) nothing else changes these."""
+        acceleration is `gps_accel_ned` once the step's samples are in), (the position estimate and velocity),
+        the attitude set-point (η, η̇, η̈, thrust direction, its rate, thrust), the law's `answer_args`); None
+        when the next step must take `step` (no sample yet, the truth estimator, a controller switch or a home
+        move pending, just armed or just disarmed). Between the steps whose outer loops need Python
+        (`steps_to_outer_python`) nothing else changes these."""
         if self._reading is None or self.settings.estimator == 0 or self.commander.home_request is not None:
             return None
         armed = self.armed
@@ -275,23 +282,49 @@ class FlightStack:
         sp = self._attitude_setpoint() if armed else self.attitude_setpoint
         pe = self.position_estimator
         return ((self.mahony.state_array, self._accel_weight(), pe.prediction_args(True), armed,
-                 armed and self.mode not in ATTITUDE_MODES),
-                (pe.position_ned, pe.velocity_ned, sp.body_z_ned, sp.body_z_rate_ned), self.controller.answer_args(sp))
+                 armed and self.mode not in ATTITUDE_MODES), (pe.position_ned, pe.velocity_ned),
+                (sp.eta_rad, sp.eta_dot_rad_s, sp.eta_ddot_rad_s2, sp.body_z_ned, sp.body_z_rate_ned, sp.thrust_n),
+                self.controller.answer_args(sp))
 
-    def steps_to_outer_python(self) -> int:
-        """The coming steps up to the first whose outer loops run Python (the commander's, the position loop's),
-        counting it: 1 when it is the next."""
+    def position_inputs(self, dt_s: float) -> tuple | None:
+        """What the in-process flight's compiled steps need to run the coming position-loop steps as
+        `_position_step` would: (the position loop's period s, the trajectory's `kernel_args`, the position
+        controller's); None when they need Python (not flying a position mode, OFFBOARD or ALTCTL, on the ground,
+        a new navigator target to follow, a leg or landing queued, the yaw set-point turning). Between commander
+        steps nothing else changes these; `take_position` keeps what the steps leave."""
+        if not (self.armed and self._was_armed) or self.mode in ATTITUDE_MODES or self.mode in PYTHON_POSITION_MODES:
+            return None
+        status = self.status
+        if status is None or status.ground_contact or status.target != self._target or self.trajectory.queued:
+            return None
+        period_s = dt_s * POSITION_DIVIDER
+        trajectory = self.trajectory.kernel_args(period_s)
+        if trajectory is None:
+            return None
+        return period_s, trajectory, self.position_controller.kernel_args()
+
+    def take_position(self, trajectory_state: tuple, controller_state: tuple, position_sp: tuple) -> None:
+        """The compiled position steps' end (`position_inputs`): the trajectory's and the controller's state, the
+        last position set-point (position, velocity, acceleration, yaw, jerk, yaw rate)."""
+        self.trajectory.take_kernel_state(trajectory_state)
+        self.position_controller.take_kernel_state(controller_state)
+        self.position_setpoint = PositionSetpoint(*position_sp)
+
+    def steps_to_outer_python(self, position: bool = False) -> int:
+        """The coming steps up to the first whose outer loops run Python (the commander's, and the position
+        loop's unless `position`: they run compiled), counting it: 1 when it is the next."""
         s = self._steps + 1
         steps = (COMMANDER_PHASE - s) % COMMANDER_DIVIDER
-        if self.armed and self._was_armed and self.mode not in ATTITUDE_MODES:
+        if not position and self.armed and self._was_armed and self.mode not in ATTITUDE_MODES:
             steps = min(steps, (POSITION_PHASE - s) % POSITION_DIVIDER)
         return steps + 1
 
-    def take_flight(self, ran: int, time_s: float, result: tuple, state_before: tuple, eta_d, n_d, sample: tuple,
+    def take_flight(self, ran: int, time_s: float, result: tuple, state_before: tuple, setpoint: tuple, sample: tuple,
                     eta, omega, q, position_ned, velocity_ned, baro_alt_m: float) -> ControlOutput | None:
         """The compiled steps' end (`flight_inputs`), kept as `on_sensors`, `step` and `step_outer` keep theirs:
         the last step's sample (its barometer `baro_alt_m`, NaN when not fresh), estimate and law result (its
-        state before that step: the output reports it), the set-point moved on. Its output, as `step`'s."""
+        state before that step: the output reports it), the attitude set-point as the steps left it (η, η̇, η̈,
+        thrust direction, its rate, thrust). Its output, as `step`'s."""
         self._steps += ran
         self.time_s, self._reading, self._baro_alt_m = time_s, sample, baro_alt_m
         self.eta, self.omega = eta, omega
@@ -303,9 +336,9 @@ class FlightStack:
         if not self.armed:
             self.output = None
             return None
-        if self.mode not in ATTITUDE_MODES:
+        if self.mode not in ATTITUDE_MODES:  # in place: OFFBOARD's attitude set-point moves on as itself
             sp = self.attitude_setpoint
-            sp.eta_rad, sp.body_z_ned = eta_d, n_d
+            sp.eta_rad, sp.eta_dot_rad_s, sp.eta_ddot_rad_s2, sp.body_z_ned, sp.body_z_rate_ned, sp.thrust_n = setpoint
         self.controller.take_state(state_before)
         self.output = self.controller.take(result)
         return self.output

@@ -45,6 +45,11 @@ def geodetic_deg(n_m: float, e_m: float, d_m: float, lat0_deg: float, lon0_deg: 
 
 
 def ned_from_geodetic(point: GeoPoint, home: GeoPoint) -> tuple[float, float, float]:
-    n = math.radians(point.lat_deg - home.lat_deg) * EARTH_RADIUS_M
-    e = math.radians(point.lon_deg - home.lon_deg) * EARTH_RADIUS_M * math.cos(math.radians(home.lat_deg))
-    return n, e, home.alt_m - point.alt_m
+    return ned_m(point.lat_deg, point.lon_deg, point.alt_m, home.lat_deg, home.lon_deg, home.alt_m)
+
+
+def ned_m(lat_deg: float, lon_deg: float, alt_m: float, lat0_deg: float, lon0_deg: float, alt0_m: float):
+    """`ned_from_geodetic` on plain numbers, (n, e, d) m: compiled code calls it too."""
+    n = math.radians(lat_deg - lat0_deg) * EARTH_RADIUS_M
+    e = math.radians(lon_deg - lon0_deg) * EARTH_RADIUS_M * math.cos(math.radians(lat0_deg))
+    return n, e, alt0_m - alt_m

@@ -18,14 +18,13 @@ import time
 import numpy as np
 
 from autopilot.control import CONTROLLERS
-from autopilot.control.model import quat_to_euler
-from autopilot.control.position import target_euler
 from autopilot.estimator import ESTIMATORS
 from autopilot.flight.mission import MissionItem
-from autopilot.flight_stack import COMMANDER_DIVIDER, BatteryReading, FlightStack, GpsFix
-from autopilot.geo import GeoPoint, geodetic_from_ned, ned_from_geodetic
-from sim.flight_kernels import (FLIGHTS, R_BODY_Z_D, R_ESTIMATE, R_ETA_D, R_FORCES, R_QUATERNION, R_SERVO, R_SIZE,
-                                R_TILT_CMD)
+from autopilot.control.trajectory import Trajectory
+from autopilot.flight_stack import (COMMANDER_DIVIDER, NAN3, POSITION_DIVIDER, POSITION_PHASE, BatteryReading,
+                                   FlightStack, GpsFix)
+from autopilot.geo import GeoPoint, geodetic_from_ned
+from sim.flight_kernels import FLIGHTS, R_SIZE, SETPOINT_ARGS, trace_rows
 from sim.link import BATTERY_EVERY_STEPS, BATTERY_PHASE, battery_due
 from sim.sensors import BaroReading
 from sim.world import World
@@ -70,33 +69,34 @@ def feed_samples(world: World, stack: FlightStack) -> None:
         stack.on_battery(BatteryReading(b.voltage_v, b.current_a, b.remaining_pct, b.consumed_mah))
 
 
-def _estimate_in(position_ned, origin: GeoPoint | None, home: GeoPoint) -> tuple[float, float, float]:
-    """The autopilot's position about `home` (the plan's), through the geodetic point it would report
-    in GLOBAL_POSITION_INT: its own NED origin (`origin`) is its first GPS fix, not the sim's home."""
-    if origin is None:
-        return math.nan, math.nan, math.nan
-    return ned_from_geodetic(geodetic_from_ned(position_ned, origin), home)
-
-
 def _texts(result) -> str:
     return "; ".join(t.text for t in result.texts)
 
 
-def _record(world: World, stack: FlightStack, out) -> tuple:
-    """The period just ended as a record row (`sim.flight_kernels.R_*`), as the compiled steps write theirs."""
-    sp = stack.attitude_setpoint
-    return (world.t_s, *world.position_ned(), *world.quaternion(), *sp.eta_rad, *sp.body_z_ned, *stack.position_ned,
-            *(out.forces_n if out else (0.0, 0.0, 0.0)), out.tilt_cmd_rad if out else 0.0, world.servo_rad)
+class Records:
+    """A flight's 100 Hz records (`sim.flight_kernels.R_*`), a row each, written alike by the Python path
+    (`append`) and the compiled steps (into `free`), and made the trace's rows by one compiled call (`rows`)."""
 
+    def __init__(self, capacity: int):
+        self.log = np.full((capacity, R_SIZE), math.nan)
+        self.count = 0
 
-def _row(record, origin: GeoPoint | None, home: GeoPoint) -> tuple:
-    """A record row (R_*) as the run's trace keeps it: t, position (3), quaternion (4), η (3) and the attitude
-    set-point's target (3), the estimate about the plan's home (3), forces (3), tilt command and servo in °."""
-    quaternion = tuple(record[R_QUATERNION:R_QUATERNION + 4])
-    target = target_euler(tuple(record[R_ETA_D:R_ETA_D + 3]), tuple(record[R_BODY_Z_D:R_BODY_Z_D + 3]))
-    return (*record[:R_QUATERNION + 4], *quat_to_euler(quaternion), *target,
-            *_estimate_in(tuple(record[R_ESTIMATE:R_ESTIMATE + 3]), origin, home),
-            *record[R_FORCES:R_FORCES + 3], math.degrees(record[R_TILT_CMD]), math.degrees(record[R_SERVO]))
+    def append(self, world: World, stack: FlightStack, out) -> None:
+        """The period just ended, as the compiled steps record theirs."""
+        sp, home = stack.attitude_setpoint, stack.home
+        self.log[self.count] = (world.t_s, *world.position_ned(), *world.quaternion(), *sp.eta_rad, *sp.body_z_ned,
+                                *stack.position_ned, *(out.forces_n if out else (0.0, 0.0, 0.0)),
+                                out.tilt_cmd_rad if out else 0.0, world.servo_rad,
+                                *((home.lat_deg, home.lon_deg, home.alt_m) if home else NAN3))
+        self.count += 1
+
+    @property
+    def free(self) -> np.ndarray:
+        return self.log[self.count:]
+
+    def rows(self, home: GeoPoint) -> np.ndarray:
+        """`trace_rows`: about the plan's home."""
+        return trace_rows(self.log[:self.count], home.lat_deg, home.lon_deg, home.alt_m)
 
 
 def fly_mission_inprocess(sc: Scenario, controller: str, compiled: bool = True) -> tuple[RunData, float]:
@@ -113,15 +113,15 @@ def fly_mission_inprocess(sc: Scenario, controller: str, compiled: bool = True) 
     if not checked.ok:
         raise GcsError(f"{sc.name}: mission refused: {checked.reason}")
     dt = world.config.dt_s
-    rows, reached, touchdowns, texts = [], [], [], []
+    records = Records(int(sc.duration_s / dt) // RECORD_EVERY + 2)
+    reached, touchdowns, texts = [], [], []
     started, next_arm, airborne = False, ARM_NOT_BEFORE_S, False
     outbox, commander = stack.outbox, stack.commander
     steps = CompiledSteps(world, stack) if compiled and world.config.plant == "free" else None
-    home = world.config.home
     wall = time.perf_counter()
     while world.t_s < sc.duration_s:
         # the compiled steps stop before an arming attempt and before the steps that look for the end
-        ran = steps.run(next_arm if not started else sc.duration_s, rows) \
+        ran = steps.run(next_arm if not started else sc.duration_s, records) \
             if steps is not None and not (started and airborne and not stack.armed) else 0
         if ran:
             out = stack.output
@@ -162,12 +162,13 @@ def fly_mission_inprocess(sc: Scenario, controller: str, compiled: bool = True) 
             touchdowns.append(world.take_touchdown())
         airborne = airborne or not commander.landed
         if world.steps % RECORD_EVERY == 0:
-            rows.append(_row(_record(world, stack, out), stack.home, home))
+            records.append(world, stack, out)
         if started and airborne and not stack.armed and world.position_ned()[2] > -GROUNDED_M \
                 and abs(world.velocity_ned()[2]) < GROUNDED_M_S:
-            break  # disarmed at rest on the ground (a flight terminated in the air falls there first: its impact counts)
+            break  # disarmed at rest on the ground (a flight terminated in the air falls there first: its impact
+            # counts)
+    a = records.rows(world.config.home)
     speed_x = world.t_s / (time.perf_counter() - wall)
-    a = np.array(rows)
     t = a[:, 0]
     done = any(seq == items[-1].seq for _, seq in reached)
     trace = FlightTrace(t, a[:, 1:4], tilt_deg(a[:, 4:8]), reached, touchdowns,
@@ -186,25 +187,28 @@ class CompiledSteps:
     def __init__(self, world: World, stack: FlightStack):
         self.world, self.stack = world, stack
         self._touchdowns = np.zeros(COMMANDER_DIVIDER)  # a run is never longer than the commander's period
-        self._log = np.zeros((COMMANDER_DIVIDER, R_SIZE))
         self._baro = np.zeros(3)  # the kernel's barometer sample (`BaroReading`'s fields)
-        self._out = (self._touchdowns, self._log, self._baro)
         self._no_baro = (-1, 0.0, 0.0, 0.0, 0.0, 0.0, np.zeros(0))  # the kernel's `baro` when none is fresh
+        # and its `loop` when the position loop's steps are Python's (placeholders of the types it takes)
+        self._no_position = (False, 0, POSITION_DIVIDER, POSITION_PHASE, 0.0,
+                             Trajectory(stack.limits).kernel_args(world.config.dt_s),
+                             stack.position_controller.kernel_args())
         self._gps = (world.gps.truth_ring, world.gps.truth_count)
         self.python_outer = False  # whether the last run's last step waits for `FlightStack.step_outer`
         self.touchdowns: list[float] = []  # the last run's touchdowns (vertical speed)
 
-    def run(self, before_s: float, rows: list) -> int:
+    def run(self, before_s: float, records: Records) -> int:
         """The coming steps that start before `before_s`, as far as one call takes them, their 100 Hz records
-        appended to `rows` (a last step's whose outer loops are Python's is the caller's to record). The steps
-        run; 0 when the next needs the Python path."""
+        in `records` (a last step's whose outer loops are Python's, `python_outer`, is the caller's to record).
+        The steps run; 0 when the next needs the Python path."""
         world, stack = self.world, self.stack
         inputs = stack.flight_inputs()
         kernel = FLIGHTS.get(stack.controller.name) if inputs is not None else None
         if kernel is None:
             return 0
         w, dt = world.steps, world.config.dt_s
-        count, python_outer = stack.steps_to_outer_python(), True
+        position = stack.position_inputs(dt)
+        count, python_outer = stack.steps_to_outer_python(position is not None), True
         if world.gps_due(w):
             count = 1  # the flight stack's outer loops fuse the fix
         else:  # up to a later step's GPS fix or battery status (`feed_samples`)
@@ -222,27 +226,32 @@ class CompiledSteps:
         ran, world_args, draws, imu = ahead
         python_outer = python_outer and ran == count
         feed_samples(world, stack)  # the first step's, as `feed` gives them
-        (mahony, weight, prediction, armed, moves), (position, velocity, n_d, n_dot_d), law = inputs
-        state = (mahony, stack.gps_accel_ned, weight, prediction, armed, moves, python_outer, RECORD_EVERY, position,
-                 velocity, n_d, n_dot_d)
+        (mahony, weight, prediction, armed, moves), (position_ned, velocity_ned), sp, law = inputs
+        home = stack.home
+        state = (mahony, stack.gps_accel_ned, weight, prediction, armed, moves, python_outer, RECORD_EVERY,
+                 position_ned, velocity_ned, (home.lat_deg, home.lon_deg, home.alt_m) if home else NAN3)
         baro = (at, *world.baro_sample_args(), stack.position_estimator.baro_args()) if 0 <= at < ran \
             else self._no_baro
-        result, before, eta_d, n_d, sample, eta, omega, q, position, velocity, touched, recorded = kernel.call(
-            ran, w, world_args, draws, imu, self._gps, state, baro, self._out, *law)
+        loop = (True, stack.steps + 1, POSITION_DIVIDER, POSITION_PHASE, *position) if position is not None \
+            else self._no_position
+        result, before, run, sample, eta, omega, q = kernel.call(
+            ran, w, world_args, draws, imu, self._gps, state, baro, loop, (self._touchdowns, records.free, self._baro),
+            sp, *law[SETPOINT_ARGS[stack.controller.name]:])
+        position_ned, velocity_ned, sp, trajectory, controller, position_sp, positioned, touched, recorded, fused = run
         world.end_periods(ran)
+        records.count += recorded
         baro_alt_m = math.nan
         if baro is not self._no_baro:
             reading = BaroReading(*self._baro.tolist())
             world.baro_taken(w + at, reading)
-            if at == ran - 1:
+            if at == ran - 1 and not fused:
                 baro_alt_m = reading.pressure_alt_m
-        stack.take_flight(ran, (w + ran - 1) * dt, result, before, eta_d, n_d, sample, eta, omega, q, position,
-                          velocity, baro_alt_m)
+        stack.take_flight(ran, (w + ran - 1) * dt, result, before, sp, sample, eta, omega, q, position_ned,
+                          velocity_ned, baro_alt_m)
+        if positioned:
+            stack.take_position(trajectory, controller, position_sp)
         self.python_outer = python_outer
         self.touchdowns = self._touchdowns[:touched].tolist()
-        home = world.config.home
-        for record in self._log[:recorded].tolist():
-            rows.append(_row(record, stack.home, home))
         return ran
 
 
@@ -261,7 +270,9 @@ def warm_up() -> None:
         stack.step(world.config.dt_s)
         stack.step_outer(world.config.dt_s)
         world.step((0.0, 0.0, 0.0), 0.0)
-        CompiledSteps(world, stack).run(math.inf, [])
+        records = Records(1)
+        CompiledSteps(world, stack).run(math.inf, records)
+        records.rows(world.config.home)
 
 
 def _steps_to_samples(world: World, steps: int) -> int:

@@ -204,9 +204,10 @@ def target_attitude(sp: AttitudeSetpoint) -> Vec3:
     return target_euler(sp.eta_rad, sp.body_z_ned)
 
 
+@njit(cache=True)
 def target_euler(eta_rad: Vec3, body_z_ned: Vec3) -> Vec3:
     """`target_attitude` of a set-point's `eta_rad` and `body_z_ned`."""
-    if not all(math.isfinite(x) for x in body_z_ned):
+    if not (math.isfinite(body_z_ned[0]) and math.isfinite(body_z_ned[1]) and math.isfinite(body_z_ned[2])):
         return eta_rad
     return rotation_to_euler(bodyz_to_rotation(body_z_ned, eta_rad[2]))
 
@@ -276,15 +277,33 @@ class PositionController:
         attitude = AttitudeSetpoint(eta, eta_dot, thrust_n=thrust_n, body_z_ned=direction, body_z_rate_ned=direction_rate)
         return PositionOutput(attitude, vel_sp, acc_sp, thrust_ned)
 
+    def kernel_args(self) -> tuple:
+        """`position_step`'s gains, airframe and state, for a caller that runs the steps in compiled code
+        (`sim.flight_kernels`); `take_kernel_state` keeps the state they leave (after `STEP_OK` steps only)."""
+        gains, airframe = self._args.get()
+        return gains, airframe, (self.vel_int, self.yaw_rad, self._vel_prev, self._vel_dot, self._notch)
+
+    def take_kernel_state(self, state: tuple) -> None:
+        self.vel_int, self.yaw_rad, self._vel_prev, self._vel_dot, self._notch = state
+
     def _safe_output(self) -> PositionOutput:
-        """Level at the last yaw with hover thrust (within limits), state not advanced."""
-        thr_min, thr_max, _ = self.thrust_limits_n()
-        hover = min(max(self.airframe.hover_thrust_n, thr_min), thr_max)
-        if not math.isfinite(hover):
-            hover = 0.0
-        yaw = self.yaw_rad if math.isfinite(self.yaw_rad) else 0.0
-        return PositionOutput(AttitudeSetpoint((0.0, 0.0, yaw), thrust_n=hover), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0),
+        """Level at the last yaw with hover thrust (within limits), state not advanced (`safe_setpoint`)."""
+        eta, hover = SAFE_SETPOINT.call(float(self.yaw_rad), *self._args.get())
+        return PositionOutput(AttitudeSetpoint(eta, thrust_n=hover), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0),
                               (0.0, 0.0, -hover), finite=False)
+
+
+@njit(cache=True)
+def safe_setpoint(yaw_rad, gains, airframe):
+    """What the position loop asks when its step gives nothing finite: level at the last yaw (0 when unknown),
+    hover thrust within the thrust limits (0 when not finite). ((φ, θ, ψ), thrust N)."""
+    thrust_min_frac, thrust_max_frac = gains[13], gains[14]  # GAIN_ORDER
+    f_max_n, hover_n = airframe
+    full = 3.0 * f_max_n
+    hover = min(max(hover_n, thrust_min_frac * full), thrust_max_frac * full)
+    if not math.isfinite(hover):
+        hover = 0.0
+    return (0.0, 0.0, yaw_rad if math.isfinite(yaw_rad) else 0.0), hover
 
 
 GAIN_ORDER = ("pos_p_xy", "pos_p_z", "vel_p_xy", "vel_i_xy", "vel_d_xy", "vel_p_z", "vel_i_z", "vel_d_z", "vel_d_lp_hz",
@@ -421,3 +440,4 @@ def position_step(position, velocity, accel, sp_position, sp_velocity, sp_accele
 
 
 POSITION_STEP = DirectCall(position_step)
+SAFE_SETPOINT = DirectCall(safe_setpoint)

@@ -57,17 +57,29 @@ def land_descent_speed(height_m: float, limits: TrajectoryLimits) -> float:
     MPC_LAND_SPEED at ALT2, MPC_LAND_CRWL below ALT3. PX4 crawls only with a distance sensor; here the
     height is above home (the field is taken to be at home's altitude), and an unknown height (NaN)
     descends at the land speed."""
-    land = min(limits.land_speed_m_s, limits.max_vel_down_m_s)
+    return DESCENT_SPEED.call(float(height_m), *descent_args(limits))
+
+
+def descent_args(limits: TrajectoryLimits) -> tuple[float, ...]:
+    """`descent_speed`'s arguments after the height: the limits it reads, as floats."""
+    return (float(limits.land_speed_m_s), float(limits.max_vel_down_m_s), float(limits.land_alt1_m),
+            float(limits.land_alt2_m), float(limits.land_alt3_m), float(limits.land_crawl_m_s))
+
+
+@njit(cache=True)
+def descent_speed(height_m, land_speed_m_s, max_vel_down_m_s, alt1_m, alt2_m, alt3_m, crawl_m_s):
+    """`land_descent_speed` on plain numbers (`descent_args`)."""
+    land = min(land_speed_m_s, max_vel_down_m_s)
     if not math.isfinite(height_m):
         return land
-    if height_m <= limits.land_alt3_m:
-        return min(land, limits.land_crawl_m_s)
-    fast = max(land, limits.max_vel_down_m_s)
-    if height_m >= limits.land_alt1_m:
+    if height_m <= alt3_m:
+        return min(land, crawl_m_s)
+    fast = max(land, max_vel_down_m_s)
+    if height_m >= alt1_m:
         return fast
-    if height_m <= limits.land_alt2_m or limits.land_alt1_m <= limits.land_alt2_m:
+    if height_m <= alt2_m or alt1_m <= alt2_m:
         return land
-    k = (height_m - limits.land_alt2_m) / (limits.land_alt1_m - limits.land_alt2_m)
+    k = (height_m - alt2_m) / (alt1_m - alt2_m)
     return land + k * (fast - land)
 
 
@@ -166,6 +178,18 @@ def jerk_limited_step(p: float, v: float, a: float, target: float, v_max: float,
     return p, v, a, jerk
 
 
+def _yaw_turn(yaw_rad: float, yaw_sp_rad: float, rate_max_deg_s: float, dt_s: float) -> tuple[float, float]:
+    """The yaw set-point one step on towards the asked yaw (NaN: keep) at the rate limit, and its rate."""
+    if not math.isfinite(yaw_rad):
+        return yaw_sp_rad, 0.0
+    if not math.isfinite(yaw_sp_rad):
+        return yaw_rad, 0.0
+    error = math.remainder(yaw_rad - yaw_sp_rad, 2.0 * math.pi)
+    step = max(0.0, math.radians(rate_max_deg_s)) * dt_s
+    turn = max(-step, min(step, error))
+    return math.remainder(yaw_sp_rad + turn, 2.0 * math.pi), turn / dt_s if dt_s > 0.0 else 0.0
+
+
 def _sub(a: Vec3, b: Vec3) -> Vec3:
     return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
 
@@ -219,6 +243,11 @@ class Trajectory:
         if self.mode == "land":
             return math.inf
         return math.sqrt((self.length_m - self._p[0]) ** 2 + self._p[1] ** 2 + self._p[2] ** 2)
+
+    @property
+    def queued(self) -> bool:
+        """Whether a leg or a landing waits for this leg's end (`step` starts it on arrival)."""
+        return self._next is not None
 
     @property
     def arrived(self) -> bool:
@@ -306,37 +335,46 @@ class Trajectory:
                 self.start_leg(end, speed, self.end_ned, yaw)
             else:
                 self.land(*args)
-        lim = self.limits
-        cruise = self.speed_m_s if self.mode != "land" else land_descent_speed(height_m, lim)
-        target = self.length_m if self.mode != "land" else self._p[0] + 1e6
-        p, v, a, jerk = STEP_AXES.call(
+        land = self.mode == "land"
+        cruise = self.speed_m_s if not land else land_descent_speed(height_m, self.limits)
+        target = self.length_m if not land else self._p[0] + 1e6
+        p, v, a, position, velocity, acceleration, jerk = TRAJECTORY_STEP.call(
             (self._p[0], self._p[1], self._p[2]), (self._v[0], self._v[1], self._v[2]),
-            (self._a[0], self._a[1], self._a[2]), float(target), (self.u, self.e1, self.e2), float(cruise),
-            float(self._scale), float(dt_s), *self._limit_args())
+            (self._a[0], self._a[1], self._a[2]), float(target), (self.u, self.e1, self.e2), self.origin,
+            float(cruise), float(self._scale), float(dt_s), land, *self._limit_args())
         self._p, self._v, self._a = list(p), list(v), list(a)
-        pos = self.position_ned()
-        if self.mode == "land":
-            pos = (pos[0], pos[1], math.nan)
         yaw_rate = self._turn_yaw(dt_s)
-        return PositionSetpoint(pos, self.velocity_ned(), self.acceleration_ned(), self.yaw_sp_rad,
-                                self._to_ned(jerk, self.origin, False), yaw_rate)
+        return PositionSetpoint(position, velocity, acceleration, self.yaw_sp_rad, jerk, yaw_rate)
+
+    def kernel_args(self, dt_s: float) -> tuple | None:
+        """What `trajectory_step` needs for the coming steps of `dt_s`, for a caller that runs them in compiled
+        code (`sim.flight_kernels`): ((p, v, a) in the leg's frame, the leg's length, frame and origin, the cruise
+        speed, the limits' scale, landing, a leg queued (`arrived` then needs Python), the yaw set-point and its
+        rate, the limits (`_limit_args`), the descent's (`descent_args`)); None while the yaw set-point turns
+        (`_turn_yaw` moves it: Python's). `take_kernel_state` keeps what the steps leave."""
+        yaw_sp, rate = _yaw_turn(self.yaw_rad, self.yaw_sp_rad, self.limits.yaw_rate_max_deg_s, dt_s)
+        kept = self.yaw_sp_rad
+        if not (math.isnan(yaw_sp) and math.isnan(kept)) and (yaw_sp != kept or math.copysign(1.0, yaw_sp)
+                                                                != math.copysign(1.0, kept)):
+            return None
+        return (((self._p[0], self._p[1], self._p[2]), (self._v[0], self._v[1], self._v[2]),
+                 (self._a[0], self._a[1], self._a[2])), float(self.length_m), (self.u, self.e1, self.e2),
+                self.origin, float(self.speed_m_s), float(self._scale), self.mode == "land", self._next is not None,
+                float(self.yaw_sp_rad), float(rate), self._limit_args(), descent_args(self.limits))
+
+    def take_kernel_state(self, state: tuple) -> None:
+        """(p, v, a) in the leg's frame after steps run in compiled code (`kernel_args`)."""
+        p, v, a = state
+        self._p, self._v, self._a = list(p), list(v), list(a)
 
     def _turn_yaw(self, dt_s: float) -> float:
         """Move the yaw set-point towards the asked yaw at MPC_YAWRAUTO_MAX; returns its rate."""
-        if not math.isfinite(self.yaw_rad):
-            return 0.0
-        if not math.isfinite(self.yaw_sp_rad):
-            self.yaw_sp_rad = self.yaw_rad
-            return 0.0
-        error = math.remainder(self.yaw_rad - self.yaw_sp_rad, 2.0 * math.pi)
-        step = max(0.0, math.radians(self.limits.yaw_rate_max_deg_s)) * dt_s
-        turn = max(-step, min(step, error))
-        self.yaw_sp_rad = math.remainder(self.yaw_sp_rad + turn, 2.0 * math.pi)
-        return turn / dt_s if dt_s > 0.0 else 0.0
+        self.yaw_sp_rad, rate = _yaw_turn(self.yaw_rad, self.yaw_sp_rad, self.limits.yaw_rate_max_deg_s, dt_s)
+        return rate
 
     # --- frame -------------------------------------------------------------------------------
     def _set_frame(self, start: Vec3, end: Vec3, p: Vec3, v: Vec3, a: Vec3) -> None:
-        self.origin, self.end_ned = start, end
+        self.origin, self.end_ned = tuple(map(float, start)), tuple(map(float, end))  # as the compiled step takes them
         delta = _sub(end, start)
         self.length_m = math.sqrt(_dot(delta, delta))
         self.u, self.e1, self.e2 = _leg_frame(delta)
@@ -357,10 +395,8 @@ class Trajectory:
                 float(lim.acc_down_m_s2), float(lim.acc_xy_m_s2), float(lim.jerk_m_s3))
 
     def _to_ned(self, x, origin: Vec3, is_point: bool) -> Vec3:
-        u, e1, e2 = self.u, self.e1, self.e2
-        o = origin if is_point else (0.0, 0.0, 0.0)
-        return (o[0] + x[0] * u[0] + x[1] * e1[0] + x[2] * e2[0], o[1] + x[0] * u[1] + x[1] * e1[1] + x[2] * e2[1],
-                o[2] + x[0] * u[2] + x[1] * e1[2] + x[2] * e2[2])
+        return FRAME_TO_NED.call((float(x[0]), float(x[1]), float(x[2])), (self.u, self.e1, self.e2),
+                                 origin if is_point else (0.0, 0.0, 0.0))
 
 
 @njit(cache=True)
@@ -388,4 +424,30 @@ def _step_axes(p, v, a, target, frame, cruise, scale, dt_s, max_vel_up, max_vel_
             (out[0][3], out[1][3], out[2][3]))
 
 
-STEP_AXES = DirectCall(_step_axes)
+@njit(cache=True)
+def _frame_to_ned(x, frame, origin):
+    """Leg-frame coordinates x in NED, about `origin` (zeros for a vector)."""
+    u, e1, e2 = frame
+    return (origin[0] + x[0] * u[0] + x[1] * e1[0] + x[2] * e2[0],
+            origin[1] + x[0] * u[1] + x[1] * e1[1] + x[2] * e2[1],
+            origin[2] + x[0] * u[2] + x[1] * e1[2] + x[2] * e2[2])
+
+
+@njit(cache=True)
+def trajectory_step(p, v, a, target, frame, origin, cruise, scale, dt_s, land, max_vel_up, max_vel_down, acc_up,
+                    acc_down, acc_xy, jerk_max):
+    """`Trajectory.step`'s generators and their set-point in NED, but the yaw: (p, v, a in the leg's frame,
+    position (NaN down while landing), velocity, acceleration, jerk)."""
+    p, v, a, jerk = _step_axes(p, v, a, target, frame, cruise, scale, dt_s, max_vel_up, max_vel_down, acc_up, acc_down,
+                               acc_xy, jerk_max)
+    zero = (0.0, 0.0, 0.0)
+    position = _frame_to_ned(p, frame, origin)
+    if land:
+        position = (position[0], position[1], math.nan)
+    return p, v, a, position, _frame_to_ned(v, frame, zero), _frame_to_ned(a, frame, zero), _frame_to_ned(jerk, frame,
+                                                                                                          zero)
+
+
+TRAJECTORY_STEP = DirectCall(trajectory_step)
+FRAME_TO_NED = DirectCall(_frame_to_ned)
+DESCENT_SPEED = DirectCall(descent_speed)

@@ -2,13 +2,21 @@
 bit for bit, for every law — take-off, a leg, the servo stuck, gusts, a landing or a crash and its touchdown
 (the paper's `ftc`, made for its ideal model, does not take off on the free plant: its flight is compared on the
 ground)."""
+import math
+
 import numpy as np
 import pytest
 
 import gcs_tools.flight as flight
-from autopilot.control import CONTROLLERS
+from autopilot.control import CONTROLLERS, load_profile
+from autopilot.control.position import PositionController
+from autopilot.control.trajectory import Trajectory
+from autopilot.flight_stack import FlightStack
 from gcs_tools.flight import fly_mission_inprocess
+from sim.flight_kernels import _position_step
 from sim.scenario import scenario_from_dict
+
+ZERO3 = (0.0, 0.0, 0.0)
 
 SHORT = {
     "name": "short_stuck", "airframe": "tri1", "plant": "free", "estimator": "mahony", "duration_s": 40.0,
@@ -21,34 +29,46 @@ SHORT = {
     "params": {"COM_SPIN_ACT": 0},
     "faults": [{"t_s": 14.0, "kind": "servo_stuck", "angle_deg": -2.0}],
     "flight": {"takeoff_alt_m": 3.0, "land": True},
-    "mission": [{"kind": "waypoint", "north_m": 4.0, "east_m": 0.0, "hold_s": 2.0}],
+    "mission": [{"kind": "waypoint", "north_m": 4.0, "east_m": 0.0, "hold_s": 1.0},
+                {"kind": "waypoint", "north_m": 4.0, "east_m": 3.0, "hold_s": 1.0}],
 }
 
 
-def _fly(controller: str, compiled: bool):
-    ran = []
-    run = flight.CompiledSteps.run
+def _fly(controller: str, compiled: bool, monkeypatch):
+    """The flight, the steps run compiled, and the position-loop steps run compiled and in Python."""
+    ran, loops = [], {True: 0, False: 0}
+    run, take, python = flight.CompiledSteps.run, FlightStack.take_position, FlightStack._position_step
 
     def counted(self, before_s, rows):
         steps = run(self, before_s, rows)
         ran.append(steps)
         return steps
 
-    flight.CompiledSteps.run = counted
-    try:
-        data, _ = fly_mission_inprocess(scenario_from_dict(SHORT), controller, compiled=compiled)
-    finally:
-        flight.CompiledSteps.run = run
-    return data, sum(ran)
+    def taken(self, *args):
+        loops[True] += 1
+        take(self, *args)
+
+    def stepped(self, *args):
+        loops[False] += 1
+        python(self, *args)
+
+    monkeypatch.setattr(flight.CompiledSteps, "run", counted)
+    monkeypatch.setattr(FlightStack, "take_position", taken)
+    monkeypatch.setattr(FlightStack, "_position_step", stepped)
+    data, _ = fly_mission_inprocess(scenario_from_dict(SHORT), controller, compiled=compiled)
+    monkeypatch.undo()
+    return data, sum(ran), loops
 
 
 @pytest.mark.parametrize("controller", CONTROLLERS)
-def test_the_compiled_steps_fly_the_python_paths_flight_bit_for_bit(controller):
-    python, none = _fly(controller, compiled=False)
-    compiled, steps = _fly(controller, compiled=True)
+def test_the_compiled_steps_fly_the_python_paths_flight_bit_for_bit(controller, monkeypatch):
+    python, none, _ = _fly(controller, False, monkeypatch)
+    compiled, steps, loops = _fly(controller, True, monkeypatch)
     assert none == 0
     flown = python.t_s[-1] / 0.002
     assert steps >= 0.9 * flown  # most steps ran compiled (the rest: before arming, the commander's 1-step calls)
+    if controller != "ftc":  # the position loop ran compiled, and in Python where a leg was queued or yaw turned
+        assert loops[True] > 100 and loops[False] > 50, loops
     for name in ("t_s", "eta_deg", "eta_d_deg"):
         assert np.array_equal(getattr(python, name), getattr(compiled, name), equal_nan=True), name
     for name, (t, values) in python.series.items():
@@ -60,6 +80,42 @@ def test_the_compiled_steps_fly_the_python_paths_flight_bit_for_bit(controller):
     assert a.items_reached == b.items_reached and a.texts == b.texts
     assert a.touchdown_speeds_m_s == b.touchdown_speeds_m_s and a.completed == b.completed
     if controller == "ftc_relaxed":  # it took off, flew its leg, kept flying with the servo stuck and landed
-        assert a.completed and len(a.touchdown_speeds_m_s) == 1 and len(a.items_reached) == 3
-    elif controller != "ftc":  # it took off and flew the leg; the stuck servo ended the flight (motors off)
-        assert len(a.items_reached) == 2 and a.touchdown_speeds_m_s and "flight terminated" in a.texts[-1][1]
+        assert a.completed and len(a.touchdown_speeds_m_s) == 1 and len(a.items_reached) == 4
+    elif controller != "ftc":  # it took off and flew a leg; the stuck servo ended the flight (motors off)
+        assert len(a.items_reached) >= 2 and a.touchdown_speeds_m_s and "flight terminated" in a.texts[-1][1]
+
+
+@pytest.mark.parametrize("position,velocity", [((0.5, 0.2, -1.0), (0.3, 0.0, -0.2)), ((math.nan, 0.0, -1.0), ZERO3),
+                                               ((0.5, 0.2, -1.0), (math.inf, 0.0, 0.0))],
+                         ids=["finite", "nan-position", "inf-velocity"])
+def test_a_compiled_position_step_is_the_flight_stacks_even_on_a_bad_estimate(position, velocity):
+    """The kernel's position-loop step (`_position_step`) against `Trajectory.step` and `PositionController.step`,
+    including the controller's safe set-point when its step gives nothing finite."""
+    airframe = load_profile("tri1").airframe
+    (python, pc), (compiled, kc) = ((Trajectory(), PositionController(airframe)) for _ in range(2))
+    for trajectory, controller in ((python, pc), (compiled, kc)):
+        trajectory.start_leg((3.0, 1.0, -2.0), 1.5)
+        controller.reset(0.3)
+    sp = python.step(0.01, -position[2])
+    out = pc.step(position, velocity, sp, 0.01, yaw_now_rad=0.2, spin_rad_s=0.1)
+    loop = (True, 3, 5, 3, 0.01, compiled.kernel_args(0.01), kc.kernel_args())
+    state, controller_state, attitude, position_sp = _position_step(loop, position, velocity, (0.0, 0.0, 0.2),
+                                                                    (0.0, 0.0, 0.1), loop[5][0], loop[6][2])
+    compiled.take_kernel_state(state)
+    kc.take_kernel_state(controller_state)
+    a = out.attitude
+    assert attitude == (a.eta_rad, a.eta_dot_rad_s, a.eta_ddot_rad_s2, a.body_z_ned, a.body_z_rate_ned, a.thrust_n) \
+        or _same_nan(attitude, (a.eta_rad, a.eta_dot_rad_s, a.eta_ddot_rad_s2, a.body_z_ned, a.body_z_rate_ned,
+                                a.thrust_n))
+    assert _same_nan(position_sp, (sp.position_ned, sp.velocity_ned, sp.acceleration_ned, sp.yaw_rad, sp.jerk_ned,
+                                   sp.yaw_rate_rad_s))
+    assert (compiled._p, compiled._v, compiled._a) == (python._p, python._v, python._a)
+    assert _same_nan(kc.kernel_args()[2], pc.kernel_args()[2])
+    assert out.finite == all(math.isfinite(x) for x in position + velocity)
+
+
+def _same_nan(a, b) -> bool:
+    """Equal as nested tuples of floats, NaN equal to NaN."""
+    if isinstance(a, tuple):
+        return isinstance(b, tuple) and len(a) == len(b) and all(_same_nan(x, y) for x, y in zip(a, b))
+    return a == b or (math.isnan(a) and math.isnan(b))
