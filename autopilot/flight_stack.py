@@ -295,7 +295,8 @@ class FlightStack:
         if not (self.armed and self._was_armed) or self.mode in ATTITUDE_MODES or self.mode in PYTHON_POSITION_MODES:
             return None
         status = self.status
-        if status is None or status.ground_contact or status.target != self._target or self.trajectory.queued:
+        if status is None or status.ground_contact or self.trajectory.queued or (
+                status.target is not self._target and status.target != self._target):
             return None
         period_s = dt_s * POSITION_DIVIDER
         trajectory = self.trajectory.kernel_args(period_s)

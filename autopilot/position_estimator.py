@@ -68,6 +68,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import estimator_kernels as _k
+from .control.live import LiveArgs
 from .control.model import GRAVITY_M_S2, float3
 from .kernel_call import entry_point
 
@@ -124,10 +125,14 @@ class PositionEstimator:
         self._x = self._buf[_k.X:_k.COV].reshape(3, 4)  # views for the read-outs
         self._P = self._buf[_k.COV:_k.SHIFT].reshape(3, 4, 4)
         self._prm = np.zeros(_k.K_SIZE)
+        self._packed = LiveArgs(self._pack, self.params)
         self._position = self._velocity = (0.0, 0.0, 0.0)
 
     def _packed_params(self) -> np.ndarray:
-        """The parameters the measurement kernels read (K_*), as they are now."""
+        """The parameters the measurement kernels read (K_*), as they are now (packed again when one changed)."""
+        return self._packed.get()
+
+    def _pack(self) -> np.ndarray:
         p, k = self.params, self._prm
         k[_k.K_GPS_POS_NOISE], k[_k.K_GPS_ALT_NOISE], k[_k.K_GPS_VEL_NOISE] = (
             p.gps_pos_noise_m, p.gps_alt_noise_m, p.gps_vel_noise_m_s)

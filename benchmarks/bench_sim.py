@@ -98,9 +98,12 @@ def main() -> None:
                          partial(inprocess_speed_x, controller, airframe, plant, mahony, False),
                          note="the same, every step through the Python path (closed_loop(compiled=False))", **extra)
         emit(f"inprocess_compiled_runs_speedup_{tag}", fast / slow, "x")
-    emit_best("inprocess_speed_x_free_flight", free_flight_speed_x, scenario="hover_stuck",
-              note="goal (issue 12): 150x; the whole flight stack (Mahony, position estimator, commander, position "
-                   "loop, ftc_relaxed) on the free plant")
+    fast = emit_best("inprocess_speed_x_free_flight", free_flight_speed_x, scenario="hover_stuck",
+                     note="goal (issue 12): 150x; the whole flight stack (Mahony, position estimator, commander, "
+                          "position loop, ftc_relaxed) on the free plant, runs of steps compiled (sim/flight_kernels.py)")
+    slow = emit_best("inprocess_speed_x_free_flight_python_steps", partial(free_flight_speed_x, False),
+                     scenario="hover_stuck", note="the same flight, every step through the Python path")
+    emit("inprocess_compiled_runs_speedup_free_flight", fast / slow, "x")
 
 
 def emit_best(metric: str, speed_x, **extra) -> float:
@@ -126,9 +129,9 @@ def inprocess_speed_x(controller: str, airframe: str, plant: str, mahony: bool =
     return float(trace.t_s[-1]) / (time.perf_counter() - t0)
 
 
-def free_flight_speed_x() -> float:
+def free_flight_speed_x(compiled: bool = True) -> float:
     """`hover_stuck` flown in-process by the whole flight stack: its own speed measurement (the loop only)."""
-    _, speed = fly_inprocess(load_scenario("hover_stuck"), "ftc_relaxed")
+    _, speed = fly_inprocess(load_scenario("hover_stuck"), "ftc_relaxed", compiled)
     return speed
 
 if __name__ == "__main__":

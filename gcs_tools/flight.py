@@ -21,13 +21,13 @@ from autopilot.control import CONTROLLERS
 from autopilot.estimator import ESTIMATORS
 from autopilot.flight.mission import MissionItem
 from autopilot.control.trajectory import Trajectory
-from autopilot.flight_stack import (COMMANDER_DIVIDER, NAN3, POSITION_DIVIDER, POSITION_PHASE, BatteryReading,
+from autopilot.flight_stack import (NAN3, POSITION_DIVIDER, POSITION_PHASE, BatteryReading,
                                    FlightStack, GpsFix)
 from autopilot.geo import GeoPoint, geodetic_from_ned
 from sim.flight_kernels import FLIGHTS, R_SIZE, SETPOINT_ARGS, trace_rows
 from sim.link import BATTERY_EVERY_STEPS, BATTERY_PHASE, battery_due
 from sim.sensors import BaroReading
-from sim.world import World
+from sim.world import PERIODS_AHEAD_MAX, World
 from sim.scenario import Scenario
 
 from .connection import GcsClient, GcsError, mav
@@ -113,7 +113,7 @@ def fly_mission_inprocess(sc: Scenario, controller: str, compiled: bool = True) 
     if not checked.ok:
         raise GcsError(f"{sc.name}: mission refused: {checked.reason}")
     dt = world.config.dt_s
-    records = Records(int(sc.duration_s / dt) // RECORD_EVERY + 2)
+    records = Records(math.ceil(sc.duration_s / dt) // RECORD_EVERY + 2)  # a row every RECORD_EVERY steps
     reached, touchdowns, texts = [], [], []
     started, next_arm, airborne = False, ARM_NOT_BEFORE_S, False
     outbox, commander = stack.outbox, stack.commander
@@ -186,7 +186,7 @@ class CompiledSteps:
 
     def __init__(self, world: World, stack: FlightStack):
         self.world, self.stack = world, stack
-        self._touchdowns = np.zeros(COMMANDER_DIVIDER)  # a run is never longer than the commander's period
+        self._touchdowns = np.zeros(PERIODS_AHEAD_MAX)  # at most one a period
         self._baro = np.zeros(3)  # the kernel's barometer sample (`BaroReading`'s fields)
         self._no_baro = (-1, 0.0, 0.0, 0.0, 0.0, 0.0, np.zeros(0))  # the kernel's `baro` when none is fresh
         # and its `loop` when the position loop's steps are Python's (placeholders of the types it takes)

@@ -320,11 +320,12 @@ def inprocess_setup(sc: Scenario):
     return profile, registry, World(plant, sc.world_config(), sc.make_disturbance(), faults), stack
 
 
-def fly_inprocess(sc: Scenario, controller: str) -> tuple[RunData, float]:
+def fly_inprocess(sc: Scenario, controller: str, compiled: bool = True) -> tuple[RunData, float]:
     """The scenario without processes: faults enter the plant at their times, the law never sees them.
-    A mission scenario flies the whole autopilot (gcs_tools.flight)."""
+    A mission scenario flies the whole autopilot (gcs_tools.flight). `compiled`: runs of steps in one compiled
+    call each where they can (the same run, bit for bit); False, every step through the Python path."""
     if sc.has_mission:
-        return fly_mission_inprocess(sc, controller)
+        return fly_mission_inprocess(sc, controller, compiled)
     profile, registry, world, _ = inprocess_setup(sc)
     measure = mahony_measure() if sc.estimator == "mahony" else None
     made: dict = {}
@@ -340,7 +341,7 @@ def fly_inprocess(sc: Scenario, controller: str) -> tuple[RunData, float]:
     setpoint.holds_until = sc.setpoint_holds_until  # `closed_loop` need not ask it step by step
     started = time.perf_counter()
     trace = closed_loop(world, make_controller(controller, profile), setpoint, sc.duration_s,
-                        diverge_deg=float("inf"), measure=measure)
+                        diverge_deg=float("inf"), measure=measure, compiled=compiled)
     speed = trace.t_s[-1] / (time.perf_counter() - started)
     series = {"forces_n": (trace.t_s, trace.forces_n), "tilt_cmd": (trace.t_s, trace.tilt_cmd_deg),
               "sim_tilt": (trace.t_s, trace.servo_deg), "lambda1": (trace.t_s, trace.lambda_hat[:, 0]),

@@ -39,6 +39,7 @@ class Wind:
         self._z = normal_stream(np.random.default_rng(seed + 104729), 3)
         self._unit = [next(self._z), next(self._z), next(self._z)]  # stationary from the start
         self.velocity_ned_m_s = self.spec.mean_ned_m_s
+        self._calm = self._calm_mean = None  # the array `advance_periods` filled with the calm mean, and that mean
 
     def advance(self, dt_s: float) -> tuple[float, float, float]:
         """The wind for the next `dt_s` (held over it); call once per control period."""
@@ -55,12 +56,19 @@ class Wind:
         self.velocity_ned_m_s = (m[0] + s * u[0], m[1] + s * u[1], m[2] + s * u[2])
         return self.velocity_ned_m_s
 
-    def advance_periods(self, dt_s: float, out: np.ndarray) -> None:
-        """The wind now in out[0], then `advance` for each next period in out[1:], a row each: the same values
-        as one call per period (for a caller that steps the periods in compiled code, `World.periods_ahead`)."""
-        out[0] = self.velocity_ned_m_s
+    def advance_periods(self, dt_s: float, out: np.ndarray, count: int) -> None:
+        """The wind now in out[0], then `advance` for each of the next `count` periods in out[1:], a row each: the
+        same values as one call per period (for a caller that steps the periods in compiled code,
+        `World.periods_ahead`). Calm, the rows hold the mean, written once while it stays."""
         if self.spec.gust_std_m_s == 0.0:
-            out[1:] = self.advance(dt_s)
+            mean = self.spec.mean_ned_m_s
+            if self._calm is not out or self.velocity_ned_m_s is not mean or self._calm_mean is not mean:
+                out[0] = self.velocity_ned_m_s
+                out[1:] = mean
+                self._calm, self._calm_mean = (out, mean) if self.velocity_ned_m_s is mean else (None, None)
+            self.velocity_ned_m_s = mean
             return
-        for k in range(1, len(out)):
+        self._calm = None
+        out[0] = self.velocity_ned_m_s
+        for k in range(1, count + 1):
             out[k] = self.advance(dt_s)

@@ -217,8 +217,8 @@ class World:
         `sim.flight_kernels`): (count, (plant, buf, battery, fault rows, plant parameters, period s), (ρ of each
         period, a row each; the wind; the IMU's normals block and first row), (IMU noise, ring, calls)). The
         wind is the one the IMU sees (the last period's) on the ideal and stand plants, where it does not
-        change; on the free plant it is an array of count + 1 rows, the wind now (what the first period's IMU
-        sees) and then each period's, as `begin_period` draws it (the caller records each period's GPS truth,
+        change; on the free plant it is an array whose first count + 1 rows are the wind now (what the first
+        period's IMU sees) and then each period's, as `begin_period` draws it (the caller records each period's GPS truth,
         `Gps.truth_ring`). The periods are those the fault rows of `standing_rows` stand over, as far as the
         IMU's normals block goes when `imu` (the caller reads the IMU each period); ρ is drawn for each as the
         period would draw it. None when the coming period is begun already or its faults need resolving in
@@ -228,9 +228,16 @@ class World:
         rows = self.standing_rows()
         if rows is None:
             return None
-        count, limit = 1, min(limit, len(self._draws))
-        while count < limit and (self.steps + count) * self._dt + self._last_substep_s < self._rows_until:
-            count += 1
+        count, limit, until = 1, min(limit, len(self._draws)), self._rows_until
+        if until == math.inf:
+            count = limit
+        else:  # the periods whose last sub-step starts before `until`: a guess, then the exact test
+            steps, dt, last = self.steps, self._dt, self._last_substep_s
+            count = max(1, min(limit, int((until - last) / dt) - steps - 1))
+            while count > 1 and (steps + count - 1) * dt + last >= until:
+                count -= 1
+            while count < limit and (steps + count) * dt + last < until:
+                count += 1
         z, row = NO_NORMALS
         if imu:
             z, row, count = self.imu.next_rows(count)
@@ -240,8 +247,8 @@ class World:
             self.rho = tuple(draws[count - 1].tolist())
         wind = self.wind.velocity_ned_m_s
         if self._plant == physics.FREE:
-            wind = self._winds[:count + 1]
-            self.wind.advance_periods(self._dt, wind)
+            wind = self._winds
+            self.wind.advance_periods(self._dt, wind, count)
         world = (self._plant, self._buf, self._battery_array, rows, self.params.packed(), self.params.rotors, self._dt)
         return count, world, (draws, wind, z, row), (self.imu.noise_array(), self.imu.ring, self.imu.calls)
 

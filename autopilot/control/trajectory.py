@@ -24,6 +24,7 @@ from dataclasses import dataclass
 from ..jit import njit
 
 from ..kernel_call import DirectCall
+from .live import LiveArgs
 from .model import Vec3
 from .position import PositionSetpoint
 
@@ -221,6 +222,7 @@ class Trajectory:
     def __init__(self, limits: TrajectoryLimits | None = None, position_ned: Vec3 = (0.0, 0.0, 0.0),
                  yaw_rad: float = math.nan):
         self.limits = limits or TrajectoryLimits()
+        self._limits = LiveArgs(lambda: (self._limit_args(), descent_args(self.limits)), self.limits)
         self.mode = "hold"
         self.speed_m_s = self.limits.cruise_m_s
         self.yaw_rad = yaw_rad  # the yaw asked for (NaN: keep); the set-point turns to it at the yaw-rate limit
@@ -360,7 +362,7 @@ class Trajectory:
         return (((self._p[0], self._p[1], self._p[2]), (self._v[0], self._v[1], self._v[2]),
                  (self._a[0], self._a[1], self._a[2])), float(self.length_m), (self.u, self.e1, self.e2),
                 self.origin, float(self.speed_m_s), float(self._scale), self.mode == "land", self._next is not None,
-                float(self.yaw_sp_rad), float(rate), self._limit_args(), descent_args(self.limits))
+                float(self.yaw_sp_rad), float(rate), *self._limits.get())
 
     def take_kernel_state(self, state: tuple) -> None:
         """(p, v, a) in the leg's frame after steps run in compiled code (`kernel_args`)."""

@@ -101,14 +101,17 @@ def test_periods_ahead_on_the_free_plant_draw_the_wind_as_the_periods_do(gust_m_
     profile = load_profile("tri1")
     world, twin = (World(profile.airframe, WorldConfig(plant="free", wind=WindSpec((1.0, 2.0, 0.0), gust_m_s, 1.5),
                                                        seed=2)) for _ in range(2))
-    count, _, (_, wind, _, _), _ = world.periods_ahead(40, False)
-    assert count == 40 and wind.shape == (41, 3)
-    assert tuple(wind[0]) == twin.wind.velocity_ned_m_s  # what the first period's IMU sees
-    for k in range(count):
-        assert tuple(wind[k + 1]) == twin.begin_period()[1]
-        twin.step((0.0, 0.0, 0.0), 0.0)
-    assert world.wind.velocity_ned_m_s == twin.wind.velocity_ned_m_s
-    assert len({tuple(row) for row in wind}) == (1 if gust_m_s == 0.0 else 41)
+    for mean in ((1.0, 2.0, 0.0), (3.0, 0.0, -1.0)):  # and again after SIM_WIND_N/E/D changed the mean
+        world.wind.spec.mean_ned_m_s = twin.wind.spec.mean_ned_m_s = mean
+        count, _, (_, wind, _, _), _ = world.periods_ahead(40, False)
+        assert count == 40
+        assert tuple(wind[0]) == twin.wind.velocity_ned_m_s  # what the first period's IMU sees
+        for k in range(count):
+            assert tuple(wind[k + 1]) == twin.begin_period()[1]
+            twin.step((0.0, 0.0, 0.0), 0.0)
+        world.end_periods(count)
+        assert world.wind.velocity_ned_m_s == twin.wind.velocity_ned_m_s
+        assert len({tuple(row) for row in wind[1:count + 1]}) == (1 if gust_m_s == 0.0 else 40)
 
 
 def test_next_rows_take_what_next_normals_would():
