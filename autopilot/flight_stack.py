@@ -304,6 +304,10 @@ class FlightStack:
             return None
         return period_s, trajectory, self.position_controller.kernel_args()
 
+    def gps_fused(self) -> None:
+        """The fix `on_gps` gave was fused by compiled code (`sim.flight_kernels`): `step_outer` does not again."""
+        self._gps_pending = None
+
     def take_position(self, trajectory_state: tuple, controller_state: tuple, position_sp: tuple) -> None:
         """The compiled position steps' end (`position_inputs`): the trajectory's and the controller's state, the
         last position set-point (position, velocity, acceleration, yaw, jerk, yaw rate)."""

@@ -172,9 +172,9 @@ class PositionEstimator:
         return (predict, self._buf, GRAVITY_M_S2, p.accel_noise_m_s2_rt_hz, p.accel_bias_noise_m_s3_rt_hz,
                 p.baro_offset_noise_m_rt_s)
 
-    def baro_args(self) -> np.ndarray:
-        """`update_baro`'s parameters (K_*), for a caller that fuses the barometer in compiled code; its result
-        comes back through `predicted`."""
+    def measurement_args(self) -> np.ndarray:
+        """`update_baro`'s and `update_gps`' parameters (K_*), for a caller that fuses the barometer or the GPS
+        in compiled code; its result comes back through `predicted`."""
         return self._packed_params()
 
     def predicted(self, position_ned, velocity_ned) -> None:

@@ -23,9 +23,11 @@ from autopilot.flight.mission import MissionItem
 from autopilot.control.trajectory import Trajectory
 from autopilot.flight_stack import (NAN3, POSITION_DIVIDER, POSITION_PHASE, BatteryReading,
                                    FlightStack, GpsFix)
-from autopilot.geo import GeoPoint, geodetic_from_ned
+from autopilot.geo import GeoPoint, geodetic_from_ned, ned_from_geodetic
 from sim.flight_kernels import FLIGHTS, R_SIZE, SETPOINT_ARGS, trace_rows
+from sim.battery import BatteryModel
 from sim.link import BATTERY_EVERY_STEPS, BATTERY_PHASE, battery_due
+from sim.physics import BAT_SIZE
 from sim.sensors import BaroReading
 from sim.world import PERIODS_AHEAD_MAX, World
 from sim.scenario import Scenario
@@ -60,17 +62,33 @@ def feed(world: World, stack: FlightStack) -> None:
 
 def feed_samples(world: World, stack: FlightStack) -> None:
     """`feed`'s HIL_GPS and BATTERY_STATUS, when this period carries them."""
+    feed_gps(world, stack)
+    b = world.battery
+    if b is not None and battery_due(world.steps):
+        feed_battery(b, stack)
+
+
+def feed_gps(world: World, stack: FlightStack) -> None:
+    """`feed`'s HIL_GPS, when this period carries it."""
     if world.gps_due():
         g = world.read_gps()
         stack.on_gps(GpsFix(world.t_s, GeoPoint(g.lat_deg, g.lon_deg, g.alt_m), g.vel_ned_m_s, g.eph_m, g.epv_m,
                             g.fix_type, g.satellites))
-    b = world.battery
-    if b is not None and battery_due(world.steps):
-        stack.on_battery(BatteryReading(b.voltage_v, b.current_a, b.remaining_pct, b.consumed_mah))
+
+
+def feed_battery(battery: BatteryModel, stack: FlightStack) -> None:
+    """`feed`'s BATTERY_STATUS of the pack as it is (or was: `BatteryModel.at`)."""
+    stack.on_battery(BatteryReading(battery.voltage_v, battery.current_a, battery.remaining_pct,
+                                    battery.consumed_mah))
 
 
 def _texts(result) -> str:
     return "; ".join(t.text for t in result.texts)
+
+
+def _origin(home: GeoPoint | None) -> tuple[float, float, float]:
+    """The flight stack's local origin as a record keeps it (`R_ORIGIN`; NaN: none yet)."""
+    return (float(home.lat_deg), float(home.lon_deg), float(home.alt_m)) if home else NAN3
 
 
 class Records:
@@ -87,7 +105,7 @@ class Records:
         self.log[self.count] = (world.t_s, *world.position_ned(), *world.quaternion(), *sp.eta_rad, *sp.body_z_ned,
                                 *stack.position_ned, *(out.forces_n if out else (0.0, 0.0, 0.0)),
                                 out.tilt_cmd_rad if out else 0.0, world.servo_rad,
-                                *((home.lat_deg, home.lon_deg, home.alt_m) if home else NAN3))
+                                *_origin(home))
         self.count += 1
 
     @property
@@ -180,6 +198,9 @@ def fly_mission_inprocess(sc: Scenario, controller: str, compiled: bool = True) 
     return run, speed_x
 
 
+NO_BARO = (-1, 0.0, 0.0, 0.0, 0.0, 0.0)  # the kernel's barometer `samples` when none is fresh
+
+
 class CompiledSteps:
     """Runs of a flight's steps in one call of the law's flight kernel each (`sim.flight_kernels`): the steps
     up to the next whose flight-stack or sensor work needs Python."""
@@ -188,8 +209,10 @@ class CompiledSteps:
         self.world, self.stack = world, stack
         self._touchdowns = np.zeros(PERIODS_AHEAD_MAX)  # at most one a period
         self._baro = np.zeros(3)  # the kernel's barometer sample (`BaroReading`'s fields)
-        self._no_baro = (-1, 0.0, 0.0, 0.0, 0.0, 0.0, np.zeros(0))  # the kernel's `baro` when none is fresh
-        # and its `loop` when the position loop's steps are Python's (placeholders of the types it takes)
+        self._battery = np.zeros(BAT_SIZE)  # and the battery's state as a due BATTERY_STATUS reads it
+        # placeholders of the types the kernel takes: no GPS fix in the call, its `loop` when the position loop's
+        # steps are Python's
+        self._no_fix = (-1, (0.0, 0.0, 0.0), False, 0.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, 0.0)
         self._no_position = (False, 0, POSITION_DIVIDER, POSITION_PHASE, 0.0,
                              Trajectory(stack.limits).kernel_args(world.config.dt_s),
                              stack.position_controller.kernel_args())
@@ -209,12 +232,13 @@ class CompiledSteps:
         w, dt = world.steps, world.config.dt_s
         position = stack.position_inputs(dt)
         count, python_outer = stack.steps_to_outer_python(position is not None), True
-        if world.gps_due(w):
-            count = 1  # the flight stack's outer loops fuse the fix
-        else:  # up to a later step's GPS fix or battery status (`feed_samples`)
-            later = _steps_to_samples(world, w)
-            if later < count:
-                count, python_outer = later, False
+        fix_at = -w % world.gps_every  # the coming GPS fix's step (0: this one), read ahead when its truth is in
+        fix_ahead = stack.home is not None and fix_at <= world.gps.noise.gps_delay_steps
+        if fix_at < count and not fix_ahead:
+            if fix_at == 0:
+                count = 1  # the flight stack's outer loops fuse the fix
+            else:
+                count, python_outer = fix_at, False
         while count and (w + count - 1) * dt >= before_s:
             count, python_outer = count - 1, False
         at, most = world.baro_fresh_within(count)
@@ -225,23 +249,41 @@ class CompiledSteps:
             return 0
         ran, world_args, draws, imu = ahead
         python_outer = python_outer and ran == count
-        feed_samples(world, stack)  # the first step's, as `feed` gives them
+        gps_accel_ned, fix = stack.gps_accel_ned, self._no_fix
+        if fix_at < ran:  # the fix of that step, read and given to the flight stack now; the call fuses it
+            if fix_at:
+                g = world.read_gps(fix_at)
+                stack.on_gps(GpsFix((w + fix_at) * dt, GeoPoint(g.lat_deg, g.lon_deg, g.alt_m), g.vel_ned_m_s,
+                                    g.eph_m, g.epv_m, g.fix_type, g.satellites))
+            else:
+                feed_gps(world, stack)
+            given = stack.gps
+            fix = (fix_at, stack.gps_accel_ned, given.fix_type >= 3, float(given.time_s),
+                   ned_from_geodetic(given.point, stack.home), tuple(map(float, given.velocity_ned_m_s)),
+                   float(given.eph_m), float(given.epv_m))
+        battery = world.battery  # and the battery's status, read by the call as the step it is due in begins
+        battery_at = (BATTERY_PHASE - w) % BATTERY_EVERY_STEPS if battery is not None else -1
         (mahony, weight, prediction, armed, moves), (position_ned, velocity_ned), sp, law = inputs
         home = stack.home
-        state = (mahony, stack.gps_accel_ned, weight, prediction, armed, moves, python_outer, RECORD_EVERY,
-                 position_ned, velocity_ned, (home.lat_deg, home.lon_deg, home.alt_m) if home else NAN3)
-        baro = (at, *world.baro_sample_args(), stack.position_estimator.baro_args()) if 0 <= at < ran \
-            else self._no_baro
+        state = (mahony, gps_accel_ned, weight, prediction, armed, moves, python_outer, RECORD_EVERY,
+                 position_ned, velocity_ned, _origin(home),
+                 battery_at if battery_at < ran else -1)
+        baro = (at, *world.baro_sample_args()) if 0 <= at < ran else NO_BARO
+        samples = (*baro, stack.position_estimator.measurement_args(), *fix)
         loop = (True, stack.steps + 1, POSITION_DIVIDER, POSITION_PHASE, *position) if position is not None \
             else self._no_position
         result, before, run, sample, eta, omega, q = kernel.call(
-            ran, w, world_args, draws, imu, self._gps, state, baro, loop, (self._touchdowns, records.free, self._baro),
-            sp, *law[SETPOINT_ARGS[stack.controller.name]:])
+            ran, w, world_args, draws, imu, self._gps, state, samples, loop,
+            (self._touchdowns, records.free, self._baro, self._battery), sp, *law[SETPOINT_ARGS[stack.controller.name]:])
+        if fix_at < ran and not (python_outer and fix_at == ran - 1):
+            stack.gps_fused()
         position_ned, velocity_ned, sp, trajectory, controller, position_sp, positioned, touched, recorded, fused = run
         world.end_periods(ran)
         records.count += recorded
+        if 0 <= battery_at < ran:
+            feed_battery(battery.at(self._battery.copy()), stack)
         baro_alt_m = math.nan
-        if baro is not self._no_baro:
+        if baro is not NO_BARO:
             reading = BaroReading(*self._baro.tolist())
             world.baro_taken(w + at, reading)
             if at == ran - 1 and not fused:
@@ -273,16 +315,6 @@ def warm_up() -> None:
         records = Records(1)
         CompiledSteps(world, stack).run(math.inf, records)
         records.rows(world.config.home)
-
-
-def _steps_to_samples(world: World, steps: int) -> int:
-    """The coming periods after the one at this step count up to the next that brings `feed_samples` a GPS fix
-    or a battery status, counting from the one at `steps` (1: the next)."""
-    every = world.gps_every
-    later = every - steps % every
-    if world.battery is not None:
-        later = min(later, (BATTERY_PHASE - steps - 1) % BATTERY_EVERY_STEPS + 1)
-    return later
 
 
 def upload_mission(client: GcsClient, items: list[MissionItem], timeout_s: float = 2.0, retries: int = 2,

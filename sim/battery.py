@@ -50,6 +50,12 @@ class BatteryModel:
         self.current_a = spec.avionics_current_a
         self.voltage_v = self.open_circuit_v()
 
+    def at(self, state: np.ndarray) -> "BatteryModel":
+        """This pack as it was at another state (BAT_*: a copy kept by a caller that steps it in compiled code)."""
+        other = object.__new__(BatteryModel)
+        other.spec, other.state = self.spec, state
+        return other
+
     @property
     def soc(self) -> float:
         return physics.battery_soc(self.state)

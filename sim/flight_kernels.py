@@ -36,7 +36,7 @@ from autopilot.control.setpoint import feed_forward
 from autopilot.control.smc import smc_step
 from autopilot.control.position import STEP_OK, STEP_REFUSED, position_step, safe_setpoint, target_euler
 from autopilot.control.trajectory import descent_speed, trajectory_step
-from autopilot.estimator_kernels import mahony_update, predict_attitude, quat_to_euler, update_baro
+from autopilot.estimator_kernels import mahony_update, predict_attitude, quat_to_euler, update_baro, update_gps
 from autopilot.jit import njit
 from autopilot.kernel_cache import cache_dir_of, drop_stale_cache
 from autopilot.kernel_call import DirectCall
@@ -78,13 +78,16 @@ TRACE_SIZE = 22  # `trace_rows`' row: t, position (3), quaternion (4), η (3), t
 
 
 @njit(cache=True)
-def _sense(world, draws, imu, stack, k):
+def _sense(world, draws, imu, stack, samples, k):
     """The k-th step's IMU sample (`World.read_sensors`: the wind of the period before) and the attitude filter
-    on it (`FlightStack.step`'s estimate): (gyro, accel, mag, η, ω, q)."""
+    on it (`FlightStack.step`'s estimate: its GPS acceleration the fix's from the fix's step on): (gyro, accel,
+    mag, η, ω, q)."""
     plant, buf, _, _, p, rotors, dt = world
     _, wind, z, row = draws
     noise, ring, calls = imu
     mahony, accel_ned, weight = stack[0], stack[1], stack[2]
+    if 0 <= samples[7] <= k:
+        accel_ned = samples[8]
     gyro, accel, mag = physics.imu_delivered(plant, buf, p, rotors, wind[k, 0], wind[k, 1], wind[k, 2], z, row + k,
                                              noise, ring, calls)
     eta, omega, q = mahony_update(mahony, gyro, accel, mag, dt, accel_ned, weight)
@@ -172,7 +175,7 @@ def _position_step(loop, position, velocity, eta, omega, traj, controller_state)
 
 
 @njit(cache=True)
-def _outer(count, steps, world, draws, gps, stack, baro, loop, out, k, q, accel, eta, omega, forces, tilt, run):
+def _outer(count, steps, world, draws, gps, stack, samples, loop, out, k, q, accel, eta, omega, forces, tilt, run):
     """The rest of the k-th step after the law (`forces`, `tilt`: zeros when it did not run or gave no finite
     output): the barometer's sample when it is fresh (`World.read_baro`); `FlightStack.step_outer`'s position
     prediction, barometer fusion and position loop (when `loop` says it runs here) or set-point feed-forward,
@@ -182,11 +185,15 @@ def _outer(count, steps, world, draws, gps, stack, baro, loop, out, k, q, accel,
     barometer's sample was fused), returned as it is then."""
     dt = world[6]
     moves, python_outer, record_every = stack[5], stack[6], stack[7]
-    touchdowns, log, baro_out = out
+    touchdowns, log, baro_out, battery_out = out
+    if k == stack[11]:  # BATTERY_STATUS is due in this period: the pack as it begins (`feed`)
+        battery = world[2]
+        for i in range(battery.shape[0]):
+            battery_out[i] = battery[i]
     position, velocity, sp, traj, controller, position_sp, positioned, touched, recorded, fused = run
     python = python_outer and k == count - 1
     position, velocity = _predict(stack, q, accel, dt, position, velocity)
-    at, home_alt_m, sigma_hpa, sigma_c, z_pressure, z_temperature, prm = baro
+    at, home_alt_m, sigma_hpa, sigma_c, z_pressure, z_temperature, prm = samples[:7]
     fused = False
     if k == at:
         buf = world[1]
@@ -196,6 +203,9 @@ def _outer(count, steps, world, draws, gps, stack, baro, loop, out, k, q, accel,
         if not python:
             _, position, velocity = update_baro(stack[3][1], prm, (steps + k) * dt, reading[1])
             fused = True
+    fix_at, _, fuse, fix_time_s, fix_position, fix_velocity, eph_m, epv_m = samples[7:]
+    if k == fix_at and fuse and not python:  # after the barometer, as `FlightStack._estimate_position` fuses
+        _, position, velocity = update_gps(stack[3][1], prm, fix_time_s, fix_position, fix_velocity, eph_m, epv_m)
     active, first_step, divider, phase = loop[0], loop[1], loop[2], loop[3]
     if not python and active and (first_step + k) % divider == phase:
         traj, controller, sp, position_sp = _position_step(loop, position, velocity, eta, omega, traj, controller)
@@ -220,18 +230,21 @@ def _begin(stack, loop, sp):
 
 # Each runs `count` steps from the world's step `steps` and returns (the last step's law result as its step
 # kernel returns it, the law's state before that step, `run`: the steps' running state of `_outer`; the last
-# step's IMU sample, η, ω and the filter's quaternion (None: not initialised)).
-# `stack`: (the Mahony state, the GPS acceleration it compensates, its accelerometer weight, the position
-# estimate's `prediction_args`, armed (the law runs), the set-point moves at its feed-forward rates, the last
-# step's outer loops are Python's, the record's period in steps, the position estimate and velocity now, the
-# flight stack's origin (`R_ORIGIN`)); `baro`: (the step of a fresh barometer sample, −1 none, the
-# home's altitude AMSL, `baro_sample`'s σ and normals, the position estimate's `baro_args`); `loop`: (the
-# position loop runs here, the flight stack's step number of the first step, the loop's divider and phase, its
-# period s, the trajectory's `kernel_args`, the position controller's); `out`: (touchdowns, records, a row
-# each; the barometer's sample); `sp`: the attitude set-point (η, η̇, η̈, thrust direction, its rate, thrust).
+# step's IMU sample, η, ω and the filter's quaternion (None: not initialised)). The arguments:
+# - `stack`: (the Mahony state, the GPS acceleration it compensates, its accelerometer weight, the position
+#   estimate's `prediction_args`, armed (the law runs), the set-point moves at its feed-forward rates, the last
+#   step's outer loops are Python's, the record's period in steps, the position estimate and velocity now, the
+#   flight stack's origin (`R_ORIGIN`), the step a BATTERY_STATUS is due in (−1 none));
+# - `samples`: (the step of a fresh barometer sample (−1 none), the home's altitude AMSL, `baro_sample`'s σ and
+#   normals, the position estimate's `baro_args`; the step of a GPS fix (−1 none), the GPS acceleration from
+#   it on, whether to fuse it, its time, position and velocity about the flight stack's origin, eph, epv);
+# - `loop`: (the position loop runs here, the flight stack's step number of the first step, the loop's divider
+#   and phase, its period s, the trajectory's `kernel_args`, the position controller's);
+# - `out`: (touchdowns, records, a row each; the barometer's sample, the battery's state);
+# - `sp`: the attitude set-point (η, η̇, η̈, thrust direction, its rate, thrust).
 
 @njit(cache=True)
-def paper_ftc_flight(count, steps, world, draws, imu, gps, stack, baro, loop, out, sp, integral_e, lambda_hat,
+def paper_ftc_flight(count, steps, world, draws, imu, gps, stack, samples, loop, out, sp, integral_e, lambda_hat,
                      inertia, gains, sigmas, bounds, geometry):
     dt = world[6]
     run = _begin(stack, loop, sp)
@@ -240,7 +253,7 @@ def paper_ftc_flight(count, steps, world, draws, imu, gps, stack, baro, loop, ou
     before = (integral_e, lambda_hat)
     result = (ZERO3, 0.0, ZERO3, ZERO3, ZERO3, lambda_hat, integral_e, False)
     for k in range(count):
-        gyro, accel, mag, eta, omega, q = _sense(world, draws, imu, stack, k)
+        gyro, accel, mag, eta, omega, q = _sense(world, draws, imu, stack, samples, k)
         forces, tilt = ZERO3, 0.0
         before = (integral_e, lambda_hat)
         if stack[4]:
@@ -249,32 +262,32 @@ def paper_ftc_flight(count, steps, world, draws, imu, gps, stack, baro, loop, ou
                                     bounds, geometry)
             if result[-1]:
                 forces, tilt, lambda_hat, integral_e = result[0], result[1], result[5], result[6]
-        run = _outer(count, steps, world, draws, gps, stack, baro, loop, out, k, q, accel, eta, omega, forces, tilt,
-                     run)
+        run = _outer(count, steps, world, draws, gps, stack, samples, loop, out, k, q, accel, eta, omega, forces,
+                     tilt, run)
     return result, before, run, (gyro, accel, mag), eta, omega, q
 
 
 @njit(cache=True)
-def smc_flight(count, steps, world, draws, imu, gps, stack, baro, loop, out, sp, inertia, gains, geometry):
+def smc_flight(count, steps, world, draws, imu, gps, stack, samples, loop, out, sp, inertia, gains, geometry):
     run = _begin(stack, loop, sp)
     gyro = accel = mag = eta = omega = ZERO3
     q = None
     result = (ZERO3, 0.0, ZERO3, ZERO3, False)
     for k in range(count):
-        gyro, accel, mag, eta, omega, q = _sense(world, draws, imu, stack, k)
+        gyro, accel, mag, eta, omega, q = _sense(world, draws, imu, stack, samples, k)
         forces, tilt = ZERO3, 0.0
         if stack[4]:
             d = run[2]
             result = smc_step(eta, omega, d[0], d[1], d[2], d[5], inertia, gains, geometry)
             if result[-1]:
                 forces, tilt = result[0], result[1]
-        run = _outer(count, steps, world, draws, gps, stack, baro, loop, out, k, q, accel, eta, omega, forces, tilt,
-                     run)
+        run = _outer(count, steps, world, draws, gps, stack, samples, loop, out, k, q, accel, eta, omega, forces,
+                     tilt, run)
     return result, (), run, (gyro, accel, mag), eta, omega, q
 
 
 @njit(cache=True)
-def wls_ftc_flight(count, steps, world, draws, imu, gps, stack, baro, loop, out, sp, integral_e, inertia, gains,
+def wls_ftc_flight(count, steps, world, draws, imu, gps, stack, samples, loop, out, sp, integral_e, inertia, gains,
                    alloc):
     dt = world[6]
     run = _begin(stack, loop, sp)
@@ -283,7 +296,7 @@ def wls_ftc_flight(count, steps, world, draws, imu, gps, stack, baro, loop, out,
     before = integral_e
     result = (ZERO3, 0.0, ZERO3, ZERO3, ZERO3, integral_e, False)
     for k in range(count):
-        gyro, accel, mag, eta, omega, q = _sense(world, draws, imu, stack, k)
+        gyro, accel, mag, eta, omega, q = _sense(world, draws, imu, stack, samples, k)
         forces, tilt = ZERO3, 0.0
         before = integral_e
         if stack[4]:
@@ -291,13 +304,13 @@ def wls_ftc_flight(count, steps, world, draws, imu, gps, stack, baro, loop, out,
             result = wls_ftc_step(eta, omega, d[0], d[1], d[2], d[5], integral_e, dt, inertia, gains, alloc)
             if result[-1]:
                 forces, tilt, integral_e = result[0], result[1], result[5]
-        run = _outer(count, steps, world, draws, gps, stack, baro, loop, out, k, q, accel, eta, omega, forces, tilt,
-                     run)
+        run = _outer(count, steps, world, draws, gps, stack, samples, loop, out, k, q, accel, eta, omega, forces,
+                     tilt, run)
     return result, before, run, (gyro, accel, mag), eta, omega, q
 
 
 @njit(cache=True)
-def relaxed_flight(count, steps, world, draws, imu, gps, stack, baro, loop, out, sp, state, inertia, gains, knobs,
+def relaxed_flight(count, steps, world, draws, imu, gps, stack, samples, loop, out, sp, state, inertia, gains, knobs,
                    alloc):
     dt = world[6]
     run = _begin(stack, loop, sp)
@@ -306,7 +319,7 @@ def relaxed_flight(count, steps, world, draws, imu, gps, stack, baro, loop, out,
     before = state
     result = (ZERO3, 0.0, ZERO3, ZERO3, ZERO3, state, False)
     for k in range(count):
-        gyro, accel, mag, eta, omega, q = _sense(world, draws, imu, stack, k)
+        gyro, accel, mag, eta, omega, q = _sense(world, draws, imu, stack, samples, k)
         forces, tilt = ZERO3, 0.0
         before = state
         if stack[4]:
@@ -315,8 +328,8 @@ def relaxed_flight(count, steps, world, draws, imu, gps, stack, baro, loop, out,
                                   alloc)
             if result[-1]:
                 forces, tilt, state = result[0], result[1], result[5]
-        run = _outer(count, steps, world, draws, gps, stack, baro, loop, out, k, q, accel, eta, omega, forces, tilt,
-                     run)
+        run = _outer(count, steps, world, draws, gps, stack, samples, loop, out, k, q, accel, eta, omega, forces,
+                     tilt, run)
     return result, before, run, (gyro, accel, mag), eta, omega, q
 
 
@@ -346,6 +359,8 @@ def trace_rows(log, home_lat_deg, home_lon_deg, home_alt_m):
 
 # the leading arguments of each law's `answer_args` that are the set-point's (the kernels take it as `sp`)
 SETPOINT_ARGS = {"ftc": 3, "smc": 4, "ftc_wls": 4, "ftc_relaxed": 6}
-# by the law's name, as the flight stack selects it (`FlightStack.controller.name`)
+# by the law's name, as the flight stack selects it (`FlightStack.controller.name`); each is called through its
+# one compiled signature's entry point (`DirectCall`), so `CompiledSteps` passes every argument with the same
+# types (a value that may come from a scenario as an int is made a float first)
 FLIGHTS = {"ftc": DirectCall(paper_ftc_flight), "smc": DirectCall(smc_flight), "ftc_wls": DirectCall(wls_ftc_flight),
            "ftc_relaxed": DirectCall(relaxed_flight)}

@@ -202,13 +202,17 @@ class Gps:
         ring[at + 3], ring[at + 4], ring[at + 5] = velocity_ned_m_s
         self.truth_count[0] = n + 1
 
-    def read(self, dt_since_last_s: float, lost: bool) -> GpsReading:
+    def read(self, dt_since_last_s: float, lost: bool, ahead: int = 0) -> GpsReading:
+        """The fix now, or the one `ahead` periods from now (at most `gps_delay_steps`: its truth is recorded
+        already), as it will be read then if no other fix is read before it."""
         n = self.noise
         z = self._z
         walk = n.gps_walk_m_s * math.sqrt(dt_since_last_s)
         for i in range(3):
             self._walk[i] += walk * next(z)
-        recorded, length = self.truth_count.item(0), len(self.truth_ring)
+        if not 0 <= ahead <= n.gps_delay_steps:
+            raise ValueError(f"a fix {ahead} periods ahead is not recorded yet (GPS delay {n.gps_delay_steps})")
+        recorded, length = self.truth_count.item(0) + ahead, len(self.truth_ring)
         oldest = self.truth_ring[recorded % length if recorded >= length else 0].tolist()
         pos, vel = oldest[:3], oldest[3:]
         noisy_pos = tuple(pos[i] + self._walk[i] + n.gps_pos_m * next(z) for i in range(3))

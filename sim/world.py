@@ -336,7 +336,7 @@ class World:
     def baro_sample_args(self) -> tuple:
         """`sensors.baro_sample`'s arguments but the plant's height: the home's altitude AMSL (the sample's
         altitude is it minus the plant's pd), the noise σ and the next reading's normals (drawn)."""
-        return (self.config.home.alt_m, *self.baro.sample_args())
+        return (float(self.config.home.alt_m), *self.baro.sample_args())
 
     def baro_taken(self, at_step: int, reading: BaroReading) -> None:
         """The sample `baro_ahead`'s caller read at that step count, as `read_baro` would keep it."""
@@ -355,6 +355,9 @@ class World:
         period)."""
         return (self.steps if steps is None else steps) % self.gps_every == 0
 
-    def read_gps(self) -> GpsReading:
-        """The fix of this period: delayed, noisy, and none while a gps_loss fault is active."""
-        return self.gps.read(self.gps_every * self.config.dt_s, self.faults.gps_lost(self.t_s))
+    def read_gps(self, ahead: int = 0) -> GpsReading:
+        """The fix of this period: delayed, noisy, and none while a gps_loss fault is active. Or of the period
+        `ahead` from now (at most the GPS delay's periods), as it will be read then, for a caller that steps
+        the periods in between in compiled code."""
+        return self.gps.read(self.gps_every * self.config.dt_s, self.faults.gps_lost((self.steps + ahead) * self._dt),
+                             ahead)

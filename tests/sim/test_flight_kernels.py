@@ -13,7 +13,7 @@ from autopilot.control.position import PositionController
 from autopilot.control.trajectory import Trajectory
 from autopilot.flight_stack import FlightStack
 from gcs_tools.flight import fly_mission_inprocess
-from sim.flight_kernels import _position_step
+from sim.flight_kernels import FLIGHTS, _position_step
 from sim.scenario import scenario_from_dict
 
 ZERO3 = (0.0, 0.0, 0.0)
@@ -34,10 +34,20 @@ SHORT = {
 }
 
 
-def _fly(controller: str, compiled: bool, monkeypatch):
-    """The flight, the steps run compiled, and the position-loop steps run compiled and in Python."""
-    ran, loops = [], {True: 0, False: 0}
+def _fly(controller: str, compiled: bool, monkeypatch, gps_delay_steps: int = 50):
+    """The flight, the steps run compiled, the position-loop steps run compiled and in Python, and the GPS fixes
+    and battery statuses the flight stack was given."""
+    ran, loops, samples = [], {True: 0, False: 0}, []
     run, take, python = flight.CompiledSteps.run, FlightStack.take_position, FlightStack._position_step
+    on_battery, on_gps = FlightStack.on_battery, FlightStack.on_gps
+
+    def battery(self, reading):
+        samples.append(reading)
+        on_battery(self, reading)
+
+    def gps(self, fix):
+        samples.append(fix)
+        on_gps(self, fix)
 
     def counted(self, before_s, rows):
         steps = run(self, before_s, rows)
@@ -55,16 +65,26 @@ def _fly(controller: str, compiled: bool, monkeypatch):
     monkeypatch.setattr(flight.CompiledSteps, "run", counted)
     monkeypatch.setattr(FlightStack, "take_position", taken)
     monkeypatch.setattr(FlightStack, "_position_step", stepped)
-    data, _ = fly_mission_inprocess(scenario_from_dict(SHORT), controller, compiled=compiled)
+    monkeypatch.setattr(FlightStack, "on_battery", battery)
+    monkeypatch.setattr(FlightStack, "on_gps", gps)
+    scenario = {**SHORT, "noise": {**SHORT["noise"], "gps_delay_steps": gps_delay_steps}}
+    data, _ = fly_mission_inprocess(scenario_from_dict(scenario), controller, compiled=compiled)
     monkeypatch.undo()
-    return data, sum(ran), loops
+    return data, sum(ran), loops, samples
 
 
-@pytest.mark.parametrize("controller", CONTROLLERS)
-def test_the_compiled_steps_fly_the_python_paths_flight_bit_for_bit(controller, monkeypatch):
-    python, none, _ = _fly(controller, False, monkeypatch)
-    compiled, steps, loops = _fly(controller, True, monkeypatch)
+@pytest.mark.parametrize("controller,gps_delay_steps", [*((c, 50) for c in CONTROLLERS), ("ftc_relaxed", 0)],
+                         ids=[*CONTROLLERS, "ftc_relaxed-no-gps-delay"])
+def test_the_compiled_steps_fly_the_python_paths_flight_bit_for_bit(controller, gps_delay_steps, monkeypatch):
+    """With a GPS delay the calls read the fixes of their steps ahead (their truth is recorded already); without,
+    a call ends before a fix."""
+    python, none, _, python_samples = _fly(controller, False, monkeypatch, gps_delay_steps)
+    compiled, steps, loops, compiled_samples = _fly(controller, True, monkeypatch, gps_delay_steps)
     assert none == 0
+    assert len(FLIGHTS[controller].kernel.signatures) == 1  # the types `DirectCall`'s entry point was compiled for
+    # the same GPS fixes and battery statuses (a status the call read is given to the flight stack after it, before
+    # the commander that reads it runs)
+    assert compiled_samples == python_samples and len(python_samples) >= 2 * 10 * python.t_s[-1]  # 10 Hz each
     flown = python.t_s[-1] / 0.002
     assert steps >= 0.9 * flown  # most steps ran compiled (the rest: before arming, the commander's 1-step calls)
     if controller != "ftc":  # the position loop ran compiled, and in Python where a leg was queued or yaw turned
