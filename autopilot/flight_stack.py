@@ -2,7 +2,7 @@
 control -> attitude control -> allocation, wired as PX4's modules are by their topics.
 
 The MAVLink loop (`loop.py`) feeds it the sim link's messages and sends what it returns; the in-process
-runner (`gcs_tools/flight.py`) feeds it a `sim.World`. Rates: attitude 500 Hz (every step), position
+runner (`gcs_tools/flight_inprocess.py`) feeds it a `sim.World`. Rates: attitude 500 Hz (every step), position
 control and trajectory 100 Hz, commander and navigator 50 Hz, as PX4 runs them slower than the rate loop.
 Each 2 ms step is `step` (the attitude estimate and attitude control on the set-point the outer loops
 left: what the actuators need now) and then `step_outer` (the rest, for the next step), as PX4's rate

@@ -32,7 +32,8 @@ from sim.world import World
 
 from . import inject
 from .connection import GcsClient, GcsError
-from .flight import fly_mission, fly_mission_inprocess
+from .flight import fly_mission
+from .flight_inprocess import fly_mission_inprocess
 from .forker import die_with_parent, shared_forker
 from .log import LOG_RATE_HZ, LOG_STREAMS, QUIET_STREAMS, TelemetryLogger, prepare  # noqa: F401 (also from here)
 from .report import RunData, build_report, report_runs, scenario_plan
@@ -322,7 +323,7 @@ def inprocess_setup(sc: Scenario):
 
 def fly_inprocess(sc: Scenario, controller: str, compiled: bool = True) -> tuple[RunData, float]:
     """The scenario without processes: faults enter the plant at their times, the law never sees them.
-    A mission scenario flies the whole autopilot (gcs_tools.flight). `compiled`: runs of steps in one compiled
+    A mission scenario flies the whole autopilot (gcs_tools.flight_inprocess). `compiled`: runs of steps in one compiled
     call each where they can (the same run, bit for bit); False, every step through the Python path."""
     if sc.has_mission:
         return fly_mission_inprocess(sc, controller, compiled)

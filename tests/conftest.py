@@ -36,12 +36,12 @@ def pytest_sessionstart(session):
     import autopilot.estimator_kernels  # noqa: F401 (explicit signatures: compiled at import)
     import sim.physics  # noqa: F401
     from autopilot.control import warm_up
-    from gcs_tools import flight
+    from gcs_tools import flight_inprocess
     from sim import inprocess_kernels
 
     warm_up()
     inprocess_kernels.warm_up()
-    flight.warm_up()
+    flight_inprocess.warm_up()
 
 
 @pytest.fixture(autouse=True)

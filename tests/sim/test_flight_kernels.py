@@ -7,12 +7,12 @@ import math
 import numpy as np
 import pytest
 
-import gcs_tools.flight as flight
+import gcs_tools.flight_inprocess as flight
 from autopilot.control import CONTROLLERS, load_profile
 from autopilot.control.position import PositionController
 from autopilot.control.trajectory import Trajectory
 from autopilot.flight_stack import FlightStack
-from gcs_tools.flight import fly_mission_inprocess
+from gcs_tools.flight_inprocess import fly_mission_inprocess
 from sim.flight_kernels import FLIGHTS, _position_step
 from sim.scenario import scenario_from_dict
 
