@@ -24,6 +24,7 @@ from sim.link import BATTERY_EVERY_STEPS, BATTERY_PHASE, battery_due
 from sim.physics import BAT_SIZE
 from sim.scenario import Scenario
 from sim.sensors import BaroReading
+from sim.wind import Wind, WindSpec
 from sim.world import PERIODS_AHEAD_MAX, World
 
 from .connection import GcsError, mav
@@ -288,7 +289,8 @@ class CompiledSteps:
 
 def warm_up() -> None:
     """Compile (or load) every law's flight kernel with the argument types `CompiledSteps` passes (`./run` does it
-    at install): one compiled step of each law on a fresh free-plant World, after the Python path's first."""
+    at install): one compiled step of each law on a fresh free-plant World, after the Python path's first; and
+    the wind's gusts (`sim.wind.gust_periods`)."""
     from autopilot.control import WARM_UP_AIRFRAMES, load_profile
     from autopilot.params import Settings
     from sim.world import WorldConfig
@@ -304,3 +306,4 @@ def warm_up() -> None:
         records = Records(1)
         CompiledSteps(world, stack).run(math.inf, records)
         records.rows(world.config.home)
+    Wind(WindSpec(gust_std_m_s=1.0)).advance(0.002)

@@ -12,7 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .sensors import normal_stream
+from autopilot.jit import njit
+from autopilot.kernel_call import DirectCall
 
 
 @dataclass
@@ -36,8 +37,11 @@ class WindSpec:
 class Wind:
     def __init__(self, spec: WindSpec | None = None, seed: int = 0):
         self.spec = spec or WindSpec()
-        self._z = normal_stream(np.random.default_rng(seed + 104729), 3)
-        self._unit = [next(self._z), next(self._z), next(self._z)]  # stationary from the start
+        self._rng = np.random.default_rng(seed + 104729)
+        self._z, self._at = self._rng.standard_normal(GUST_BLOCK), 0  # standard normals, a block at a time
+        self._unit = np.empty(3)
+        self._unit[:], self._at = self._z[:3], 3  # stationary from the start
+        self._one = np.empty((1, 3))  # `advance`'s row
         self.velocity_ned_m_s = self.spec.mean_ned_m_s
         self._calm = self._calm_mean = None  # the array `advance_periods` filled with the calm mean, and that mean
 
@@ -48,12 +52,8 @@ class Wind:
         if s == 0.0:  # calm: the gust process waits (cheap, and still seeded when gusts start)
             self.velocity_ned_m_s = m
             return m
-        a = math.exp(-dt_s / spec.gust_corr_s)
-        b = math.sqrt(1.0 - a * a)
-        u = self._unit
-        for i in range(3):
-            u[i] = a * u[i] + b * next(self._z)
-        self.velocity_ned_m_s = (m[0] + s * u[0], m[1] + s * u[1], m[2] + s * u[2])
+        self._gusts(dt_s, self._one, 0, 1)
+        self.velocity_ned_m_s = tuple(self._one[0].tolist())
         return self.velocity_ned_m_s
 
     def advance_periods(self, dt_s: float, out: np.ndarray, count: int) -> None:
@@ -70,5 +70,37 @@ class Wind:
             return
         self._calm = None
         out[0] = self.velocity_ned_m_s
-        for k in range(1, count + 1):
-            out[k] = self.advance(dt_s)
+        self._gusts(dt_s, out, 1, count)
+        self.velocity_ned_m_s = tuple(out[count].tolist())
+
+    def _gusts(self, dt_s: float, out: np.ndarray, first: int, count: int) -> None:
+        """`count` periods of gusts into out[first:], the normals' blocks drawn as they run out."""
+        spec = self.spec
+        a = math.exp(-dt_s / spec.gust_corr_s)
+        b = math.sqrt(1.0 - a * a)
+        done = 0
+        while done < count:
+            if self._at >= len(self._z):
+                self._z, self._at = self._rng.standard_normal(GUST_BLOCK), 0
+            ran, self._at = GUST_PERIODS.call(self._unit, self._z, self._at, a, b, float(spec.gust_std_m_s),
+                                              spec.mean_ned_m_s, out, first + done, count - done)
+            done += ran
+
+
+@njit(cache=True)
+def gust_periods(unit, z, at, a, b, std_m_s, mean, out, first, count):
+    """The gusts' exact Ornstein–Uhlenbeck step u ← a u + b z per axis (a = e^(−dt/τ), b = √(1 − a²)), and the
+    wind mean + σ u into out[first + k], for `count` periods or as far as the normals z go from `at`: (the periods
+    run, where the normals are read up to)."""
+    k = 0
+    while k < count and at + 3 <= z.shape[0]:
+        for i in range(3):
+            unit[i] = a * unit[i] + b * z[at + i]
+            out[first + k, i] = mean[i] + std_m_s * unit[i]
+        at += 3
+        k += 1
+    return k, at
+
+
+GUST_BLOCK = 3000  # normals per draw of the seeded generator: the 3-axis stream `sensors.normal_stream` serves
+GUST_PERIODS = DirectCall(gust_periods)
