@@ -262,9 +262,10 @@ class CompiledSteps:
         samples = (*baro, stack.position_estimator.measurement_args(), *fix)
         loop = (True, stack.steps + 1, POSITION_DIVIDER, POSITION_PHASE, *position) if position is not None \
             else self._no_position
+        out = (self._touchdowns, records.free, self._baro, self._battery)
         result, before, run, sample, eta, omega, q = kernel.call(
-            ran, w, world_args, draws, imu, self._gps, state, samples, loop,
-            (self._touchdowns, records.free, self._baro, self._battery), sp, *law[SETPOINT_ARGS[stack.controller.name]:])
+            ran, w, world_args, draws, imu, self._gps, state, samples, loop, out, sp,
+            *law[SETPOINT_ARGS[stack.controller.name]:])
         if fix_at < ran and not (python_outer and fix_at == ran - 1):
             stack.gps_fused()
         position_ned, velocity_ned, sp, trajectory, controller, position_sp, positioned, touched, recorded, fused = run
