@@ -325,11 +325,13 @@ class FlightStack:
         return steps + 1
 
     def take_flight(self, ran: int, time_s: float, result: tuple, state_before: tuple, setpoint: tuple, sample: tuple,
-                    eta, omega, q, position_ned, velocity_ned, baro_alt_m: float) -> ControlOutput | None:
+                    eta, omega, q, position_ned, velocity_ned, baro_alt_m: float,
+                    positioned: bool = False) -> ControlOutput | None:
         """The compiled steps' end (`flight_inputs`), kept as `on_sensors`, `step` and `step_outer` keep theirs:
         the last step's sample (its barometer `baro_alt_m`, NaN when not fresh), estimate and law result (its
         state before that step: the output reports it), the attitude set-point as the steps left it (η, η̇, η̈,
-        thrust direction, its rate, thrust). Its output, as `step`'s."""
+        thrust direction, its rate, thrust; a new one when a position-loop step made it, `positioned`). Its output,
+        as `step`'s."""
         self._steps += ran
         self.time_s, self._reading, self._baro_alt_m = time_s, sample, baro_alt_m
         self.eta, self.omega = eta, omega
@@ -341,7 +343,10 @@ class FlightStack:
         if not self.armed:
             self.output = None
             return None
-        if self.mode not in ATTITUDE_MODES:  # in place: OFFBOARD's attitude set-point moves on as itself
+        if positioned:  # as `_position_step`: a new object (the one before may be the SP_* parameters' own)
+            eta_d, eta_dot_d, eta_ddot_d, body_z, body_z_rate, thrust_n = setpoint
+            self.attitude_setpoint = AttitudeSetpoint(eta_d, eta_dot_d, eta_ddot_d, thrust_n, body_z, body_z_rate)
+        elif self.mode not in ATTITUDE_MODES:  # in place, as the feed-forward: OFFBOARD's moves on as itself
             sp = self.attitude_setpoint
             sp.eta_rad, sp.eta_dot_rad_s, sp.eta_ddot_rad_s2, sp.body_z_ned, sp.body_z_rate_ned, sp.thrust_n = setpoint
         self.controller.take_state(state_before)

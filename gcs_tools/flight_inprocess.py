@@ -129,7 +129,7 @@ def fly_mission_inprocess(sc: Scenario, controller: str, compiled: bool = True) 
     wall = time.perf_counter()
     while world.t_s < sc.duration_s:
         # the compiled steps stop before an arming attempt and before the steps that look for the end
-        ran = steps.run(next_arm if not started else sc.duration_s, records) \
+        ran = steps.run(min(next_arm, sc.duration_s) if not started else sc.duration_s, records) \
             if steps is not None and not (started and airborne and not stack.armed) else 0
         if ran:
             out = stack.output
@@ -222,13 +222,19 @@ class CompiledSteps:
         w, dt = world.steps, world.config.dt_s
         position = stack.position_inputs(dt)
         count, python_outer = stack.steps_to_outer_python(position is not None), True
-        fix_at = -w % world.gps_every  # the coming GPS fix's step (0: this one), read ahead when its truth is in
+        every = world.gps_every
+        fix_at = -w % every  # the coming GPS fix's step (0: this one), read ahead when its truth is in
         fix_ahead = stack.home is not None and fix_at <= world.gps.noise.gps_delay_steps
         if fix_at < count and not fix_ahead:
             if fix_at == 0:
                 count = 1  # the flight stack's outer loops fuse the fix
             else:
                 count, python_outer = fix_at, False
+        battery = world.battery  # and the battery's status, read by the call as the step it is due in begins
+        battery_at = (BATTERY_PHASE - w) % BATTERY_EVERY_STEPS if battery is not None else -1
+        most = min(fix_at + every, battery_at + BATTERY_EVERY_STEPS if battery is not None else count)
+        if most < count:  # one fix and one battery status a call
+            count, python_outer = most, False
         while count and (w + count - 1) * dt >= before_s:
             count, python_outer = count - 1, False
         at, most = world.baro_fresh_within(count)
@@ -247,12 +253,11 @@ class CompiledSteps:
                                     g.eph_m, g.epv_m, g.fix_type, g.satellites))
             else:
                 feed_gps(world, stack)
-            given = stack.gps
-            fix = (fix_at, stack.gps_accel_ned, given.fix_type >= 3, float(given.time_s),
-                   ned_from_geodetic(given.point, stack.home), tuple(map(float, given.velocity_ned_m_s)),
-                   float(given.eph_m), float(given.epv_m))
-        battery = world.battery  # and the battery's status, read by the call as the step it is due in begins
-        battery_at = (BATTERY_PHASE - w) % BATTERY_EVERY_STEPS if battery is not None else -1
+            given, home = stack.gps, stack.home
+            fuse = home is not None and given.fix_type >= 3  # as `FlightStack._estimate_position` would
+            fix = (fix_at, stack.gps_accel_ned, fuse, float(given.time_s),
+                   ned_from_geodetic(given.point, home) if fuse else (0.0, 0.0, 0.0),
+                   tuple(map(float, given.velocity_ned_m_s)), float(given.eph_m), float(given.epv_m))
         (mahony, weight, prediction, armed, moves), (position_ned, velocity_ned), sp, law = inputs
         home = stack.home
         state = (mahony, gps_accel_ned, weight, prediction, armed, moves, python_outer, RECORD_EVERY,
@@ -267,7 +272,7 @@ class CompiledSteps:
             ran, w, world_args, draws, imu, self._gps, state, samples, loop, out, sp,
             *law[SETPOINT_ARGS[stack.controller.name]:])
         if fix_at < ran and not (python_outer and fix_at == ran - 1):
-            stack.gps_fused()
+            stack.gps_fused()  # (a fix it could not fuse: as `step_outer` drops it)
         position_ned, velocity_ned, sp, trajectory, controller, position_sp, positioned, touched, recorded, fused = run
         world.end_periods(ran)
         records.count += recorded
@@ -280,7 +285,7 @@ class CompiledSteps:
             if at == ran - 1 and not fused:
                 baro_alt_m = reading.pressure_alt_m
         stack.take_flight(ran, (w + ran - 1) * dt, result, before, sp, sample, eta, omega, q, position_ned,
-                          velocity_ned, baro_alt_m)
+                          velocity_ned, baro_alt_m, positioned)
         if positioned:
             stack.take_position(trajectory, controller, position_sp)
         self.python_outer = python_outer

@@ -218,8 +218,8 @@ class World:
         period, a row each; the wind; the IMU's normals block and first row), (IMU noise, ring, calls)). The
         wind is the one the IMU sees (the last period's) on the ideal and stand plants, where it does not
         change; on the free plant it is an array whose first count + 1 rows are the wind now (what the first
-        period's IMU sees) and then each period's, as `begin_period` draws it (the caller records each period's GPS truth,
-        `Gps.truth_ring`). The periods are those the fault rows of `standing_rows` stand over, as far as the
+        period's IMU sees) and then each period's, as `begin_period` draws it (the caller records each period's
+        GPS truth, `Gps.truth_ring`). The periods are those the fault rows of `standing_rows` stand over, as far as the
         IMU's normals block goes when `imu` (the caller reads the IMU each period); ρ is drawn for each as the
         period would draw it. None when the coming period is begun already or its faults need resolving in
         Python. `end_periods` ends them."""
@@ -325,13 +325,13 @@ class World:
         `read_baro` would take a fresh sample, 0 for this one, −1 none; how many of them it may step, as far as
         the second). `baro_sample_args` draws the sample's normals, `baro_taken` keeps the sample."""
         steps, every = self.steps, self._baro_every
-        if self._baro_last is None:
-            k = 0
-        else:  # as `baro_fresh_at`, for steps, steps + 1, …
-            k = -steps % every
-            if k == 0 and self._baro_step == steps:
-                k = every
-        return (k, min(count, k + every)) if k < count else (-1, count)
+        k = -steps % every  # as `baro_fresh_at`, for steps, steps + 1, …
+        if k == 0 and self._baro_step == steps:
+            k = every
+        second = k + every
+        if self._baro_last is None:  # the first sample now, the next one on the grid
+            k, second = 0, k if k > 0 else every
+        return (k, min(count, second)) if k < count else (-1, count)
 
     def baro_sample_args(self) -> tuple:
         """`sensors.baro_sample`'s arguments but the plant's height: the home's altitude AMSL (the sample's

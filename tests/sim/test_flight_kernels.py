@@ -34,7 +34,7 @@ SHORT = {
 }
 
 
-def _fly(controller: str, compiled: bool, monkeypatch, gps_delay_steps: int = 50):
+def _fly(controller: str, compiled: bool, monkeypatch, gps_delay_steps: int = 50, **changes):
     """The flight, the steps run compiled, the position-loop steps run compiled and in Python, and the GPS fixes
     and battery statuses the flight stack was given."""
     ran, loops, samples = [], {True: 0, False: 0}, []
@@ -67,7 +67,7 @@ def _fly(controller: str, compiled: bool, monkeypatch, gps_delay_steps: int = 50
     monkeypatch.setattr(FlightStack, "_position_step", stepped)
     monkeypatch.setattr(FlightStack, "on_battery", battery)
     monkeypatch.setattr(FlightStack, "on_gps", gps)
-    scenario = {**SHORT, "noise": {**SHORT["noise"], "gps_delay_steps": gps_delay_steps}}
+    scenario = {**SHORT, "noise": {**SHORT["noise"], "gps_delay_steps": gps_delay_steps}, **changes}
     data, _ = fly_mission_inprocess(scenario_from_dict(scenario), controller, compiled=compiled)
     monkeypatch.undo()
     return data, sum(ran), loops, samples
@@ -103,6 +103,25 @@ def test_the_compiled_steps_fly_the_python_paths_flight_bit_for_bit(controller, 
         assert a.completed and len(a.touchdown_speeds_m_s) == 1 and len(a.items_reached) == 4
     elif controller != "ftc":  # it took off and flew a leg; the stuck servo ended the flight (motors off)
         assert len(a.items_reached) >= 2 and a.touchdown_speeds_m_s and "flight terminated" in a.texts[-1][1]
+
+
+@pytest.mark.parametrize("changes", [{"sim_faults": [{"kind": "gps_loss", "start_s": 0.0, "end_s": 3.0}]},
+                                     {"duration_s": 3.0, "faults": []}, {"duration_s": 4.981, "faults": []}],
+                         ids=["no-fix-before-home", "ends-before-arming", "ends-off-the-grid"])
+def test_the_compiled_steps_fly_the_python_paths_flight_at_the_edges(changes, monkeypatch):
+    """No GPS fix until 3 s (no home until then: the fixes the calls read cannot be fused), and runs that end
+    before the first arming attempt, on and off the 10 ms record grid."""
+    python, _, _, python_samples = _fly("ftc_relaxed", False, monkeypatch, **changes)
+    compiled, steps, _, compiled_samples = _fly("ftc_relaxed", True, monkeypatch, **changes)
+    assert steps > 0 and compiled_samples == python_samples
+    assert np.array_equal(python.t_s, compiled.t_s) and np.array_equal(python.eta_deg, compiled.eta_deg)
+    a, b = python.flight, compiled.flight
+    assert np.array_equal(a.estimate[1], b.estimate[1], equal_nan=True) and a.texts == b.texts
+    assert a.items_reached == b.items_reached and a.completed == b.completed
+    if "sim_faults" in changes:
+        assert a.completed  # it waited for a fix, armed, flew and landed
+    else:
+        assert python.t_s[-1] <= changes["duration_s"]
 
 
 @pytest.mark.parametrize("position,velocity", [((0.5, 0.2, -1.0), (0.3, 0.0, -0.2)), ((math.nan, 0.0, -1.0), ZERO3),
