@@ -100,7 +100,8 @@ def main() -> None:
         emit(f"inprocess_compiled_runs_speedup_{tag}", fast / slow, "x")
     fast = emit_best("inprocess_speed_x_free_flight", free_flight_speed_x, scenario="hover_stuck",
                      note="goal (issue 12): 150x; the whole flight stack (Mahony, position estimator, commander, "
-                          "position loop, ftc_relaxed) on the free plant, runs of steps compiled (sim/flight_kernels.py)")
+                          "position loop, ftc_relaxed) on the free plant, runs of steps compiled "
+                          "(sim/flight_kernels.py)")
     slow = emit_best("inprocess_speed_x_free_flight_python_steps", partial(free_flight_speed_x, False),
                      scenario="hover_stuck", note="the same flight, every step through the Python path")
     emit("inprocess_compiled_runs_speedup_free_flight", fast / slow, "x")

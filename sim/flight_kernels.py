@@ -1,6 +1,7 @@
 """The in-process flight's steps, many in one compiled call (issue 12): the whole flight stack on the free plant.
 
-`gcs_tools.flight_inprocess.fly_mission_inprocess` flies a `FlightStack` on a free-plant `World` one 2 ms step at a time.
+`gcs_tools.flight_inprocess.fly_mission_inprocess` flies a `FlightStack` on a free-plant `World` one 2 ms step at a
+time.
 Most of a step's work is compiled already — the IMU's sample (`physics.imu_delivered`), the attitude filter
 (`mahony_update`), the law's step kernel, the position estimate's prediction (`predict_attitude`), the
 set-point's feed-forward (`setpoint.feed_forward`), the plant's period (`physics.physics_step`), at 100 Hz the
@@ -61,7 +62,8 @@ drop_stale_cache(cache_dir_of(_here), HERE.stem, SOURCES)  # before the first @n
 ZERO3 = (0.0, 0.0, 0.0)
 NAN3 = (math.nan, math.nan, math.nan)
 geodetic_deg, ned_m = njit(cache=True)(geo.geodetic_deg), njit(cache=True)(geo.ned_m)
-# a record row, every `record_every`-th period as the loop writes it before it converts it (`gcs_tools.flight_inprocess`)
+# a record row, every `record_every`-th period, as the loop writes it before it converts it
+# (`gcs_tools.flight_inprocess`)
 R_TIME = 0
 R_POSITION = 1  # 3, the plant's, m NED
 R_QUATERNION = 4  # 4, the plant's
@@ -360,7 +362,7 @@ def trace_rows(log, home_lat_deg, home_lon_deg, home_alt_m):
 # the leading arguments of each law's `answer_args` that are the set-point's (the kernels take it as `sp`)
 SETPOINT_ARGS = {"ftc": 3, "smc": 4, "ftc_wls": 4, "ftc_relaxed": 6}
 # by the law's name, as the flight stack selects it (`FlightStack.controller.name`); each is called through its
-# one compiled signature's entry point (`DirectCall`), so `CompiledSteps` (`gcs_tools.flight_inprocess`) passes every argument with the same
-# types (a value that may come from a scenario as an int is made a float first)
+# one compiled signature's entry point (`DirectCall`), so `CompiledSteps` (`gcs_tools.flight_inprocess`) passes
+# every argument with the same types (a value that may come from a scenario as an int is made a float first)
 FLIGHTS = {"ftc": DirectCall(paper_ftc_flight), "smc": DirectCall(smc_flight), "ftc_wls": DirectCall(wls_ftc_flight),
            "ftc_relaxed": DirectCall(relaxed_flight)}
