@@ -58,12 +58,13 @@ def feed_samples(world: World, stack: FlightStack) -> None:
         feed_battery(b, stack)
 
 
-def feed_gps(world: World, stack: FlightStack) -> None:
-    """`feed`'s HIL_GPS, when this period carries it."""
-    if world.gps_due():
-        g = world.read_gps()
-        stack.on_gps(GpsFix(world.t_s, GeoPoint(g.lat_deg, g.lon_deg, g.alt_m), g.vel_ned_m_s, g.eph_m, g.epv_m,
-                            g.fix_type, g.satellites))
+def feed_gps(world: World, stack: FlightStack, ahead: int = 0) -> None:
+    """`feed`'s HIL_GPS, when this period (or the one `ahead` periods on: `World.read_gps`) carries it."""
+    steps = world.steps + ahead
+    if world.gps_due(steps):
+        g = world.read_gps(ahead)
+        stack.on_gps(GpsFix(steps * world.config.dt_s, GeoPoint(g.lat_deg, g.lon_deg, g.alt_m), g.vel_ned_m_s,
+                            g.eph_m, g.epv_m, g.fix_type, g.satellites))
 
 
 def feed_battery(battery: BatteryModel, stack: FlightStack) -> None:
@@ -247,19 +248,15 @@ class CompiledSteps:
         python_outer = python_outer and ran == count
         gps_accel_ned, fix = stack.gps_accel_ned, self._no_fix
         if fix_at < ran:  # the fix of that step, read and given to the flight stack now; the call fuses it
-            if fix_at:
-                g = world.read_gps(fix_at)
-                stack.on_gps(GpsFix((w + fix_at) * dt, GeoPoint(g.lat_deg, g.lon_deg, g.alt_m), g.vel_ned_m_s,
-                                    g.eph_m, g.epv_m, g.fix_type, g.satellites))
-            else:
-                feed_gps(world, stack)
-            given, home = stack.gps, stack.home
+            feed_gps(world, stack, fix_at)
+        home = stack.home  # (the first fix sets it)
+        if fix_at < ran:
+            given = stack.gps
             fuse = home is not None and given.fix_type >= 3  # as `FlightStack._estimate_position` would
             fix = (fix_at, stack.gps_accel_ned, fuse, float(given.time_s),
                    ned_from_geodetic(given.point, home) if fuse else (0.0, 0.0, 0.0),
                    tuple(map(float, given.velocity_ned_m_s)), float(given.eph_m), float(given.epv_m))
         (mahony, weight, prediction, armed, moves), (position_ned, velocity_ned), sp, law = inputs
-        home = stack.home
         state = (mahony, gps_accel_ned, weight, prediction, armed, moves, python_outer, RECORD_EVERY,
                  position_ned, velocity_ned, _origin(home),
                  battery_at if battery_at < ran else -1)
@@ -277,7 +274,7 @@ class CompiledSteps:
         world.end_periods(ran)
         records.count += recorded
         if 0 <= battery_at < ran:
-            feed_battery(battery.at(self._battery.copy()), stack)
+            feed_battery(battery.at(self._battery), stack)  # read at once: the buffer is the next call's
         baro_alt_m = math.nan
         if baro is not NO_BARO:
             reading = BaroReading(*self._baro.tolist())

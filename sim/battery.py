@@ -51,7 +51,8 @@ class BatteryModel:
         self.voltage_v = self.open_circuit_v()
 
     def at(self, state: np.ndarray) -> "BatteryModel":
-        """This pack as it was at another state (BAT_*: a copy kept by a caller that steps it in compiled code)."""
+        """This pack as it was at another state (BAT_*: a copy kept by a caller that steps it in compiled code),
+        to read now."""
         other = object.__new__(BatteryModel)
         other.spec, other.state = self.spec, state
         return other

@@ -189,7 +189,7 @@ class Gps:
         self._z = normal_stream(np.random.default_rng(seed + 32452843), 3)
         self._walk = [0.0, 0.0, 0.0]
         # the truth of the last gps_delay_steps + 1 periods, a row each (position, velocity), and how many were
-        # recorded: a compiled loop records its periods here too (`record_truth`)
+        # recorded: the in-process flight's compiled steps record theirs here too (`sim.flight_kernels._period`)
         self.truth_ring = np.zeros((noise.gps_delay_steps + 1, 6))
         self.truth_count = np.zeros(1, dtype=np.int64)
         self._ring = memoryview(self.truth_ring.reshape(-1))  # its items as Python floats, faster than numpy's
@@ -206,12 +206,12 @@ class Gps:
         """The fix now, or the one `ahead` periods from now (at most `gps_delay_steps`: its truth is recorded
         already), as it will be read then if no other fix is read before it."""
         n = self.noise
+        if not 0 <= ahead <= n.gps_delay_steps:  # before anything is drawn: a refused read changes nothing
+            raise ValueError(f"a fix {ahead} periods ahead is not recorded yet (GPS delay {n.gps_delay_steps})")
         z = self._z
         walk = n.gps_walk_m_s * math.sqrt(dt_since_last_s)
         for i in range(3):
             self._walk[i] += walk * next(z)
-        if not 0 <= ahead <= n.gps_delay_steps:
-            raise ValueError(f"a fix {ahead} periods ahead is not recorded yet (GPS delay {n.gps_delay_steps})")
         recorded, length = self.truth_count.item(0) + ahead, len(self.truth_ring)
         oldest = self.truth_ring[recorded % length if recorded >= length else 0].tolist()
         pos, vel = oldest[:3], oldest[3:]

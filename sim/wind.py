@@ -39,8 +39,7 @@ class Wind:
         self.spec = spec or WindSpec()
         self._rng = np.random.default_rng(seed + 104729)
         self._z, self._at = self._rng.standard_normal(GUST_BLOCK), 0  # standard normals, a block at a time
-        self._unit = np.empty(3)
-        self._unit[:], self._at = self._z[:3], 3  # stationary from the start
+        self._unit, self._at = self._z[:3].copy(), 3  # the unit process, stationary from the start
         self._one = np.empty((1, 3))  # `advance`'s row
         self.velocity_ned_m_s = self.spec.mean_ned_m_s
         self._calm = self._calm_mean = None  # the array `advance_periods` filled with the calm mean, and that mean

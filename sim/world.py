@@ -315,7 +315,7 @@ class World:
 
     def read_baro(self) -> tuple[BaroReading, bool]:
         """The barometer sample and whether it is new this period: sampled at BARO_RATE_HZ, held between."""
-        if self.baro_fresh_at(self.steps):
+        if self._baro_fresh_at(self.steps):
             self._baro_last, self._baro_step = self.baro.read(self.altitude_amsl_m()), self.steps
             return self._baro_last, True
         return self._baro_last, False
@@ -325,7 +325,7 @@ class World:
         `read_baro` would take a fresh sample, 0 for this one, −1 none; how many of them it may step, as far as
         the second). `baro_sample_args` draws the sample's normals, `baro_taken` keeps the sample."""
         steps, every = self.steps, self._baro_every
-        k = -steps % every  # as `baro_fresh_at`, for steps, steps + 1, …
+        k = -steps % every  # as `_baro_fresh_at`, for steps, steps + 1, …
         if k == 0 and self._baro_step == steps:
             k = every
         second = k + every
@@ -339,14 +339,14 @@ class World:
         return (float(self.config.home.alt_m), *self.baro.sample_args())
 
     def baro_taken(self, at_step: int, reading: BaroReading) -> None:
-        """The sample `baro_ahead`'s caller read at that step count, as `read_baro` would keep it."""
+        """The sample `baro_fresh_within`'s caller read at that step count, as `read_baro` would keep it."""
         self._baro_last, self._baro_step = reading, at_step
 
     def baro_held_next(self) -> BaroReading | None:
         """The sample the next period's `read_baro` holds (None: it takes a new one), asked before its step."""
-        return None if self.baro_fresh_at(self.steps + 1) else self._baro_last
+        return None if self._baro_fresh_at(self.steps + 1) else self._baro_last
 
-    def baro_fresh_at(self, steps: int) -> bool:
+    def _baro_fresh_at(self, steps: int) -> bool:
         """Whether `read_baro` takes a new sample at this step count (BARO_RATE_HZ; none taken yet: now)."""
         return self._baro_last is None or (steps % self._baro_every == 0 and self._baro_step != steps)
 

@@ -19,6 +19,7 @@ one step's rounding.
 from __future__ import annotations
 
 import math
+import struct
 from dataclasses import dataclass
 
 from ..jit import njit
@@ -338,12 +339,13 @@ class Trajectory:
             else:
                 self.land(*args)
         land = self.mode == "land"
-        cruise = self.speed_m_s if not land else land_descent_speed(height_m, self.limits)
+        limits, descent = self._limits.get()
+        cruise = self.speed_m_s if not land else DESCENT_SPEED.call(float(height_m), *descent)
         target = self.length_m if not land else self._p[0] + 1e6
         p, v, a, position, velocity, acceleration, jerk = TRAJECTORY_STEP.call(
             (self._p[0], self._p[1], self._p[2]), (self._v[0], self._v[1], self._v[2]),
             (self._a[0], self._a[1], self._a[2]), float(target), (self.u, self.e1, self.e2), self.origin,
-            float(cruise), float(self._scale), float(dt_s), land, *self._limit_args())
+            float(cruise), float(self._scale), float(dt_s), land, *limits)
         self._p, self._v, self._a = list(p), list(v), list(a)
         yaw_rate = self._turn_yaw(dt_s)
         return PositionSetpoint(position, velocity, acceleration, self.yaw_sp_rad, jerk, yaw_rate)
@@ -355,9 +357,7 @@ class Trajectory:
         rate, the limits (`_limit_args`), the descent's (`descent_args`)); None while the yaw set-point turns
         (`_turn_yaw` moves it: Python's). `take_kernel_state` keeps what the steps leave."""
         yaw_sp, rate = _yaw_turn(self.yaw_rad, self.yaw_sp_rad, self.limits.yaw_rate_max_deg_s, dt_s)
-        kept = self.yaw_sp_rad
-        if not (math.isnan(yaw_sp) and math.isnan(kept)) and (yaw_sp != kept or math.copysign(1.0, yaw_sp)
-                                                                != math.copysign(1.0, kept)):
+        if struct.pack("d", yaw_sp) != struct.pack("d", self.yaw_sp_rad):  # a step would move it (to the bit)
             return None
         return (((self._p[0], self._p[1], self._p[2]), (self._v[0], self._v[1], self._v[2]),
                  (self._a[0], self._a[1], self._a[2])), float(self.length_m), (self.u, self.e1, self.e2),

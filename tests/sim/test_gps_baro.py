@@ -7,7 +7,7 @@ import pytest
 from autopilot.control import load_profile
 from autopilot.geo import GeoPoint, ned_from_geodetic
 from sim.faults import Fault, FaultSet
-from sim.sensors import SensorNoise, isa_altitude_m, isa_pressure_pa, isa_temperature_c
+from sim.sensors import Gps, SensorNoise, isa_altitude_m, isa_pressure_pa, isa_temperature_c
 from sim.world import World, WorldConfig
 
 HOME = GeoPoint(47.397742, 8.545594, 488.0)
@@ -112,3 +112,15 @@ def test_gps_loss_fault_takes_the_fix_away_while_active():
     kinds = {round(k * 0.002, 3): g.fix_type for k, g in fixes.items()}
     assert [kinds[t] for t in (0.1, 0.4, 0.5, 0.9, 1.0, 1.4)] == [3, 3, 0, 0, 3, 3]
     assert fixes[300].satellites == 0
+
+
+def test_a_fix_read_further_ahead_than_the_gps_delay_is_refused_and_draws_nothing():
+    noise = SensorNoise(gps_pos_m=0.3, gps_walk_m_s=0.05, gps_vel_m_s=0.05, gps_delay_steps=5)
+    gps, twin = (Gps(noise, GeoPoint(47.0, 8.0, 400.0), seed=2) for _ in range(2))
+    for g in (gps, twin):
+        for k in range(10):
+            g.record((0.1 * k, 0.0, -1.0), (0.5, 0.0, 0.0))
+    with pytest.raises(ValueError, match="not recorded yet"):
+        gps.read(0.1, False, ahead=6)
+    assert gps.read(0.1, False, ahead=5) == twin.read(0.1, False, ahead=5)
+    assert gps.read(0.1, False) == twin.read(0.1, False)
