@@ -227,6 +227,31 @@ def aided_within(buf, last_index, window_s):
     return buf[S_TIME] - buf[last_index] <= window_s
 
 
+V_GPS_OK, V_HORIZONTAL, V_VERTICAL, V_CONVERGED = 1, 2, 4, 8  # `validity`'s bits
+
+
+@njit(int64(float64[::1], float64, float64, float64, float64, float64), cache=True)
+def validity(buf, gps_timeout_s, dead_reckoning_s, converged_eph_m, converged_epv_m, converged_bias_sigma_m_s2):
+    """The read-outs the commander checks at 50 Hz, in one call: V_GPS_OK (an accepted GPS position within
+    `gps_timeout_s`), V_HORIZONTAL and V_VERTICAL (aided within `dead_reckoning_s`), V_CONVERGED (the pre-arm
+    check: all three, and eph, epv and the largest accelerometer-bias σ under their limits)."""
+    bits = 0
+    if aided_within(buf, S_LAST_GPS_POS, gps_timeout_s):
+        bits |= V_GPS_OK
+    if aided_within(buf, S_LAST_HORIZ_AID, dead_reckoning_s):
+        bits |= V_HORIZONTAL
+    if aided_within(buf, S_LAST_VERT_AID, dead_reckoning_s):
+        bits |= V_VERTICAL
+    P = buf[COV:SHIFT].reshape((3, 4, 4))
+    eph = math.sqrt(max(0.0, P[0, 0, 0]) + max(0.0, P[1, 0, 0]))
+    epv = math.sqrt(max(0.0, P[2, 0, 0]))
+    bias_sigma = math.sqrt(max(P[0, 2, 2], max(P[1, 2, 2], P[2, 2, 2])))
+    if bits == V_GPS_OK | V_HORIZONTAL | V_VERTICAL and eph <= converged_eph_m and epv <= converged_epv_m \
+            and bias_sigma <= converged_bias_sigma_m_s2:
+        bits |= V_CONVERGED
+    return bits
+
+
 @njit(cache=True)
 def _propagate(x, P, accel, dt, half_dt2, q_pp, q_pv, q_vv, q_bb):
     """x ← F x + B a, P ← F P Fᵀ + Q on [p, v, b]; F = [[1, dt, −dt²/2], [0, 1, −dt], [0, 0, 1]],

@@ -36,6 +36,7 @@ from .flight.params import FlightParams
 from .geo import GeoPoint, ned_from_geodetic
 from .kernel_call import DirectCall
 from .params import ParamRegistry, Settings
+from .estimator_kernels import V_CONVERGED, V_HORIZONTAL, V_VERTICAL
 from .position_estimator import PositionEstimator, PositionEstimatorParams
 
 STEADY_SINK_M_S2 = 0.05  # a landing's sink rate counts as steady below this vertical acceleration set-point
@@ -50,6 +51,7 @@ COMMANDER_PHASE = 4
 ATTITUDE_MODES = (FlightMode.STABILIZED, FlightMode.MANUAL)
 PYTHON_POSITION_MODES = (FlightMode.OFFBOARD, FlightMode.ALTCTL)  # their set-points: `_position_step`'s Python
 NAN3 = (math.nan, math.nan, math.nan)
+POSITION_VALID = V_HORIZONTAL | V_VERTICAL  # `PositionEstimator.validity`: a horizontal and a vertical aid
 ATTITUDE_SETTLE_S = 3.0  # the attitude filter's alignment (1 s) and gyro-bias settling before arming is allowed
 FLIGHT_ACCEL_WEIGHT = 0.1  # in position flight the accelerometer's 'up' is trusted less (PX4: ATT_W_ACC 0.2)
 NO_ACCEL, NO_QUATERNION = (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0)  # the answer kernel's unused estimator inputs
@@ -431,20 +433,24 @@ class FlightStack:
     def position_valid(self) -> bool:
         if self.settings.estimator == 0:
             return self.truth_position_ned is not None
-        pe = self.position_estimator
-        return pe.horizontal_valid and pe.vertical_valid
+        return self.position_estimator.validity & POSITION_VALID == POSITION_VALID
 
     def _vehicle_status(self) -> VehicleStatus:
-        truth = self.settings.estimator == 0
-        pe = self.position_estimator
+        if self.settings.estimator == 0:
+            position_valid, vertical_valid = self.truth_position_ned is not None, True
+            converged = self.truth.q is not None
+        else:  # the position estimate's flags in one call
+            bits = self.position_estimator.validity
+            position_valid, vertical_valid = bits & POSITION_VALID == POSITION_VALID, bool(bits & V_VERTICAL)
+            converged = self._estimator_converged(bool(bits & V_CONVERGED))
         hover_n = self.profile.airframe.hover_thrust_n
         thrust = self.attitude_setpoint.thrust_n if self.armed else 0.0
         return VehicleStatus(
-            self.time_s, self.position_ned, self.velocity_ned, self.position_valid(),
-            truth or pe.vertical_valid, self.gps.fix_type if self.gps else (3 if truth and self.home else 0),
+            self.time_s, self.position_ned, self.velocity_ned, position_valid, vertical_valid,
+            self.gps.fix_type if self.gps else (3 if self.settings.estimator == 0 and self.home else 0),
             self.home, self.battery.remaining_pct if self.battery else -1.0,
             self.battery.voltage_v if self.battery else math.nan, self.last_gcs_heartbeat_s, self.last_offboard_s,
-            self._estimator_converged(), self.sensors_ok, thrust / hover_n, descent_sp_m_s=self._descent_sp_m_s(),
+            converged, self.sensors_ok, thrust / hover_n, descent_sp_m_s=self._descent_sp_m_s(),
             yaw_rate_rad_s=self.omega[2], yaw_rate_sp_rad_s=self.attitude_setpoint.eta_dot_rad_s[2],
             tilt_rad=math.acos(max(-1.0, min(1.0, math.cos(self.eta[0]) * math.cos(self.eta[1])))))
 
@@ -457,16 +463,15 @@ class FlightStack:
             return sp.velocity_ned[2]
         return math.nan
 
-    def _estimator_converged(self) -> bool:
-        """An attitude estimate for every mode (the attitude experiments arm at once, as the paper's do);
-        where the mode needs a position, a settled attitude filter and a converged position estimate."""
-        if self.settings.estimator == 0:
-            return self.truth.q is not None
+    def _estimator_converged(self, position_converged: bool) -> bool:
+        """Mahony's side of the check (`position_converged`: the position estimate's): an attitude estimate for
+        every mode (the attitude experiments arm at once, as the paper's do); where the mode needs a position, a
+        settled attitude filter and a converged position estimate."""
         if self.mahony.q is None:
             return False
         if not self.mode.needs_position:
             return True
-        return self.mahony.elapsed_s >= ATTITUDE_SETTLE_S and self.position_estimator.converged
+        return self.mahony.elapsed_s >= ATTITUDE_SETTLE_S and position_converged
 
     def _command(self) -> None:
         out = self.commander.step(self._vehicle_status())

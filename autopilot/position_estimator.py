@@ -74,8 +74,8 @@ from .kernel_call import entry_point
 
 _predict_attitude = entry_point(_k.predict_attitude)  # the hot path: called once per 2 ms step
 # and the calls of every GPS and barometer sample and of the commander's checks (50 Hz): no dispatcher either
-_update_gps, _update_baro, _aided_within = (entry_point(kernel) for kernel in (_k.update_gps, _k.update_baro,
-                                                                                _k.aided_within))
+_update_gps, _update_baro, _validity = (entry_point(kernel) for kernel in (_k.update_gps, _k.update_baro,
+                                                                            _k.validity))
 
 HISTORY_LEN = _k.HISTORY_LEN  # past states kept for the GPS delay: 0.5 s at 500 Hz
 
@@ -243,23 +243,28 @@ class PositionEstimator:
         return tuple(self._x[axis, :n].tolist()), tuple(map(tuple, self._P[axis, :n, :n].tolist()))
 
     @property
+    def validity(self) -> int:
+        """`gps_ok`, `horizontal_valid`, `vertical_valid` and `converged` as the bits `estimator_kernels.V_*`:
+        one call for the commander's checks."""
+        p = self.params
+        return _validity(self._buf, p.gps_timeout_s, p.dead_reckoning_s, p.converged_eph_m, p.converged_epv_m,
+                         p.converged_accel_bias_sigma_m_s2)
+
+    @property
     def gps_ok(self) -> bool:
-        return _aided_within(self._buf, _k.S_LAST_GPS_POS, self.params.gps_timeout_s)
+        return bool(self.validity & _k.V_GPS_OK)
 
     @property
     def horizontal_valid(self) -> bool:
-        return _aided_within(self._buf, _k.S_LAST_HORIZ_AID, self.params.dead_reckoning_s)
+        return bool(self.validity & _k.V_HORIZONTAL)
 
     @property
     def vertical_valid(self) -> bool:
-        return _aided_within(self._buf, _k.S_LAST_VERT_AID, self.params.dead_reckoning_s)
+        return bool(self.validity & _k.V_VERTICAL)
 
     @property
     def converged(self) -> bool:
-        prm, cov = self.params, self._P
-        bias_sigma = math.sqrt(max(cov.item(0, 2, 2), cov.item(1, 2, 2), cov.item(2, 2, 2)))
-        return (self.gps_ok and self.horizontal_valid and self.vertical_valid and self.eph_m <= prm.converged_eph_m
-                and self.epv_m <= prm.converged_epv_m and bias_sigma <= prm.converged_accel_bias_sigma_m_s2)
+        return bool(self.validity & _k.V_CONVERGED)
 
     @property
     def pos_horiz_ratio(self) -> float:

@@ -13,9 +13,12 @@ import math
 import numpy as np
 
 from autopilot.control.profiles import Battery
+from autopilot.kernel_call import entry_point
 
 from . import physics
 from .physics import LIPO_OCV_V, cell_ocv_v, rotor_power_w  # noqa: F401  (the battery's public functions)
+
+_battery_soc = entry_point(physics.battery_soc)  # read at every BATTERY_STATUS: no dispatcher
 
 
 class _Field:
@@ -59,7 +62,7 @@ class BatteryModel:
 
     @property
     def soc(self) -> float:
-        return physics.battery_soc(self.state)
+        return _battery_soc(self.state)
 
     @property
     def remaining_pct(self) -> int:

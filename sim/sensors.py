@@ -7,12 +7,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from itertools import islice
 
 import numpy as np
 
 from autopilot.control.live import LiveArgs
 from autopilot.jit import njit
-from autopilot.geo import GeoPoint, geodetic_from_ned
+from autopilot.geo import GeoPoint, geodetic_deg
 
 EARTH_MAG_NED_GAUSS = (0.21, 0.0, 0.43)  # mid-latitude field, declination 0
 IMU_BLOCK = 1000  # IMU readings' normals drawn per call of the seeded generator
@@ -208,18 +209,18 @@ class Gps:
         n = self.noise
         if not 0 <= ahead <= n.gps_delay_steps:  # before anything is drawn: a refused read changes nothing
             raise ValueError(f"a fix {ahead} periods ahead is not recorded yet (GPS delay {n.gps_delay_steps})")
-        z = self._z
-        walk = n.gps_walk_m_s * math.sqrt(dt_since_last_s)
-        for i in range(3):
-            self._walk[i] += walk * next(z)
+        z0, z1, z2, z3, z4, z5, z6, z7, z8 = islice(self._z, 9)  # the walk's, the position's, the velocity's
+        walk, w = n.gps_walk_m_s * math.sqrt(dt_since_last_s), self._walk
+        w[0] += walk * z0
+        w[1] += walk * z1
+        w[2] += walk * z2
         recorded, length = self.truth_count.item(0) + ahead, len(self.truth_ring)
-        oldest = self.truth_ring[recorded % length if recorded >= length else 0].tolist()
-        pos, vel = oldest[:3], oldest[3:]
-        noisy_pos = tuple(pos[i] + self._walk[i] + n.gps_pos_m * next(z) for i in range(3))
-        noisy_vel = tuple(vel[i] + n.gps_vel_m_s * next(z) for i in range(3))
+        pn, pe, pd, vn, ve, vd = self.truth_ring[recorded % length if recorded >= length else 0].tolist()
         if lost:
             return GpsReading(0, 0.0, 0.0, 0.0, (0.0, 0.0, 0.0), 99.99, 99.99, 0)
-        fix = geodetic_from_ned(noisy_pos, self.home)
-        accuracy = max(0.01, math.hypot(n.gps_pos_m, walk))
-        return GpsReading(3, fix.lat_deg, fix.lon_deg, fix.alt_m, noisy_vel, accuracy, 1.5 * accuracy,
-                          GPS_SATELLITES)
+        sigma_m, sigma_m_s, home = n.gps_pos_m, n.gps_vel_m_s, self.home
+        lat, lon, alt = geodetic_deg(pn + w[0] + sigma_m * z3, pe + w[1] + sigma_m * z4, pd + w[2] + sigma_m * z5,
+                                     home.lat_deg, home.lon_deg, home.alt_m)
+        accuracy = max(0.01, math.hypot(sigma_m, walk))
+        return GpsReading(3, lat, lon, alt, (vn + sigma_m_s * z6, ve + sigma_m_s * z7, vd + sigma_m_s * z8), accuracy,
+                          1.5 * accuracy, GPS_SATELLITES)

@@ -52,6 +52,8 @@ class Geofence:
         n, e, d = ned_m
         if self.max_alt_m > 0 and -d > self.max_alt_m:
             return False
+        if not self.zones:
+            return True  # the usual case, asked at 50 Hz
         inclusions = [z for z in self.zones if z.inclusion]
         if inclusions and not any(z.contains_ne(n, e) for z in inclusions):
             return False

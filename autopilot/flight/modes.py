@@ -52,7 +52,7 @@ class FlightMode(enum.IntEnum):
 
     @property
     def is_auto(self) -> bool:
-        return self.main_mode == MAIN_AUTO
+        return self in _AUTO_MODES
 
     @property
     def needs_position(self) -> bool:
@@ -60,6 +60,7 @@ class FlightMode(enum.IntEnum):
         return self in _POSITION_MODES
 
 
+_AUTO_MODES = frozenset(m for m in FlightMode if m.main_mode == MAIN_AUTO)  # asked at 50 Hz too
 _POSITION_MODES = frozenset((FlightMode.POSCTL, FlightMode.AUTO_TAKEOFF, FlightMode.AUTO_LOITER, FlightMode.AUTO_MISSION,
                              FlightMode.AUTO_RTL))  # a set made once: the commander asks at 50 Hz
 

@@ -116,6 +116,7 @@ class Navigator:
         self._reposition: tuple | None = None
         self._last_point: tuple | None = None  # where the last leg or climb of this mode ended: the next leg's start
         self._out: NavOutput | None = None
+        self._mission_current: MissionCurrent | None = None  # the last one made: most steps' is the same
 
     # --- inputs between steps ---
     def set_mission(self, items: list[MissionItem]) -> None:
@@ -162,10 +163,13 @@ class Navigator:
 
     @property
     def mission_current(self) -> MissionCurrent:
-        total = len(self.items) if self.items else NO_MISSION_TOTAL
-        in_mission = self._mode is FlightMode.AUTO_MISSION
-        return MissionCurrent(self.current_seq if self.items else 0, total, self.mission_state,
-                              MISSION_MODE_ACTIVE if in_mission else MISSION_MODE_SUSPENDED)
+        items, last = self.items, self._mission_current
+        seq, total = (self.current_seq, len(items)) if items else (0, NO_MISSION_TOTAL)
+        mode = MISSION_MODE_ACTIVE if self._mode is FlightMode.AUTO_MISSION else MISSION_MODE_SUSPENDED
+        if last is None or (last.seq, last.total, last.mission_state, last.mission_mode) != (
+                seq, total, self.mission_state, mode):
+            last = self._mission_current = MissionCurrent(seq, total, self.mission_state, mode)
+        return last
 
     # --- the step ---
     def step(self, mode: FlightMode, state: NavState) -> NavOutput:

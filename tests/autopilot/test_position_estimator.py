@@ -165,6 +165,30 @@ def _gps_jump(start_s, end_s=math.inf, north_m=50.0):
     return edit
 
 
+
+def test_converged_is_the_pre_arm_check_of_the_read_outs():
+    """`converged` (one compiled call with the validity flags) is GPS ok, both valid, and eph, epv and the largest
+    accelerometer-bias σ under their limits, step by step through a GPS loss and back; tightening one limit at a
+    time makes it false where that read-out is over it."""
+    prm = PositionEstimatorParams()
+    seen, tight = [], []
+
+    def check(k, e):
+        bias_sigma = math.sqrt(max(e.axis_state(axis)[1][2][2] for axis in range(3)))
+        expected = (e.gps_ok and e.horizontal_valid and e.vertical_valid and e.eph_m <= prm.converged_eph_m
+                    and e.epv_m <= prm.converged_epv_m and bias_sigma <= prm.converged_accel_bias_sigma_m_s2)
+        seen.append((e.converged, expected))
+        if k % 500 == 0 and e.converged:
+            for name, value in (("converged_eph_m", e.eph_m), ("converged_epv_m", e.epv_m),
+                                ("converged_accel_bias_sigma_m_s2", bias_sigma)):
+                setattr(prm, name, value * 0.999)
+                tight.append(e.converged)
+                setattr(prm, name, getattr(PositionEstimatorParams(), name))
+
+    _run(_fly(SQUARE), PositionEstimator(prm), gps_steps=lambda k: not 30.0 <= k * DT_S < 38.0, on_step=check)
+    assert all(got == expected for got, expected in seen)
+    assert 0 < sum(got for got, _ in seen) < len(seen) and tight and not any(tight)
+
 def test_gating_rejects_a_50_m_gps_jump():
     flight = _fly(SQUARE)
     seen = {}
@@ -303,7 +327,7 @@ def test_a_persistent_gps_altitude_jump_resets_the_height_and_the_baro_follows()
 def test_kernels_are_compiled_once():
     """The filter runs in the compiled kernels (explicit signatures: loaded at import, never recompiled)."""
     assert_compiled_once(K.predict, K.predict_attitude, K.update_gps, K.update_baro, K.reset, K.move_origin,
-                   K.aided_within, K.kinematic_acceleration_ned)
+                   K.aided_within, K.validity, K.kinematic_acceleration_ned)
 
 
 def test_predict_attitude_is_predict_on_the_kinematic_acceleration():
