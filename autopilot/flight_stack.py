@@ -347,7 +347,8 @@ class FlightStack:
             return None
         if positioned:  # as `_position_step`: a new object (the one before may be the SP_* parameters' own)
             eta_d, eta_dot_d, eta_ddot_d, body_z, body_z_rate, thrust_n = setpoint
-            self.attitude_setpoint = AttitudeSetpoint(eta_d, eta_dot_d, eta_ddot_d, thrust_n, body_z, body_z_rate)
+            self.attitude_setpoint = AttitudeSetpoint.of_floats(eta_d, eta_dot_d, eta_ddot_d, thrust_n, body_z,
+                                                                body_z_rate)
         elif self.mode not in ATTITUDE_MODES:  # in place, as the feed-forward: OFFBOARD's moves on as itself
             sp = self.attitude_setpoint
             sp.eta_rad, sp.eta_dot_rad_s, sp.eta_ddot_rad_s2, sp.body_z_ned, sp.body_z_rate_ned, sp.thrust_n = setpoint

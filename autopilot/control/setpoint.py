@@ -34,6 +34,14 @@ class AttitudeSetpoint:
         self.body_z_ned, self.body_z_rate_ned = float3(self.body_z_ned), float3(self.body_z_rate_ned)
         self.thrust_n = float(self.thrust_n)
 
+    @classmethod
+    def of_floats(cls, eta_rad, eta_dot_rad_s, eta_ddot_rad_s2, thrust_n, body_z_ned, body_z_rate_ned):
+        """One from values that are Python floats already (a compiled kernel's result): no conversion."""
+        sp = object.__new__(cls)
+        sp.eta_rad, sp.eta_dot_rad_s, sp.eta_ddot_rad_s2, sp.thrust_n = eta_rad, eta_dot_rad_s, eta_ddot_rad_s2, thrust_n
+        sp.body_z_ned, sp.body_z_rate_ned = body_z_ned, body_z_rate_ned
+        return sp
+
 
 def step_setpoint(t_s: float, t_step_s: float, amplitude_deg: Vec3, thrust_n: float = 0.0) -> AttitudeSetpoint:
     """A step of `amplitude_deg` at `t_step_s` (zero derivatives: the law sees a jump in e)."""
