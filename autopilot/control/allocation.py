@@ -140,7 +140,7 @@ def _feasible_yaw(b_inv, demand, f_max, tan_max):
 @njit(cache=True)
 def _bounds(v, f_max, tan_max):
     lateral = max(v[2], 0.0) * tan_max
-    return np.array([0.0, 0.0, 0.0, -lateral]), np.array([f_max, f_max, f_max, lateral])
+    return (0.0, 0.0, 0.0, -lateral), (f_max, f_max, f_max, lateral)
 
 
 @njit(cache=True)
@@ -186,7 +186,7 @@ def _active_set(b, b_inv, demand, f_max, tan_max, sqrt_w):
         for c in range(k):
             v[free[c]] = x[c]
     lo, hi = _bounds(v, f_max, tan_max)
-    return np.minimum(np.maximum(v, lo), hi)
+    return np.minimum(np.maximum(v, np.array(lo)), np.array(hi))
 
 
 @njit(cache=True)

@@ -133,6 +133,14 @@ def cross(a, b):
 
 
 @njit(cache=True)
+def _tilt_surface(e, e_dot, integral_e, c1, c2, beta, r):
+    """One tilt axis' x2, sliding surface s and |x2|^(r−1) (`relaxed_step`)."""
+    x1 = c1 * e + c2 * integral_e  # eq (16)
+    x2 = e_dot + c2 / c1 * e  # eqs (17)–(18): ξ = ė_d − (c2/c1) e with ė_d in e_dot
+    return x2, x1 + beta * sgnpow(x2, r), abs(x2) ** (r - 1.0)  # eq (19)
+
+
+@njit(cache=True)
 def relaxed_step(eta, omega, eta_d, eta_dot_d, eta_ddot_d, n_d, n_dot_d, thrust_n, state, dt_s, inertia, gains,
                  knobs, alloc):
     """One step: reduced-attitude NTSM (tilt), NTSM with passive weight (yaw), WLS, lead.
@@ -164,14 +172,9 @@ def relaxed_step(eta, omega, eta_d, eta_dot_d, eta_ddot_d, n_d, n_dot_d, thrust_
     # Spinning, the body x and y axes trade places at the spin rate: both tilt axes get the same
     # dynamics, the roll axis' gains (J enters through the inversion below, not the gains).
     ct1, ct2, bt = c1[0], c2[0], beta[0]
-    x2 = [0.0, 0.0]
-    s = [0.0, 0.0]
-    d = [0.0, 0.0]
-    for i in range(2):
-        x1 = ct1 * e[i] + ct2 * integral_e[i]  # eq (16)
-        x2[i] = e_dot[i] + ct2 / ct1 * e[i]  # eqs (17)–(18): ξ = ė_d − (c2/c1) e with ė_d in e_dot
-        s[i] = x1 + bt * sgnpow(x2[i], r)  # eq (19)
-        d[i] = abs(x2[i]) ** (r - 1.0)
+    x2_x, s_x, d_x = _tilt_surface(e[0], e_dot[0], integral_e[0], ct1, ct2, bt, r)
+    x2_y, s_y, d_y = _tilt_surface(e[1], e_dot[1], integral_e[1], ct1, ct2, bt, r)
+    x2, s, d = (x2_x, x2_y), (s_x, s_y), (d_x, d_y)
     v = (bt * d[0] * s[0], bt * d[1] * s[1])  # (sᵀβD)ᵀ: eq (22) with the identity for R
     norm_m = bt * math.sqrt(d[0] ** 2 + d[1] ** 2)
     norm_s = math.sqrt(s[0] * s[0] + s[1] * s[1])
@@ -181,9 +184,8 @@ def relaxed_step(eta, omega, eta_d, eta_dot_d, eta_ddot_d, n_d, n_dot_d, thrust_
     if gain * norm_v > fstar_max:
         gain = fstar_max / norm_v
     fstar = (gain * v[0], gain * v[1], 0.0)
-    u = [0.0, 0.0]
-    for i in range(2):
-        u[i] = -ct2 / ct1 * e_dot[i] - ct1 / (r * bt) * sgnpow(x2[i], 2.0 - r) - fstar[i]  # eq (21)
+    u = (-ct2 / ct1 * e_dot[0] - ct1 / (r * bt) * sgnpow(x2[0], 2.0 - r) - fstar[0],  # eq (21)
+         -ct2 / ct1 * e_dot[1] - ct1 / (r * bt) * sgnpow(x2[1], 2.0 - r) - fstar[1])
     gyro = gyro_coupling(omega, inertia)  # −J⁻¹ ω × Jω
     w_dot_x = (u[0] - q_e[0]) / hz
     w_dot_y = (u[1] - q_e[1]) / hz

@@ -49,6 +49,13 @@ class SmcBaseline:
 
 
 @njit(cache=True)
+def _bracket(rdot_w, rg, eta_ddot_d, lam, e_dot, k1, k2, s0):
+    """One axis of eq (48)'s bracket, −Ṙω − RG + η̈_d − λ ė − k1 sgn(s0) − k2 s0 (ω̇ is R⁻¹ times it)."""
+    sgn = math.copysign(1.0, s0) if s0 != 0.0 else 0.0
+    return -rdot_w - rg + eta_ddot_d - lam * e_dot - k1 * sgn - k2 * s0
+
+
+@njit(cache=True)
 def smc_step(eta, omega, eta_d, eta_dot_d, eta_ddot_d, thrust_n, inertia, gains, geometry):
     """Eqs (47)–(49) in one call: returns (f, α, τ, s0, finite)."""
     lam, k1, k2 = gains
@@ -60,11 +67,10 @@ def smc_step(eta, omega, eta_d, eta_dot_d, eta_ddot_d, thrust_n, inertia, gains,
     s0 = (e_dot[0] + lam[0] * e[0], e_dot[1] + lam[1] * e[1], e_dot[2] + lam[2] * e[2])  # eq (47)
     RG = matvec(R, gyro_coupling(omega, inertia))
     Rdot_w = matvec(euler_rate_matrix_dot(eta, eta_dot), omega)
-    bracket = [0.0, 0.0, 0.0]
-    for i in range(3):
-        sgn = math.copysign(1.0, s0[i]) if s0[i] != 0.0 else 0.0
-        bracket[i] = -Rdot_w[i] - RG[i] + eta_ddot_d[i] - lam[i] * e_dot[i] - k1[i] * sgn - k2[i] * s0[i]
-    w_dot = matvec(euler_rate_matrix_inv(eta), (bracket[0], bracket[1], bracket[2]))
+    bracket = (_bracket(Rdot_w[0], RG[0], eta_ddot_d[0], lam[0], e_dot[0], k1[0], k2[0], s0[0]),
+               _bracket(Rdot_w[1], RG[1], eta_ddot_d[1], lam[1], e_dot[1], k1[1], k2[1], s0[1]),
+               _bracket(Rdot_w[2], RG[2], eta_ddot_d[2], lam[2], e_dot[2], k1[2], k2[2], s0[2]))
+    w_dot = matvec(euler_rate_matrix_inv(eta), bracket)
     tau = (inertia[0] * w_dot[0], inertia[1] * w_dot[1], inertia[2] * w_dot[2])  # eq (48)
     f1, f2, f3, alpha = smc_allocate(tau[0], tau[1], tau[2], thrust_n, *geometry)  # eq (49)
     finite = math.isfinite(alpha)
