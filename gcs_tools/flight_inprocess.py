@@ -286,7 +286,7 @@ class CompiledSteps:
         if positioned:
             stack.take_position(trajectory, controller, position_sp)
         self.python_outer = python_outer
-        self.touchdowns = self._touchdowns[:touched].tolist()
+        self.touchdowns = self._touchdowns[:touched].tolist() if touched else []
         return ran
 
 
