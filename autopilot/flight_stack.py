@@ -42,6 +42,7 @@ from .position_estimator import PositionEstimator, PositionEstimatorParams
 STEADY_SINK_M_S2 = 0.05  # a landing's sink rate counts as steady below this vertical acceleration set-point
 POSITION_DIVIDER = 5  # position control and trajectory every 5th 2 ms step: 100 Hz
 COMMANDER_DIVIDER = 10  # commander and navigator: 50 Hz
+POSITION_STEPS_A_CALL = -(-COMMANDER_DIVIDER // POSITION_DIVIDER)  # the most a run between commander steps holds
 # Which step of its period each runs on, counting the first step as 1. In lockstep every step's work after
 # the answer must fit in the time the sim takes for its own step, or the sim waits for it: the commander and
 # the position loop stay off the steps whose datagrams bring the barometer and GPS (sim steps 0 of 10 and
@@ -292,19 +293,18 @@ class FlightStack:
         """What the in-process flight's compiled steps need to run the coming position-loop steps as
         `_position_step` would: (the position loop's period s, the trajectory's `kernel_args`, the position
         controller's); None when they need Python (not flying a position mode, OFFBOARD or ALTCTL, on the ground,
-        a new navigator target to follow, a leg or landing queued, the yaw set-point turning). Between commander
+        a new navigator target to follow, a queued leg or landing that starts). Between commander
         steps nothing else changes these; `take_position` keeps what the steps leave."""
         if not (self.armed and self._was_armed) or self.mode in ATTITUDE_MODES or self.mode in PYTHON_POSITION_MODES:
             return None
         status = self.status
-        if status is None or status.ground_contact or self.trajectory.queued or (
+        if status is None or status.ground_contact or (
                 status.target is not self._target and status.target != self._target):
             return None
-        period_s = dt_s * POSITION_DIVIDER
-        trajectory = self.trajectory.kernel_args(period_s)
-        if trajectory is None:
-            return None
-        return period_s, trajectory, self.position_controller.kernel_args()
+        period_s, trajectory = dt_s * POSITION_DIVIDER, self.trajectory
+        if trajectory.queued and trajectory.arrives_within(period_s, POSITION_STEPS_A_CALL):
+            return None  # the queued leg or landing starts at that step: Python's
+        return period_s, trajectory.kernel_args(), self.position_controller.kernel_args()
 
     def gps_fused(self) -> None:
         """The fix `on_gps` gave was fused by compiled code (`sim.flight_kernels`): `step_outer` does not again."""

@@ -205,7 +205,7 @@ class CompiledSteps:
         # steps are Python's
         self._no_fix = (-1, (0.0, 0.0, 0.0), False, 0.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, 0.0)
         self._no_position = (False, 0, POSITION_DIVIDER, POSITION_PHASE, 0.0,
-                             Trajectory(stack.limits).kernel_args(world.config.dt_s),
+                             Trajectory(stack.limits).kernel_args(),
                              stack.position_controller.kernel_args())
         self._gps = (world.gps.truth_ring, world.gps.truth_count)
         self.python_outer = False  # whether the last run's last step waits for `FlightStack.step_outer`

@@ -9,7 +9,7 @@ trajectory (`trajectory_step`) and position controller (`position_step`) and at 
 (`sensors.baro_sample`, `update_baro`) — and the Python between those calls cost about three times their math.
 Here the steps between those that need the flight stack's own Python run in one call: the commander and
 navigator (50 Hz), a GPS fix, a battery status, arming, and the position-loop steps that start something (a
-new navigator target, a queued leg or landing, a yaw set-point that turns, OFFBOARD and ALTCTL). They run
+new navigator target, a queued leg or landing that starts, OFFBOARD and ALTCTL). They run
 through the same kernels in the same order on the same state, so the flight is the same bit for bit (tested);
 each period's GPS truth (`Gps.truth_ring`), touchdown and 100 Hz record are kept as the Python loop keeps them.
 What each period draws (ρ, the wind, the IMU's and the barometer's normals) is drawn in Python before the call,
@@ -36,7 +36,7 @@ from autopilot.control.relaxed import relaxed_step
 from autopilot.control.setpoint import feed_forward
 from autopilot.control.smc import smc_step
 from autopilot.control.position import STEP_OK, STEP_REFUSED, position_step, safe_setpoint, target_euler
-from autopilot.control.trajectory import descent_speed, trajectory_step
+from autopilot.control.trajectory import descent_speed, trajectory_step, yaw_turn
 from autopilot.estimator_kernels import mahony_update, predict_attitude, quat_to_euler, update_baro, update_gps
 from autopilot.jit import njit
 from autopilot.kernel_cache import cache_dir_of, drop_stale_cache
@@ -145,13 +145,13 @@ def _record(log, recorded, t_s, buf, sp, position, forces, tilt, origin):
 
 @njit(cache=True)
 def _position_step(loop, position, velocity, eta, omega, traj, controller_state):
-    """`FlightStack._position_step` on a navigator target it follows already, no leg queued: the trajectory's
-    step (`Trajectory.step`, its yaw set-point not turning) and the position controller's
+    """`FlightStack._position_step` on a navigator target it follows already, no queued leg starting: the
+    trajectory's step (`Trajectory.step`: its generators, then the yaw set-point's turn) and the position controller's
     (`PositionController.step`, its safe set-point when the step gives nothing finite). (The trajectory's state,
     the controller's, the attitude set-point, the position set-point.)"""
     period_s, gains, airframe = loop[4], loop[6][0], loop[6][1]
-    _, length_m, frame, origin, speed, scale, land, _, yaw_sp, yaw_rate, limits, descent = loop[5]  # no leg queued
-    p, v, a = traj
+    _, length_m, frame, origin, speed, scale, land, _, yaw, yaw_rate_max, limits, descent = loop[5]
+    p, v, a, yaw_sp = traj
     cruise, target = speed, length_m
     if land:
         cruise = descent_speed(-position[2], descent[0], descent[1], descent[2], descent[3], descent[4], descent[5])
@@ -160,6 +160,7 @@ def _position_step(loop, position, velocity, eta, omega, traj, controller_state)
     p, v, a, sp_position, sp_velocity, sp_acceleration, sp_jerk = trajectory_step(
         p, v, a, target, frame, origin, cruise, scale, period_s, land, max_vel_up, max_vel_down, acc_up, acc_down,
         acc_xy, jerk_max)
+    yaw_sp, yaw_rate = yaw_turn(yaw, yaw_sp, yaw_rate_max, period_s)
     position_sp = (sp_position, sp_velocity, sp_acceleration, yaw_sp, sp_jerk, yaw_rate)
     status, outputs, state = position_step(position, velocity, NAN3, sp_position, sp_velocity, sp_acceleration,
                                            yaw_sp, sp_jerk, yaw_rate, period_s, eta[2], omega[2], False, gains,
@@ -167,13 +168,13 @@ def _position_step(loop, position, velocity, eta, omega, traj, controller_state)
     if status == STEP_OK:
         eta_d, eta_dot_d, thrust_n, direction, direction_rate = outputs[0], outputs[1], outputs[2], outputs[3], \
             outputs[4]
-        return (p, v, a), state, (eta_d, eta_dot_d, ZERO3, direction, direction_rate, thrust_n), position_sp
+        return (p, v, a, yaw_sp), state, (eta_d, eta_dot_d, ZERO3, direction, direction_rate, thrust_n), position_sp
     if status != STEP_REFUSED:  # the filters moved on; the integrator and the yaw did not
         state = (state[0], controller_state[1], state[2], state[3], state[4])
     else:
         state = controller_state
     level, hover_n = safe_setpoint(state[1], gains, airframe)
-    return (p, v, a), state, (level, ZERO3, ZERO3, NAN3, ZERO3, hover_n), position_sp
+    return (p, v, a, yaw_sp), state, (level, ZERO3, ZERO3, NAN3, ZERO3, hover_n), position_sp
 
 
 @njit(cache=True)

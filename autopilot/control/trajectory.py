@@ -19,8 +19,9 @@ one step's rounding.
 from __future__ import annotations
 
 import math
-import struct
 from dataclasses import dataclass
+
+import numpy as np
 
 from ..jit import njit
 
@@ -180,16 +181,41 @@ def jerk_limited_step(p: float, v: float, a: float, target: float, v_max: float,
     return p, v, a, jerk
 
 
-def _yaw_turn(yaw_rad: float, yaw_sp_rad: float, rate_max_deg_s: float, dt_s: float) -> tuple[float, float]:
+@njit(cache=True)
+def ieee_remainder(x, y):
+    """`math.remainder` (the IEEE 754 remainder: x − n y, n the integer nearest x / y, ties to even), which Numba
+    lacks: CPython's own algorithm, exact since fmod is."""
+    if math.isfinite(x) and math.isfinite(y):
+        if y == 0.0:
+            return math.nan
+        absx, absy = abs(x), abs(y)
+        m = np.fmod(absx, absy)
+        c = absy - m
+        if m < c:
+            r = m
+        elif m > c:
+            r = -c
+        else:  # half-way: the even multiple
+            r = m - 2.0 * np.fmod(0.5 * (absx - m), absy)
+        return math.copysign(1.0, x) * r
+    if math.isnan(x):
+        return x
+    if math.isnan(y):
+        return y
+    return math.nan if math.isinf(x) else x
+
+
+@njit(cache=True)
+def yaw_turn(yaw_rad, yaw_sp_rad, rate_max_deg_s, dt_s):
     """The yaw set-point one step on towards the asked yaw (NaN: keep) at the rate limit, and its rate."""
     if not math.isfinite(yaw_rad):
         return yaw_sp_rad, 0.0
     if not math.isfinite(yaw_sp_rad):
         return yaw_rad, 0.0
-    error = math.remainder(yaw_rad - yaw_sp_rad, 2.0 * math.pi)
+    error = ieee_remainder(yaw_rad - yaw_sp_rad, 2.0 * math.pi)
     step = max(0.0, math.radians(rate_max_deg_s)) * dt_s
     turn = max(-step, min(step, error))
-    return math.remainder(yaw_sp_rad + turn, 2.0 * math.pi), turn / dt_s if dt_s > 0.0 else 0.0
+    return ieee_remainder(yaw_sp_rad + turn, 2.0 * math.pi), turn / dt_s if dt_s > 0.0 else 0.0
 
 
 def _sub(a: Vec3, b: Vec3) -> Vec3:
@@ -350,28 +376,37 @@ class Trajectory:
         yaw_rate = self._turn_yaw(dt_s)
         return PositionSetpoint(position, velocity, acceleration, self.yaw_sp_rad, jerk, yaw_rate)
 
-    def kernel_args(self, dt_s: float) -> tuple | None:
-        """What `trajectory_step` needs for the coming steps of `dt_s`, for a caller that runs them in compiled
-        code (`sim.flight_kernels`): ((p, v, a) in the leg's frame, the leg's length, frame and origin, the cruise
-        speed, the limits' scale, landing, a leg queued (`arrived` then needs Python), the yaw set-point and its
-        rate, the limits (`_limit_args`), the descent's (`descent_args`)); None while the yaw set-point turns
-        (`_turn_yaw` moves it: Python's). `take_kernel_state` keeps what the steps leave."""
-        yaw_sp, rate = _yaw_turn(self.yaw_rad, self.yaw_sp_rad, self.limits.yaw_rate_max_deg_s, dt_s)
-        if struct.pack("d", yaw_sp) != struct.pack("d", self.yaw_sp_rad):  # a step would move it (to the bit)
-            return None
+    def kernel_args(self) -> tuple:
+        """What `trajectory_step` and `yaw_turn` need for the coming steps, for a caller that runs them in compiled
+        code (`sim.flight_kernels`): ((p, v, a) in the leg's frame and the yaw set-point, the leg's length, frame
+        and origin, the cruise speed, the limits' scale, landing, a leg queued (`arrived` then needs Python), the
+        asked yaw and the yaw-rate limit (°/s), the limits (`_limit_args`), the descent's (`descent_args`)).
+        `take_kernel_state` keeps what the steps leave."""
         return (((self._p[0], self._p[1], self._p[2]), (self._v[0], self._v[1], self._v[2]),
-                 (self._a[0], self._a[1], self._a[2])), float(self.length_m), (self.u, self.e1, self.e2),
-                self.origin, float(self.speed_m_s), float(self._scale), self.mode == "land", self._next is not None,
-                float(self.yaw_sp_rad), float(rate), *self._limits.get())
+                 (self._a[0], self._a[1], self._a[2]), float(self.yaw_sp_rad)), float(self.length_m),
+                (self.u, self.e1, self.e2), self.origin, float(self.speed_m_s), float(self._scale), self.mode == "land",
+                self._next is not None, float(self.yaw_rad), float(self.limits.yaw_rate_max_deg_s),
+                *self._limits.get())
+
+    def arrives_within(self, dt_s: float, steps: int) -> bool:
+        """Whether `step` of `dt_s` would find the set-point `arrived` within the next `steps` steps (a leg's or a
+        hold's steps follow from the generators alone), where a queued leg or landing starts (Python's)."""
+        if self.mode == "land":
+            return False
+        return ARRIVES_WITHIN.call((self._p[0], self._p[1], self._p[2]), (self._v[0], self._v[1], self._v[2]),
+                                   (self._a[0], self._a[1], self._a[2]), float(self.length_m),
+                                   (self.u, self.e1, self.e2), self.origin, float(self.speed_m_s), float(self._scale),
+                                   float(dt_s), int(steps), *self._limits.get()[0])
 
     def take_kernel_state(self, state: tuple) -> None:
-        """(p, v, a) in the leg's frame after steps run in compiled code (`kernel_args`)."""
-        p, v, a = state
+        """(p, v, a) in the leg's frame and the yaw set-point after steps run in compiled code (`kernel_args`)."""
+        p, v, a, self.yaw_sp_rad = state
         self._p, self._v, self._a = list(p), list(v), list(a)
 
     def _turn_yaw(self, dt_s: float) -> float:
         """Move the yaw set-point towards the asked yaw at MPC_YAWRAUTO_MAX; returns its rate."""
-        self.yaw_sp_rad, rate = _yaw_turn(self.yaw_rad, self.yaw_sp_rad, self.limits.yaw_rate_max_deg_s, dt_s)
+        self.yaw_sp_rad, rate = YAW_TURN.call(float(self.yaw_rad), float(self.yaw_sp_rad),
+                                              float(self.limits.yaw_rate_max_deg_s), float(dt_s))
         return rate
 
     # --- frame -------------------------------------------------------------------------------
@@ -450,6 +485,23 @@ def trajectory_step(p, v, a, target, frame, origin, cruise, scale, dt_s, land, m
                                                                                                           zero)
 
 
+@njit(cache=True)
+def arrives_within(p, v, a, length_m, frame, origin, cruise, scale, dt_s, steps, max_vel_up, max_vel_down, acc_up,
+                   acc_down, acc_xy, jerk_max):
+    """Whether the generators are at the leg's end and at rest (`Trajectory.arrived`) at the start of one of the
+    next `steps` steps of a leg or hold (whose steps do not depend on the vehicle's state)."""
+    for k in range(steps):
+        if p[0] == length_m and p[1] == 0.0 and p[2] == 0.0 and v[0] == 0.0 and v[1] == 0.0 and v[2] == 0.0 \
+                and a[0] == 0.0 and a[1] == 0.0 and a[2] == 0.0:
+            return True
+        if k < steps - 1:
+            p, v, a = trajectory_step(p, v, a, length_m, frame, origin, cruise, scale, dt_s, False, max_vel_up,
+                                      max_vel_down, acc_up, acc_down, acc_xy, jerk_max)[:3]
+    return False
+
+
 TRAJECTORY_STEP = DirectCall(trajectory_step)
+ARRIVES_WITHIN = DirectCall(arrives_within)
 FRAME_TO_NED = DirectCall(_frame_to_ned)
 DESCENT_SPEED = DirectCall(descent_speed)
+YAW_TURN = DirectCall(yaw_turn)

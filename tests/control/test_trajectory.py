@@ -1,10 +1,13 @@
 """Jerk-limited leg set-points: on the line, within the limits, continuous, and stopping exactly at the end."""
+import copy
 import math
+import struct
 
 import numpy as np
 import pytest
 
-from autopilot.control.trajectory import Trajectory, TrajectoryLimits, braking_distance_rest, jerk_limited_step
+from autopilot.control.trajectory import (Trajectory, TrajectoryLimits, braking_distance_rest, ieee_remainder,
+                                         jerk_limited_step)
 
 DT = 0.002
 TOL = 1e-6
@@ -191,3 +194,60 @@ def test_too_fast_to_stop_it_overshoots_once_comes_to_rest_and_returns():
     assert (p, v, a) == (0.8296, 0.0, 0.0)  # at rest on the end within 5 s
     reversals = np.count_nonzero(np.diff(np.sign(path[np.abs(path[:, 1]) > 1e-6, 1])))
     assert reversals == 1 and path[:, 0].min() >= 0.0 and path[:, 0].max() < 0.8296 + 0.25
+
+
+def test_the_compiled_remainder_is_math_remainder_to_the_bit():
+    """Numba has no `math.remainder`; `ieee_remainder` (compiled) gives its values bit for bit, halfway cases (ties
+    to the even multiple) and signed zeros included."""
+    rng = np.random.default_rng(3)
+    two_pi = 2.0 * math.pi
+    xs = [*rng.uniform(-60.0, 60.0, 20000), *rng.normal(0.0, 1e-6, 2000), 0.0, -0.0, math.pi, -math.pi, two_pi,
+          3 * math.pi, -3 * math.pi, 5 * math.pi, 1e300, -1e-300]
+    for x in xs:
+        assert struct.pack("d", ieee_remainder(x, two_pi)) == struct.pack("d", math.remainder(x, two_pi)), x
+    for x, y in ((5.0, 2.0), (7.0, 2.0), (-5.0, 2.0), (3.0, 2.0), (-3.0, 2.0), (1.0, math.inf), (-0.0, 1.0)):
+        assert struct.pack("d", ieee_remainder(x, y)) == struct.pack("d", math.remainder(x, y)), (x, y)
+    assert math.isnan(ieee_remainder(1.0, 0.0)) and math.isnan(ieee_remainder(math.inf, 1.0))
+    assert math.isnan(ieee_remainder(math.nan, 1.0)) and math.isnan(ieee_remainder(1.0, math.nan))
+
+
+def test_the_yaw_set_point_turns_at_the_rate_limit_the_short_way():
+    """The leg's yaw is reached at MPC_YAWRAUTO_MAX along the shorter way round (across ±π), its rate reported;
+    NaN keeps the yaw, and a set-point with none takes the asked yaw at once."""
+    traj = Trajectory(yaw_rad=3.0)
+    traj.start_leg((5.0, 0.0, 0.0), 1.0, yaw_rad=-3.0)  # 0.28 rad the short way, through π
+    rate_max = math.radians(traj.limits.yaw_rate_max_deg_s)
+    yaws, rates = [], []
+    for _ in range(100):
+        sp = traj.step(0.01)
+        yaws.append(sp.yaw_rad)
+        rates.append(sp.yaw_rate_rad_s)
+    assert rates[0] == pytest.approx(rate_max) and yaws[0] == pytest.approx(3.0 + rate_max * 0.01)
+    assert all(-math.pi <= y <= math.pi for y in yaws) and yaws[-1] == -3.0 and rates[-1] == 0.0
+    turning = sum(r > 0.0 for r in rates)
+    assert turning == math.ceil((2 * math.pi - 6.0) / (rate_max * 0.01))  # the short way: 0.283 rad in 37 steps
+    traj.start_leg((0.0, 0.0, 0.0), 1.0)  # NaN: keep
+    assert traj.step(0.01).yaw_rad == -3.0
+    fresh = Trajectory()
+    fresh.start_leg((1.0, 0.0, 0.0), 1.0, yaw_rad=1.2)
+    assert fresh.step(0.01).yaw_rad == 1.2
+
+
+def test_arrival_is_foreseen_as_the_steps_find_it():
+    """`arrives_within` (compiled, for the in-process flight's runs of steps) says whether `arrived` holds at the
+    start of one of the next steps, as stepping a copy finds it; never while landing."""
+    traj = Trajectory()
+    traj.start_leg((2.0, 0.5, -1.0), 1.0)
+    seen = set()
+    for _ in range(int(6.0 / DT)):
+        later = copy.deepcopy(traj)
+        found = [later.arrived]
+        for _ in range(2):
+            later.step(DT)
+            found.append(later.arrived)
+        assert traj.arrives_within(DT, 1) == found[0] and traj.arrives_within(DT, 3) == any(found)
+        seen.add(any(found))
+        traj.step(DT)
+    assert seen == {True, False}
+    traj.land()
+    assert not traj.arrives_within(DT, 3)

@@ -35,9 +35,10 @@ SHORT = {
 
 
 def _fly(controller: str, compiled: bool, monkeypatch, gps_delay_steps: int = 50, **changes):
-    """The flight, the steps run compiled, the position-loop steps run compiled and in Python, and the GPS fixes
-    and battery statuses the flight stack was given."""
-    ran, loops, samples = [], {True: 0, False: 0}, []
+    """The flight, the steps run compiled, the position-loop steps run compiled (those with the yaw set-point
+    turning, those with a leg queued) and in Python, and the GPS fixes and battery statuses the flight stack was
+    given."""
+    ran, loops, samples = [], {True: 0, False: 0, "turning": 0, "queued": 0}, []
     run, take, python = flight.CompiledSteps.run, FlightStack.take_position, FlightStack._position_step
     on_battery, on_gps = FlightStack.on_battery, FlightStack.on_gps
 
@@ -56,7 +57,9 @@ def _fly(controller: str, compiled: bool, monkeypatch, gps_delay_steps: int = 50
 
     def taken(self, *args):
         loops[True] += 1
+        yaw_sp, loops["queued"] = self.trajectory.yaw_sp_rad, loops["queued"] + self.trajectory.queued
         take(self, *args)
+        loops["turning"] += self.trajectory.yaw_sp_rad != yaw_sp  # (NaN before the first leg's yaw: counted too)
 
     def stepped(self, *args):
         loops[False] += 1
@@ -87,8 +90,9 @@ def test_the_compiled_steps_fly_the_python_paths_flight_bit_for_bit(controller, 
     assert compiled_samples == python_samples and len(python_samples) >= 2 * 10 * python.t_s[-1]  # 10 Hz each
     flown = python.t_s[-1] / 0.002
     assert steps >= 0.9 * flown  # most steps ran compiled (the rest: before arming, the commander's 1-step calls)
-    if controller != "ftc":  # the position loop ran compiled, and in Python where a leg was queued or yaw turned
-        assert loops[True] > 100 and loops[False] > 50, loops
+    if controller != "ftc":  # the position loop ran compiled, with the yaw set-point turning and a leg queued too,
+        # and in Python where a new target came, a queued leg started or the vehicle touched the ground
+        assert loops[True] > 100 and loops["turning"] > 10 and loops["queued"] > 10 and loops[False] > 3, loops
     for name in ("t_s", "eta_deg", "eta_d_deg"):
         assert np.array_equal(getattr(python, name), getattr(compiled, name), equal_nan=True), name
     for name, (t, values) in python.series.items():
@@ -131,13 +135,13 @@ def test_a_compiled_position_step_is_the_flight_stacks_even_on_a_bad_estimate(po
     """The kernel's position-loop step (`_position_step`) against `Trajectory.step` and `PositionController.step`,
     including the controller's safe set-point when its step gives nothing finite."""
     airframe = load_profile("tri1").airframe
-    (python, pc), (compiled, kc) = ((Trajectory(), PositionController(airframe)) for _ in range(2))
+    (python, pc), (compiled, kc) = ((Trajectory(yaw_rad=0.2), PositionController(airframe)) for _ in range(2))
     for trajectory, controller in ((python, pc), (compiled, kc)):
-        trajectory.start_leg((3.0, 1.0, -2.0), 1.5)
+        trajectory.start_leg((3.0, 1.0, -2.0), 1.5, yaw_rad=1.0)  # its yaw set-point turns
         controller.reset(0.3)
     sp = python.step(0.01, -position[2])
     out = pc.step(position, velocity, sp, 0.01, yaw_now_rad=0.2, spin_rad_s=0.1)
-    loop = (True, 3, 5, 3, 0.01, compiled.kernel_args(0.01), kc.kernel_args())
+    loop = (True, 3, 5, 3, 0.01, compiled.kernel_args(), kc.kernel_args())
     state, controller_state, attitude, position_sp = _position_step(loop, position, velocity, (0.0, 0.0, 0.2),
                                                                     (0.0, 0.0, 0.1), loop[5][0], loop[6][2])
     compiled.take_kernel_state(state)
@@ -149,6 +153,7 @@ def test_a_compiled_position_step_is_the_flight_stacks_even_on_a_bad_estimate(po
     assert _same_nan(position_sp, (sp.position_ned, sp.velocity_ned, sp.acceleration_ned, sp.yaw_rad, sp.jerk_ned,
                                    sp.yaw_rate_rad_s))
     assert (compiled._p, compiled._v, compiled._a) == (python._p, python._v, python._a)
+    assert compiled.yaw_sp_rad == python.yaw_sp_rad and 0.2 < python.yaw_sp_rad < 1.0 and sp.yaw_rate_rad_s > 0.0
     assert _same_nan(kc.kernel_args()[2], pc.kernel_args()[2])
     assert out.finite == all(math.isfinite(x) for x in position + velocity)
 
