@@ -38,8 +38,8 @@ class AttitudeSetpoint:
     def of_floats(cls, eta_rad, eta_dot_rad_s, eta_ddot_rad_s2, thrust_n, body_z_ned, body_z_rate_ned):
         """One from values that are Python floats already (a compiled kernel's result): no conversion."""
         sp = object.__new__(cls)
-        sp.eta_rad, sp.eta_dot_rad_s, sp.eta_ddot_rad_s2, sp.thrust_n = eta_rad, eta_dot_rad_s, eta_ddot_rad_s2, thrust_n
-        sp.body_z_ned, sp.body_z_rate_ned = body_z_ned, body_z_rate_ned
+        sp.eta_rad, sp.eta_dot_rad_s, sp.eta_ddot_rad_s2 = eta_rad, eta_dot_rad_s, eta_ddot_rad_s2
+        sp.thrust_n, sp.body_z_ned, sp.body_z_rate_ned = thrust_n, body_z_ned, body_z_rate_ned
         return sp
 
 
