@@ -245,7 +245,7 @@ def validity(buf, gps_timeout_s, dead_reckoning_s, converged_eph_m, converged_ep
     P = buf[COV:SHIFT].reshape((3, 4, 4))
     eph = math.sqrt(max(0.0, P[0, 0, 0]) + max(0.0, P[1, 0, 0]))
     epv = math.sqrt(max(0.0, P[2, 0, 0]))
-    bias_sigma = math.sqrt(max(P[0, 2, 2], max(P[1, 2, 2], P[2, 2, 2])))
+    bias_sigma = math.sqrt(max(P[0, 2, 2], P[1, 2, 2], P[2, 2, 2]))  # (a negative: NaN, not converged)
     if bits == V_GPS_OK | V_HORIZONTAL | V_VERTICAL and eph <= converged_eph_m and epv <= converged_epv_m \
             and bias_sigma <= converged_bias_sigma_m_s2:
         bits |= V_CONVERGED

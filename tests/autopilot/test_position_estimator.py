@@ -165,7 +165,6 @@ def _gps_jump(start_s, end_s=math.inf, north_m=50.0):
     return edit
 
 
-
 def test_converged_is_the_pre_arm_check_of_the_read_outs():
     """`converged` (one compiled call with the validity flags) is GPS ok, both valid, and eph, epv and the largest
     accelerometer-bias σ under their limits, step by step through a GPS loss and back; tightening one limit at a
@@ -188,6 +187,21 @@ def test_converged_is_the_pre_arm_check_of_the_read_outs():
     _run(_fly(SQUARE), PositionEstimator(prm), gps_steps=lambda k: not 30.0 <= k * DT_S < 38.0, on_step=check)
     assert all(got == expected for got, expected in seen)
     assert 0 < sum(got for got, _ in seen) < len(seen) and tight and not any(tight)
+
+
+@pytest.mark.parametrize("bias_variances", [(0.0, math.nan, 4.0), (-1e-12, math.nan, 0.5), (math.nan, 0.0, 0.0),
+                                            (0.0, 0.0, math.nan), (-1e-12, 0.0, 0.0), (1e-4, 2e-4, 1e-4),
+                                            (1e-4, 0.01, 1e-4)])
+def test_converged_takes_the_largest_bias_variance_as_python_max_does(bias_variances):
+    """The largest accelerometer-bias variance, taken as Python's max(a, b, c) takes it (a NaN that is not first is
+    passed over); a negative one (no σ) is not converged, where the read-outs' square root would raise."""
+    est, _, _ = _run(_fly(_hover(3.0)))
+    assert est.converged
+    for axis, variance in enumerate(bias_variances):
+        est._P[axis, 2, 2] = variance
+    largest = max(*bias_variances)
+    limit = PositionEstimatorParams().converged_accel_bias_sigma_m_s2
+    assert est.converged == (largest >= 0.0 and math.sqrt(largest) <= limit)
 
 def test_gating_rejects_a_50_m_gps_jump():
     flight = _fly(SQUARE)
