@@ -203,6 +203,7 @@ def test_converged_takes_the_largest_bias_variance_as_python_max_does(bias_varia
     limit = PositionEstimatorParams().converged_accel_bias_sigma_m_s2
     assert est.converged == (largest >= 0.0 and math.sqrt(largest) <= limit)
 
+
 def test_gating_rejects_a_50_m_gps_jump():
     flight = _fly(SQUARE)
     seen = {}
