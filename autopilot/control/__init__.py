@@ -40,6 +40,7 @@ def warm_up() -> None:
     _warm = True
 
     from .position import PositionController, PositionSetpoint
+    from .setpoint import feed_forward
     from .trajectory import Trajectory
 
     still = (0.0, 0.0, 0.0)
@@ -50,6 +51,10 @@ def warm_up() -> None:
     trajectory.start_leg((1.0, 0.0, -1.0), 1.0)
     trajectory.step(0.01)
     trajectory.hold()
+    landing = Trajectory()  # at rest: it descends at once, through the landing's speed schedule
+    landing.land()
+    landing.step(0.01, 1.0)
+    feed_forward(still, still, still, still, 0.002)  # the set-point between position steps (`FlightStack`)
 
 
 __all__ = ["AttitudeSetpoint", "ControlOutput", "PaperFtc", "WlsFtc", "RelaxedFtc", "SmcBaseline", "Profile",
