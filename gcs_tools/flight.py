@@ -8,17 +8,18 @@ arrives, for the report's cruise window. The same flight without processes: `gcs
 """
 from __future__ import annotations
 
+import math
 import time
-
 
 from autopilot.flight.mission import MissionItem
 from sim.scenario import Scenario
 
-from .connection import GcsClient, GcsError, mav
+from .connection import CommandResult, GcsClient, GcsError, mav
 from .inject import schedule
 
 ARM_NOT_BEFORE_S = 5.0  # sim time: the attitude filter settles first (pre-arm passes before it has)
-ARM_TIMEOUT_S = 30.0  # … for this long (SITL: wall time until SYS_STATUS says armable)
+ARM_RETRY_S = 0.5  # pre-arm checks wait for the estimators to converge: retry this often (sim time)
+ARM_TIMEOUT_S = 30.0  # … for this long (SITL: wall time of the attempts)
 FLIGHT_STREAMS = (mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
                   mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE)
 IN_AIR_STATES = (mav.MAV_LANDED_STATE_IN_AIR, mav.MAV_LANDED_STATE_TAKEOFF, mav.MAV_LANDED_STATE_LANDING)
@@ -56,6 +57,24 @@ def upload_mission(client: GcsClient, items: list[MissionItem], timeout_s: float
                                          it.x, it.y, it.z, mission_type)
 
 
+def arm_on_sim_time(client: GcsClient, timeout_s: float) -> CommandResult:
+    """Arm at the first attempt the pre-arm checks accept, the attempts at ARM_NOT_BEFORE_S + k·ARM_RETRY_S of sim
+    time, as the in-process run makes them (`gcs_tools.flight_inprocess`): a fault scheduled for a sim time meets
+    the mission where it does there. (Arming on SYS_STATUS's armable bit waited for its next 1 Hz message, a wall
+    rate: in a fast lockstep up to tens of sim seconds after the checks passed.) The last refusal when none is
+    accepted within `timeout_s` of wall time."""
+    deadline = time.monotonic() + timeout_s
+    attempt_s = ARM_NOT_BEFORE_S
+    while True:
+        if not client.wait_sim_time(attempt_s, max(0.1, deadline - time.monotonic())):
+            raise GcsError(f"the vehicle's clock did not reach t={attempt_s:g}s")
+        result = client.arm(True)
+        if result.accepted or result not in (mav.MAV_RESULT_DENIED, mav.MAV_RESULT_TEMPORARILY_REJECTED) \
+                or time.monotonic() >= deadline:
+            return result
+        attempt_s += ARM_RETRY_S * max(1, math.ceil((client.sim_time_s - attempt_s) / ARM_RETRY_S))  # the next
+
+
 def fly_mission(client: GcsClient, sc: Scenario, items_reached: list, progress=None,
                 wall_timeout_s: float | None = None) -> float:
     """Send the scenario's faults ahead for their sim times; upload, arm, MISSION_START; wait until landed and
@@ -83,10 +102,7 @@ def fly_mission(client: GcsClient, sc: Scenario, items_reached: list, progress=N
     schedule(client, sc.faults)
     upload_mission(client, sc.mission_items())
     deadline = time.monotonic() + (wall_timeout_s or max(120.0, sc.duration_s * 5))
-    if not client.wait_sim_time(ARM_NOT_BEFORE_S, max(1.0, deadline - time.monotonic())):
-        raise GcsError(f"the vehicle's clock did not reach t={ARM_NOT_BEFORE_S:g}s")
-    client.wait_armable(ARM_TIMEOUT_S)
-    armed = client.arm(True)
+    armed = arm_on_sim_time(client, min(ARM_TIMEOUT_S, max(1.0, deadline - time.monotonic())))
     if not armed.accepted:
         raise GcsError(f"arming refused: {armed.describe()}")
     started = client.command(mav.MAV_CMD_MISSION_START, (0, 0))

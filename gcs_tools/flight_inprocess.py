@@ -28,13 +28,12 @@ from sim.wind import Wind, WindSpec
 from sim.world import PERIODS_AHEAD_MAX, World
 
 from .connection import GcsError, mav
-from .flight import ARM_NOT_BEFORE_S, ARM_TIMEOUT_S
+from .flight import ARM_NOT_BEFORE_S, ARM_RETRY_S, ARM_TIMEOUT_S
 from .report import FlightTrace, RunData, tilt_deg
 
 RECORD_EVERY = 5  # record every 5th 2 ms step: 100 Hz, the rate SITL logs at
 GROUNDED_M = 0.05  # a disarmed vehicle this close to its start's height …
 GROUNDED_M_S = 0.2  # … and this slow vertically has come down
-ARM_RETRY_S = 0.5  # pre-arm checks wait for the estimators to converge: retry this often (sim time)
 
 
 def feed(world: World, stack: FlightStack) -> None:

@@ -32,10 +32,15 @@ def sitl_report(tmp_path_factory):
     return run_scenario(SCENARIOS / "mission_square_stuck.toml", out, ["ftc_relaxed"], log=_quiet), out
 
 
-def test_over_udp_it_completes_the_mission_after_the_servo_sticks(sitl_report):
+def test_over_udp_it_completes_the_mission_after_the_servo_sticks(sitl_report, tmp_path):
     report, out = sitl_report
     run = report["runs"]["ftc_relaxed"]
     _assert_flew_on(run, 2.0, 1.0)
+    # armed on the in-process run's sim-time grid, not at a wall-clock SYS_STATUS: the fault meets the mission where
+    # it does in-process (armed up to 17 s of sim time later, the fault hit the take-off and the altitude failed)
+    alone = run_scenario(SCENARIOS / "mission_square_stuck.toml", tmp_path, ["ftc_relaxed"], log=_quiet,
+                         inprocess=True)["runs"]["ftc_relaxed"]["flight"]
+    assert abs(run["flight"]["cruise_window_s"][0] - alone["cruise_window_s"][0]) < 0.5, (run["flight"], alone)
     assert run["fault_detected_at_s"] == pytest.approx(24.0, abs=1e-9)  # sent over MAVLink ahead, for its time
     text = (out / "report.md").read_text()
     assert "gave up yaw after the fault by design" in text and "horizontal error max" in text
