@@ -1,4 +1,5 @@
-"""The control warm-up leaves no compile for a flight's first steps (a real-time 500 Hz loop would miss its deadline)."""
+"""The control warm-up leaves no compile for a flight's first steps (a real-time 500 Hz loop would miss its
+deadline)."""
 from tests.kernels import script_output
 
 SCRIPT = """
