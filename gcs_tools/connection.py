@@ -217,16 +217,25 @@ class GcsClient:
         return self.wait(lambda m: m.get_type() == "SYS_STATUS" and m.onboard_control_sensors_health & bit,
                          timeout_s) is not None
 
-    def arm_when_ready(self, timeout_s: float = 10.0) -> CommandResult:
+    def arm_when_ready(self, timeout_s: float = 10.0, not_before_s: float | None = None,
+                       every_s: float | None = None) -> CommandResult:
         """Arm at the first moment the vehicle allows (retrying while its checks refuse, as a pilot would);
-        the last refusal, with its reason, when it never does."""
+        the last refusal, with its reason, when it never does within `timeout_s` of wall time. The attempts come
+        every 0.1 s of wall time, or with `not_before_s` and `every_s` at not_before_s + k·every_s of the vehicle's
+        sim time (the in-process run's grid: a fast lockstep covers many sim seconds in 0.1 s of wall time)."""
         deadline = time.monotonic() + timeout_s
+        attempt_s = not_before_s
         while True:
+            if attempt_s is not None and not self.wait_sim_time(attempt_s, max(0.1, deadline - time.monotonic())):
+                raise GcsError(f"the vehicle's clock did not reach t={attempt_s:g}s")
             result = self.arm(True)
             if result.accepted or result not in (mav.MAV_RESULT_DENIED, mav.MAV_RESULT_TEMPORARILY_REJECTED) \
                     or time.monotonic() >= deadline:
                 return result
-            self.pump(0.1)
+            if attempt_s is None:
+                self.pump(0.1)
+            else:  # the grid's next attempt after the vehicle's clock now
+                attempt_s += every_s * max(1, math.ceil((self.sim_time_s - attempt_s) / every_s))
 
     def arm(self, arm: bool = True) -> CommandResult:
         return self.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, (1 if arm else 0,))

@@ -8,13 +8,12 @@ arrives, for the report's cruise window. The same flight without processes: `gcs
 """
 from __future__ import annotations
 
-import math
 import time
 
 from autopilot.flight.mission import MissionItem
 from sim.scenario import Scenario
 
-from .connection import CommandResult, GcsClient, GcsError, mav
+from .connection import GcsClient, GcsError, mav
 from .inject import schedule
 
 ARM_NOT_BEFORE_S = 5.0  # sim time: the attitude filter settles first (pre-arm passes before it has)
@@ -57,24 +56,6 @@ def upload_mission(client: GcsClient, items: list[MissionItem], timeout_s: float
                                          it.x, it.y, it.z, mission_type)
 
 
-def arm_on_sim_time(client: GcsClient, timeout_s: float) -> CommandResult:
-    """Arm at the first attempt the pre-arm checks accept, the attempts at ARM_NOT_BEFORE_S + k·ARM_RETRY_S of sim
-    time, as the in-process run makes them (`gcs_tools.flight_inprocess`): a fault scheduled for a sim time meets
-    the mission where it does there. (Arming on SYS_STATUS's armable bit waited for its next 1 Hz message, a wall
-    rate: in a fast lockstep up to tens of sim seconds after the checks passed.) The last refusal when none is
-    accepted within `timeout_s` of wall time."""
-    deadline = time.monotonic() + timeout_s
-    attempt_s = ARM_NOT_BEFORE_S
-    while True:
-        if not client.wait_sim_time(attempt_s, max(0.1, deadline - time.monotonic())):
-            raise GcsError(f"the vehicle's clock did not reach t={attempt_s:g}s")
-        result = client.arm(True)
-        if result.accepted or result not in (mav.MAV_RESULT_DENIED, mav.MAV_RESULT_TEMPORARILY_REJECTED) \
-                or time.monotonic() >= deadline:
-            return result
-        attempt_s += ARM_RETRY_S * max(1, math.ceil((client.sim_time_s - attempt_s) / ARM_RETRY_S))  # the next
-
-
 def fly_mission(client: GcsClient, sc: Scenario, items_reached: list, progress=None,
                 wall_timeout_s: float | None = None) -> float:
     """Send the scenario's faults ahead for their sim times; upload, arm, MISSION_START; wait until landed and
@@ -102,7 +83,11 @@ def fly_mission(client: GcsClient, sc: Scenario, items_reached: list, progress=N
     schedule(client, sc.faults)
     upload_mission(client, sc.mission_items())
     deadline = time.monotonic() + (wall_timeout_s or max(120.0, sc.duration_s * 5))
-    armed = arm_on_sim_time(client, min(ARM_TIMEOUT_S, max(1.0, deadline - time.monotonic())))
+    # arming on the in-process run's sim-time grid, not on SYS_STATUS's armable bit (1 Hz of wall time: in a fast
+    # lockstep tens of sim seconds after the checks passed), so a fault scheduled for a sim time meets the mission
+    # where it does in-process
+    armed = client.arm_when_ready(min(ARM_TIMEOUT_S, max(1.0, deadline - time.monotonic())), ARM_NOT_BEFORE_S,
+                                  ARM_RETRY_S)
     if not armed.accepted:
         raise GcsError(f"arming refused: {armed.describe()}")
     started = client.command(mav.MAV_CMD_MISSION_START, (0, 0))
