@@ -437,7 +437,8 @@ class FlightStack:
         return self.position_estimator.validity & POSITION_VALID == POSITION_VALID
 
     def _vehicle_status(self) -> VehicleStatus:
-        if self.settings.estimator == 0:
+        truth = self.settings.estimator == 0
+        if truth:
             position_valid, vertical_valid = self.truth_position_ned is not None, True
             converged = self.truth.q is not None
         else:  # the position estimate's flags in one call
@@ -448,7 +449,7 @@ class FlightStack:
         thrust = self.attitude_setpoint.thrust_n if self.armed else 0.0
         return VehicleStatus(
             self.time_s, self.position_ned, self.velocity_ned, position_valid, vertical_valid,
-            self.gps.fix_type if self.gps else (3 if self.settings.estimator == 0 and self.home else 0),
+            self.gps.fix_type if self.gps else (3 if truth and self.home else 0),
             self.home, self.battery.remaining_pct if self.battery else -1.0,
             self.battery.voltage_v if self.battery else math.nan, self.last_gcs_heartbeat_s, self.last_offboard_s,
             converged, self.sensors_ok, thrust / hover_n, descent_sp_m_s=self._descent_sp_m_s(),

@@ -281,7 +281,9 @@ class Trajectory:
     @property
     def arrived(self) -> bool:
         """At the end of the leg (or the hold point) and at rest; never while landing."""
-        return self.mode != "land" and self._p == [self.length_m, 0.0, 0.0] and not any(self._v + self._a)
+        return self.mode != "land" and AT_LEG_END.call((self._p[0], self._p[1], self._p[2]),
+                                                       (self._v[0], self._v[1], self._v[2]),
+                                                       (self._a[0], self._a[1], self._a[2]), float(self.length_m))
 
     # --- commands ----------------------------------------------------------------------------
     def start_leg(self, end_ned: Vec3, speed_m_s: float | None = None, start_ned: Vec3 | None = None,
@@ -486,13 +488,19 @@ def trajectory_step(p, v, a, target, frame, origin, cruise, scale, dt_s, land, m
 
 
 @njit(cache=True)
+def at_leg_end(p, v, a, length_m):
+    """The generators at the leg's end (p = (length, 0, 0) in its frame) and at rest (`Trajectory.arrived`)."""
+    return p[0] == length_m and p[1] == 0.0 and p[2] == 0.0 and v[0] == 0.0 and v[1] == 0.0 and v[2] == 0.0 \
+        and a[0] == 0.0 and a[1] == 0.0 and a[2] == 0.0
+
+
+@njit(cache=True)
 def arrives_within(p, v, a, length_m, frame, origin, cruise, scale, dt_s, steps, max_vel_up, max_vel_down, acc_up,
                    acc_down, acc_xy, jerk_max):
-    """Whether the generators are at the leg's end and at rest (`Trajectory.arrived`) at the start of one of the
-    next `steps` steps of a leg or hold (whose steps do not depend on the vehicle's state)."""
+    """Whether the generators are at the leg's end and at rest (`at_leg_end`) at the start of one of the next
+    `steps` steps of a leg or hold (whose steps do not depend on the vehicle's state)."""
     for k in range(steps):
-        if p[0] == length_m and p[1] == 0.0 and p[2] == 0.0 and v[0] == 0.0 and v[1] == 0.0 and v[2] == 0.0 \
-                and a[0] == 0.0 and a[1] == 0.0 and a[2] == 0.0:
+        if at_leg_end(p, v, a, length_m):
             return True
         if k < steps - 1:
             p, v, a = trajectory_step(p, v, a, length_m, frame, origin, cruise, scale, dt_s, False, max_vel_up,
@@ -502,6 +510,7 @@ def arrives_within(p, v, a, length_m, frame, origin, cruise, scale, dt_s, steps,
 
 TRAJECTORY_STEP = DirectCall(trajectory_step)
 ARRIVES_WITHIN = DirectCall(arrives_within)
+AT_LEG_END = DirectCall(at_leg_end)
 FRAME_TO_NED = DirectCall(_frame_to_ned)
 DESCENT_SPEED = DirectCall(descent_speed)
 YAW_TURN = DirectCall(yaw_turn)

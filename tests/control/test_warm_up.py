@@ -6,9 +6,9 @@ SCRIPT = """
 import json
 from autopilot.control import warm_up
 from autopilot.control.position import POSITION_STEP, SAFE_SETPOINT
-from autopilot.control.trajectory import DESCENT_SPEED, TRAJECTORY_STEP, YAW_TURN
+from autopilot.control.trajectory import AT_LEG_END, DESCENT_SPEED, TRAJECTORY_STEP, YAW_TURN
 from autopilot.flight_stack import FEED_FORWARD
-kernels = (POSITION_STEP, TRAJECTORY_STEP, YAW_TURN, DESCENT_SPEED, FEED_FORWARD)
+kernels = (POSITION_STEP, TRAJECTORY_STEP, YAW_TURN, DESCENT_SPEED, AT_LEG_END, FEED_FORWARD)
 before = {k.kernel.__name__: len(k.kernel.signatures) for k in kernels}
 warm_up()
 print(json.dumps([before, {k.kernel.__name__: len(k.kernel.signatures) for k in kernels}]))
@@ -16,8 +16,8 @@ print(json.dumps([before, {k.kernel.__name__: len(k.kernel.signatures) for k in 
 
 
 def test_the_warm_up_compiles_the_position_loops_kernels_in_a_fresh_process():
-    """The position step, the trajectory's step, its yaw turn and landing schedule, and the set-point's feed-forward
-    between position steps: none compiled (or loaded) at import, each once the warm-up has run."""
+    """The position step, the trajectory's step, its yaw turn, landing schedule and arrival test, and the set-point's
+    feed-forward between position steps: none compiled (or loaded) at import, each once the warm-up has run."""
     before, after = script_output(SCRIPT, jit=True)
-    assert set(after) == {"position_step", "trajectory_step", "yaw_turn", "descent_speed", "feed_forward"}
+    assert set(after) == {"position_step", "trajectory_step", "yaw_turn", "descent_speed", "at_leg_end", "feed_forward"}
     assert not any(before.values()) and all(count == 1 for count in after.values()), (before, after)
