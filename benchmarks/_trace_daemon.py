@@ -16,7 +16,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from autopilot import mavio  # noqa: E402
 
-SIM_SENT, AP_RECEIVED, AP_SENT, SIM_RECEIVED, AP_DONE = 1, 2, 3, 4, 5  # as trace_lockstep.py reads them
+SIM_SENT, AP_RECEIVED, AP_SENT, SIM_RECEIVED, AP_DONE, SIM_SEND_RETURNED, AP_SEND_RETURNED = 1, 2, 3, 4, 5, 6, 7  # as
+# trace_lockstep.py reads them
 NAME = sys.argv.pop(1)
 IS_SIM = NAME == "tri-sim"
 STAMPS = np.zeros((1 << 20, 2), dtype=np.int64)
@@ -42,6 +43,9 @@ _send_bytes, _recv_first = mavio.UdpLink.send_bytes, mavio.UdpLink.recv_first
 def send_bytes(self, data):
     if _is_sim_link(self):
         _stamp(SIM_SENT if IS_SIM else AP_SENT)
+        _send_bytes(self, data)
+        _stamp(SIM_SEND_RETURNED if IS_SIM else AP_SEND_RETURNED)
+        return
     _send_bytes(self, data)
 
 

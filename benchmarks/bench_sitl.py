@@ -74,16 +74,8 @@ def measure(controller: str, estimator: str, log_hz: float, tmp: str, spin_us: f
         armed = client.arm_when_ready(20)  # armed, the controller runs every step (disarmed it would not)
         if not armed.accepted:
             raise RuntimeError(f"bench_sitl: arming refused: {armed.describe()}")
-        t0_sim, t0, marks = client.sim_time_s, time.monotonic(), cpu_marks(sitl)
-        recent = collections.deque(maxlen=16)  # drained: the last datagrams, some with the sim clock
-        while time.monotonic() - t0 < WALL_S:
-            if drain:
-                drained(client.conn.port, 0.05, recent)
-            else:
-                client.pump(0.05)
-        wall_s = time.monotonic() - t0
-        for datagram in recent:  # drained: the sim clock of the last (a heartbeat's datagram has none)
-            client._take(client._messages(datagram), [])
+        t0_sim, marks = client.sim_time_s, cpu_marks(sitl)
+        wall_s = follow(client, WALL_S, drain)
         sim_s = client.sim_time_s - t0_sim
         if cpu is not None:
             cpu.update(cpu_us_per_step(sitl, marks, sim_s))
@@ -97,6 +89,22 @@ def measure(controller: str, estimator: str, log_hz: float, tmp: str, spin_us: f
     if parts is not None:
         parts.update(run_speed_x=round(sim_s / wall_s, 2), mcap_s=round(mcap_s, 3))
     return sim_s / (wall_s + mcap_s)
+
+
+def follow(client, wall_s: float, drain: bool = False) -> float:
+    """The client pumped for `wall_s` (or, `drain`, its socket only emptied, its sim clock then read from the last
+    datagrams); the wall seconds it took."""
+    t0 = time.monotonic()
+    recent = collections.deque(maxlen=16)  # drained: the last datagrams, some with the sim clock
+    while time.monotonic() - t0 < wall_s:
+        if drain:
+            drained(client.conn.port, 0.05, recent)
+        else:
+            client.pump(0.05)
+    taken = time.monotonic() - t0
+    for datagram in recent:  # drained: the sim clock of the last (a heartbeat's datagram has none)
+        client._take(client._messages(datagram), [])
+    return taken
 
 
 def drained(sock, timeout_s: float, recent: collections.deque) -> None:
@@ -125,10 +133,9 @@ def measure_flight(spin_us: float = DEFAULT_SPIN_US) -> float:
         client.arm(True)
         client.command(mav.MAV_CMD_NAV_TAKEOFF, (math.nan,) * 6 + (5.0,))
         client.wait_sim_time(client.sim_time_s + 10.0, 60)
-        t0_sim, t0 = client.sim_time_s, time.monotonic()
-        while time.monotonic() - t0 < WALL_S:
-            client.pump(0.05)
-        return (client.sim_time_s - t0_sim) / (time.monotonic() - t0)
+        t0_sim = client.sim_time_s
+        wall_s = follow(client, WALL_S)
+        return (client.sim_time_s - t0_sim) / wall_s
 
 
 def tri_sitl_60s() -> tuple[float, float]:
