@@ -41,12 +41,11 @@ _send_bytes, _recv_first = mavio.UdpLink.send_bytes, mavio.UdpLink.recv_first
 
 
 def send_bytes(self, data):
-    if _is_sim_link(self):
-        _stamp(SIM_SENT if IS_SIM else AP_SENT)
-        _send_bytes(self, data)
-        _stamp(SIM_SEND_RETURNED if IS_SIM else AP_SEND_RETURNED)
-        return
+    if not _is_sim_link(self):
+        return _send_bytes(self, data)
+    _stamp(SIM_SENT if IS_SIM else AP_SENT)
     _send_bytes(self, data)
+    _stamp(SIM_SEND_RETURNED if IS_SIM else AP_SEND_RETURNED)
 
 
 def recv_first(self, buffer, take, hot=None, block=False):

@@ -19,7 +19,7 @@ SEGMENTS_US = {"sim_sendto": 9.0, "sim_to_autopilot": 20.0, "autopilot_answer": 
 
 
 def _stamps(steps: int, jitter_us=lambda k: 0.0):
-    """The two daemons' stamps (ns, kind) for `steps` steps of SEGMENTS_US, each step's answer `jitter_us(k)` longer."""
+    """The two daemons' stamps (ns, kind) for `steps` steps of SEGMENTS_US, step k's answer `jitter_us(k)` longer."""
     sim, ap, t = [], [], 1_000_000.0
     for k in range(steps):
         seg = dict(SEGMENTS_US, autopilot_answer=SEGMENTS_US["autopilot_answer"] + jitter_us(k))
@@ -34,12 +34,13 @@ def _stamps(steps: int, jitter_us=lambda k: 0.0):
         back = sent + seg["answer_to_sim"]
         sim.append((back, tl.SIM_RECEIVED))
         t = back + seg["sim_step"]
-    as_array = lambda rows: (np.array(rows) * np.array([1000.0, 1.0])).astype(np.int64)  # noqa: E731
-    return as_array(sim), as_array(ap)
+    return tuple(np.array([(round(us * 1000), kind) for us, kind in rows], dtype=np.int64) for rows in (sim, ap))
 
 
 def test_segments_of_known_stamps():
-    jitter = lambda k: 4.0 * (k % 2)  # noqa: E731 (every other answer 4 µs longer)
+    def jitter(k):  # every other answer 4 µs longer
+        return 4.0 * (k % 2)
+
     sim, ap = _stamps(40, jitter)
     out = tl.segments(sim, ap)
     assert len(out["period"]) == 19  # the second half (steps 20..38), each step with the next one's start
